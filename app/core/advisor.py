@@ -1,0 +1,218 @@
+"""Next-day advice for one subject from its history: the service's single entry to the controllers.
+
+The controllers' memories (error integrals, the last applied input, the previous day's output)
+are rebuilt from the history each time, so the advice for a day is a pure function of the
+baseline, the plan and the logs. Only that day's QP is solved; past advice is never recomputed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+from app.core.allocation import AllocationLimits, Allocator, ei_lower_bound
+from app.core.control import (
+    AllocationGains,
+    DeltaBounds,
+    SwitchingGains,
+    TDCGains,
+    allocation_demand,
+    switching,
+    tdc,
+)
+from app.core.errors import ParameterError
+from app.core.model import ControlModel
+from app.core.observer import StateEstimate
+from app.core.trajectory import CubicReference
+
+Controller = Literal["tdc", "switching", "allocation_fl", "allocation_smc"]
+Output = Literal["body_mass", "fat_mass"]
+Status = Literal["ok", "saturated", "insufficient_data"]
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyRails:
+    """Limits every recommendation respects whatever the controller asks.
+
+    ``max_ei_step`` (kcal/day) and ``max_delta_step`` (kcal/kg/day) cap the change from the
+    previous day's applied input; ``stale_weight_days`` is how old the latest weigh-in may be
+    before the advice is ``insufficient_data`` (inputs held instead of a new command).
+    """
+
+    max_ei_step: float = 300.0
+    max_delta_step: float = 5.0
+    stale_weight_days: int = 7
+
+    def __post_init__(self) -> None:
+        if not self.max_ei_step > 0:
+            raise ParameterError("max_ei_step", f"must be > 0, got {self.max_ei_step!r}")
+        if not self.max_delta_step > 0:
+            raise ParameterError("max_delta_step", f"must be > 0, got {self.max_delta_step!r}")
+        if self.stale_weight_days < 1:
+            raise ParameterError("stale_weight_days", "must be >= 1")
+
+
+@dataclass(frozen=True, slots=True)
+class PlanSpec:
+    """A plan version in core terms (days count from the subject's baseline, masses in kg)."""
+
+    output: Output
+    controller: Controller
+    reference: CubicReference
+    ei_min: float
+    ei_max: float
+    delta_bounds: DeltaBounds = field(default_factory=DeltaBounds)
+    ei_rho2: float = 1.0
+    ei_tau: float = 5.0
+    tdc_gains: TDCGains = field(default_factory=TDCGains)
+    switching_gains: SwitchingGains = field(default_factory=SwitchingGains)
+    allocation_gains: AllocationGains = field(default_factory=AllocationGains)
+    rails: SafetyRails = field(default_factory=SafetyRails)
+
+    def __post_init__(self) -> None:
+        if not self.ei_min <= self.ei_max:
+            raise ParameterError("energy_intake_kcal.min", "must be <= energy_intake_kcal.max")
+
+    @property
+    def start_day(self) -> int:
+        """Day (since the baseline) the plan starts."""
+        return int(self.reference.start_day)
+
+
+@dataclass(frozen=True, slots=True)
+class Advice:
+    """The recommendation for ``day``: intake (kcal/day), activity (kcal/kg/day) and context."""
+
+    day: int
+    energy_intake: float
+    delta: float
+    physical_activity: float
+    reference: float
+    output: float
+    controller: Controller
+    status: Status
+    active_bounds: tuple[str, ...]
+    residual_slope: float
+
+
+def output_series(plan: PlanSpec, estimates: Sequence[StateEstimate]) -> list[float]:
+    """The controlled output each morning: measured weight (estimate when not weighed) or fat."""
+    if plan.output == "body_mass":
+        return [e.measured_weight if e.measured_weight is not None else e.weight for e in estimates]
+    return [e.F for e in estimates]
+
+
+def advise(
+    model: ControlModel,
+    plan: PlanSpec,
+    estimates: Sequence[StateEstimate],
+    applied: Mapping[int, tuple[float, float]],
+    allocator: Allocator | None,
+) -> Advice:
+    """Advice for the day of the last estimate, ``estimates[-1].day`` (its morning is predicted).
+
+    Parameters
+    ----------
+    model : ControlModel
+        The subject's control model.
+    plan : PlanSpec
+        The plan in force.
+    estimates : sequence of StateEstimate
+        Consecutive mornings from day 0 (or at least from the plan's start) to the advised day.
+    applied : mapping day -> (EI, delta)
+        The inputs that drove each past day (logged, else assumed).
+    allocator : Allocator or None
+        Needed for the allocation controllers.
+    """
+    if not estimates:
+        raise ParameterError("estimates", "need at least one estimate")
+    day = estimates[-1].day
+    first = estimates[0].day
+    ys = output_series(plan, estimates)
+    base = model.baseline
+    prev_ei, prev_delta = applied.get(day - 1, (base.EI, base.delta))
+    ref = plan.reference
+    y = ys[-1]
+    yd = ref.value(day) if plan.controller != "switching" else ref.y1
+    e = y - yd
+    last_weighed = max(
+        (est.day for est in estimates if est.measured_weight is not None), default=None
+    )
+    stale = last_weighed is None or day - last_weighed > plan.rails.stale_weight_days
+    if stale or day < plan.start_day:
+        return _held(day, prev_ei, prev_delta, estimates[-1], yd, y, plan, "insufficient_data")
+
+    delta_box = DeltaBounds(
+        max(plan.delta_bounds.lower, prev_delta - plan.rails.max_delta_step),
+        min(
+            plan.delta_bounds.upper,
+            max(plan.delta_bounds.lower, prev_delta + plan.rails.max_delta_step),
+        ),
+    )
+    t_plan = day - plan.start_day
+    if plan.controller in ("tdc", "switching"):
+        if plan.controller == "tdc":
+            slope_prev = ys[-1] - ys[-2] if len(ys) > 1 else 0.0
+            raw = tdc(prev_delta, ref.slope(day), slope_prev, e, plan.tdc_gains)
+        else:
+            integral = 0.0
+            for k in range(max(plan.start_day, first), day):
+                y_k = ys[k - first]
+                integral = switching(
+                    integral, ref.y0, y_k, y_k - ref.y1, plan.switching_gains, plan.delta_bounds
+                ).integral
+            raw = switching(integral, ref.y0, y, e, plan.switching_gains, plan.delta_bounds).delta
+        delta, clipped = delta_box.clip(raw)
+        bounds = _active_delta(delta, delta_box) if clipped else ()
+        status: Status = "saturated" if clipped else "ok"
+        weight = estimates[-1].measured_weight or estimates[-1].weight
+        return Advice(day, base.EI, delta, delta * weight, yd, y, plan.controller, status,
+                      bounds, 0.0)  # fmt: skip
+
+    if allocator is None:
+        raise ParameterError("allocator", "the allocation controllers need an allocator")
+    est = estimates[-1]
+    y_bm = est.measured_weight if est.measured_weight is not None else est.weight
+    integral = sum(ys[k - first] - ref.value(k) for k in range(max(plan.start_day, first), day + 1))
+    mode: Literal["fl", "smc"] = "fl" if plan.controller == "allocation_fl" else "smc"
+    A, b = allocation_demand(model, plan.output, est.x, y_bm, ref.slope(day), e, mode,
+                             plan.allocation_gains, integral)  # fmt: skip
+    rho1 = plan.ei_max - plan.ei_min
+    ei_low = ei_lower_bound(float(t_plan), plan.ei_max, rho1, plan.ei_rho2, plan.ei_tau)
+    ei_lo = max(ei_low, prev_ei - plan.rails.max_ei_step)
+    ei_hi = min(plan.ei_max, prev_ei + plan.rails.max_ei_step)
+    ei_lo = min(ei_lo, ei_hi)
+    limits = AllocationLimits(ei_min=ei_lo, ei_max=ei_hi, delta_min=delta_box.lower,
+                              delta_max=delta_box.upper)  # fmt: skip
+    res = allocator.solve(A, b, (base.EI, 0.0), limits)
+    return Advice(
+        day=day,
+        energy_intake=res.energy_intake,
+        delta=res.delta,
+        physical_activity=res.delta * y_bm,
+        reference=yd,
+        output=y,
+        controller=plan.controller,
+        status=res.status,
+        active_bounds=res.active_bounds,
+        residual_slope=res.residual,
+    )
+
+
+def _active_delta(delta: float, box: DeltaBounds) -> tuple[str, ...]:
+    return ("delta_min",) if delta <= box.lower else ("delta_max",)
+
+
+def _held(
+    day: int,
+    ei: float,
+    delta: float,
+    est: StateEstimate,
+    yd: float,
+    y: float,
+    plan: PlanSpec,
+    status: Status,
+) -> Advice:
+    weight = est.measured_weight or est.weight
+    return Advice(day, ei, delta, delta * weight, yd, y, plan.controller, status, (), 0.0)

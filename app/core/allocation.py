@@ -1,0 +1,661 @@
+"""Control allocation: split a demanded weight slope between energy intake and activity.
+
+The feedback laws (FL, SMC) give one scalar equation per day, ``A u = b``: the slope ``b`` (kg/day)
+the plan needs, and the sensitivity row ``A = C g`` of that slope to the two inputs. The allocation
+picks the input closest to the subject's habits that delivers it within the day's bounds:
+
+    min 1/2 (u - u_bar)^T W (u - u_bar)   s.t.  A u = b,  u_min <= u <= u_max
+
+=========  ==========================================  =========================
+symbol     meaning                                     unit
+=========  ==========================================  =========================
+u          [EI, delta]                                 [kcal/day, kcal/kg/day]
+u_bar      habitual input [EI_bar, delta_bar]          [kcal/day, kcal/kg/day]
+W          diag(w1, w2), default diag(0.2, 1000)       1/(unit of u)^2
+A          slope sensitivity row C g                   [kg/kcal, kg^2/kcal]
+b          demanded slope                              kg/day
+=========  ==========================================  =========================
+
+Numerics. Both solvers work in whitened, centred, scaled coordinates
+``z = W^(1/2) (u - u_bar) / s``, where ``s`` (>= 1) is the largest whitened distance from ``u_bar``
+to a bound, so the box lies inside ``[-1, 1]^2`` and the objective is ``1/2 ||z||^2`` for every
+instance. The equality row is divided by its norm ``||A W^(-1/2)||``, so in these coordinates
+``a . z = r`` with ``||a|| = 1`` and the residual of ``r`` is a distance. ``u_bar`` enters the
+parametrised problem through ``r`` and the bounds (centring), which keeps the objective free of
+parameters and the problem DPP without a product of parameters.
+
+Saturation. When the bounds cannot deliver the slope (the segment of the line ``A u = b`` inside
+the box is empty), the soft form is solved instead:
+
+    min 1/2 (u - u_bar)^T W (u - u_bar) + penalty/2 (A u - b)^2 / (A W^-1 A^T)   over the box,
+
+i.e. ``1/2 ||z||^2 + penalty/2 (a . z - r)^2``: the penalty is dimensionless (it weighs the
+residual in the same whitened metric as the distance to ``u_bar``), so it does not depend on the
+units of ``A`` or on the internal scale ``s``. As ``penalty -> inf`` it tends to the box point
+that minimises ``|A u - b|`` and then the weighted distance; whenever the hard form is feasible
+the two differ by ``O(1/penalty)``.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass, fields
+from typing import Final, Literal
+
+import cvxpy as cp
+import numpy as np
+import numpy.typing as npt
+
+from app.core.errors import InfeasibleAllocation, ParameterError, ShapeError, SolverFailure
+
+FloatArray = npt.NDArray[np.float64]
+
+BOUND_NAMES: Final[tuple[str, str, str, str]] = ("ei_min", "ei_max", "delta_min", "delta_max")
+"""Names of the four bounds, in the order ``(lower EI, upper EI, lower delta, upper delta)``."""
+
+DEFAULT_WEIGHTS: Final[tuple[float, float]] = (0.2, 1000.0)
+"""Diagonal of W: 0.2 per (kcal/day)^2 and 1000 per (kcal/kg/day)^2 (the paper's values)."""
+
+DEFAULT_PENALTY: Final[float] = 1e6
+"""Dimensionless weight of the squared, normalised slope residual in the soft form."""
+
+ACTIVE_TOLERANCE: Final[tuple[float, float]] = (1e-3, 1e-5)
+"""A bound is reported active within (1e-3 kcal/day, 1e-5 kcal/kg/day) of the solution.
+
+Far above the QP's error (about 1e-6 kcal, 1e-8 kcal/kg/day) and far below anything a clinician
+would read."""
+
+SLOPE_TOLERANCE: Final[float] = 1e-9
+"""kg/day. A row whose slope authority over the box is below this is treated as zero, and a
+residual below it as met."""
+
+_SCALE_FLOOR: Final[float] = 1.0
+"""Smallest internal scale s (whitened units): a box within 1 unit of u_bar is not blown up."""
+
+_NOMINAL_A: Final[tuple[float, float]] = (8e-5, -1.3e-2)
+_NOMINAL_B: Final[float] = -0.02
+_NOMINAL_U_BAR: Final[tuple[float, float]] = (3500.0, 0.0)
+
+Status = Literal["ok", "saturated"]
+
+
+@dataclass(frozen=True, slots=True)
+class AllocationLimits:
+    """Box bounds on the allocated input for one day.
+
+    Parameters
+    ----------
+    ei_min, ei_max : float
+        Energy-intake bounds, kcal/day (``ei_min`` usually from :func:`ei_lower_bound`,
+        ``ei_max`` the habitual intake EI_bar).
+    delta_min, delta_max : float
+        Physical-activity-coefficient bounds, kcal/kg/day (default subject bounds are 0 to 20).
+
+    Raises
+    ------
+    ParameterError
+        If a bound is not a finite real number, or a lower bound exceeds its upper bound. The
+        error's ``field`` names the offending bound.
+    """
+
+    ei_min: float
+    ei_max: float
+    delta_min: float
+    delta_max: float
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
+                raise ParameterError(f.name, f"must be a real number, got {value!r}")
+            if not math.isfinite(value):
+                raise ParameterError(f.name, f"must be finite, got {value!r}")
+        if self.ei_min > self.ei_max:
+            raise ParameterError(
+                "ei_min", f"must be <= ei_max ({self.ei_max!r}), got {self.ei_min!r}"
+            )
+        if self.delta_min > self.delta_max:
+            raise ParameterError(
+                "delta_min", f"must be <= delta_max ({self.delta_max!r}), got {self.delta_min!r}"
+            )
+
+    @property
+    def lower(self) -> FloatArray:
+        """Lower bounds ``[ei_min, delta_min]`` as a new array."""
+        return np.array([self.ei_min, self.delta_min], dtype=np.float64)
+
+    @property
+    def upper(self) -> FloatArray:
+        """Upper bounds ``[ei_max, delta_max]`` as a new array."""
+        return np.array([self.ei_max, self.delta_max], dtype=np.float64)
+
+
+@dataclass(frozen=True, slots=True)
+class AllocationResult:
+    """The allocated input for one day.
+
+    Attributes
+    ----------
+    energy_intake : float
+        Allocated EI, kcal/day, within ``[ei_min, ei_max]``.
+    delta : float
+        Allocated physical-activity coefficient, kcal/kg/day, within ``[delta_min, delta_max]``.
+    status : {"ok", "saturated"}
+        ``"saturated"`` when the bounds cannot deliver the demanded slope; the input is then the
+        soft-form solution and ``residual`` says how far behind the plan it leaves the subject.
+    residual : float
+        ``A u - b``, kg/day, with the caller's (unnormalised) ``A`` and ``b``; about 0 when ok.
+    active_bounds : tuple of str
+        The bounds (names from :data:`BOUND_NAMES`) within :data:`ACTIVE_TOLERANCE` of the input.
+    solver_status : str
+        The cvxpy status of the problem that produced the input, or ``"closed_form"``.
+    inaccurate : bool
+        True when the solver reported ``optimal_inaccurate``.
+    """
+
+    energy_intake: float
+    delta: float
+    status: Status
+    residual: float
+    active_bounds: tuple[str, ...]
+    solver_status: str
+    inaccurate: bool = False
+
+    @property
+    def u(self) -> FloatArray:
+        """The input ``[energy_intake, delta]`` as a new array."""
+        return np.array([self.energy_intake, self.delta], dtype=np.float64)
+
+
+def ei_lower_bound(
+    t_days: float, ei_bar: float, rho1: float = 500.0, rho2: float = 1.0, tau: float = 5.0
+) -> float:
+    """Lower energy-intake bound on day ``t``: ``EI_bar - rho1 (1 - rho2 exp(-t / tau))``.
+
+    With the defaults the bound starts at EI_bar on day 0 (no restriction overnight) and relaxes
+    to ``EI_bar - 500`` kcal/day with a 5-day time constant.
+
+    Parameters
+    ----------
+    t_days : float
+        Days since the start of the plan, >= 0.
+    ei_bar : float
+        Habitual energy intake, kcal/day.
+    rho1 : float
+        Largest cut below EI_bar, kcal/day.
+    rho2 : float
+        Share of the cut withheld on day 0 (1 = none of it allowed on day 0).
+    tau : float
+        Time constant of the relaxation, days, > 0.
+
+    Returns
+    -------
+    float
+        EI_min(t), kcal/day.
+
+    Raises
+    ------
+    ParameterError
+        If an argument is not finite, ``t_days < 0`` or ``tau <= 0``.
+    """
+    for name, value in (
+        ("t_days", t_days),
+        ("ei_bar", ei_bar),
+        ("rho1", rho1),
+        ("rho2", rho2),
+        ("tau", tau),
+    ):
+        if not math.isfinite(value):
+            raise ParameterError(name, f"must be finite, got {value!r}")
+    if t_days < 0.0:
+        raise ParameterError("t_days", f"must be >= 0, got {t_days!r}")
+    if not tau > 0.0:
+        raise ParameterError("tau", f"must be > 0, got {tau!r}")
+    return float(ei_bar - rho1 * (1.0 - rho2 * math.exp(-t_days / tau)))
+
+
+# --------------------------------------------------------------------------------------------
+# Shared preparation: validation, whitening, centring, scaling, normalisation.
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class _Instance:
+    """One allocation instance in original and in scaled coordinates (see the module notes)."""
+
+    A: FloatArray  # caller's row, kg/day per unit of u
+    b: float  # caller's slope, kg/day
+    u_bar: FloatArray
+    lower: FloatArray
+    upper: FloatArray
+    sqrt_w: FloatArray
+    scale: float  # s: z = sqrt_w (u - u_bar) / s
+    degenerate: bool  # the bounds give (almost) no authority over the slope
+    row: FloatArray  # a, unit norm (zeros when degenerate)
+    rhs: float  # r / s
+    z_lower: FloatArray
+    z_upper: FloatArray
+
+    def to_u(self, z: FloatArray) -> FloatArray:
+        """Map scaled coordinates back to the input and clip onto the box (solver round-off)."""
+        u = self.u_bar + (self.scale / self.sqrt_w) * z
+        return np.clip(u, self.lower, self.upper)
+
+
+def _as_pair(name: str, value: npt.ArrayLike, *, allow_row: bool) -> FloatArray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != (2,) and not (allow_row and arr.shape == (1, 2)):
+        expected = "(2,) or (1, 2)" if allow_row else "(2,)"
+        raise ShapeError(f"{name}: expected shape {expected}, got {arr.shape}")
+    arr = arr.reshape(2).copy()
+    if not np.all(np.isfinite(arr)):
+        raise ParameterError(name, f"must be finite, got {arr.tolist()!r}")
+    return arr
+
+
+def _check_weights(weights: tuple[float, float]) -> FloatArray:
+    w = np.asarray(weights, dtype=np.float64)
+    if w.shape != (2,):
+        raise ShapeError(f"weights: expected shape (2,), got {w.shape}")
+    if not (np.all(np.isfinite(w)) and np.all(w > 0.0)):
+        raise ParameterError("weights", f"must be finite and > 0, got {w.tolist()!r}")
+    return w
+
+
+def _prepare(
+    A: npt.ArrayLike,
+    b: float,
+    u_bar: npt.ArrayLike,
+    limits: AllocationLimits,
+    sqrt_w: FloatArray,
+) -> _Instance:
+    row_u = _as_pair("A", A, allow_row=True)
+    b_f = float(b)
+    if not math.isfinite(b_f):
+        raise ParameterError("b", f"must be finite, got {b!r}")
+    ubar = _as_pair("u_bar", u_bar, allow_row=False)
+    lower, upper = limits.lower, limits.upper
+
+    y_lower = sqrt_w * (lower - ubar)
+    y_upper = sqrt_w * (upper - ubar)
+    scale = max(_SCALE_FLOOR, float(np.max(np.abs(y_lower))), float(np.max(np.abs(y_upper))))
+
+    row_w = row_u / sqrt_w  # the row in whitened coordinates
+    row_norm = float(np.hypot(row_w[0], row_w[1]))
+    # row_norm * scale bounds the slope change any input in the box can make (up to sqrt 2).
+    degenerate = not row_norm * scale > SLOPE_TOLERANCE
+    if degenerate:
+        row = np.zeros(2)
+        rhs = 0.0
+    else:
+        row = row_w / row_norm
+        rhs = (b_f - float(row_u @ ubar)) / (row_norm * scale)
+    return _Instance(
+        A=row_u,
+        b=b_f,
+        u_bar=ubar,
+        lower=lower,
+        upper=upper,
+        sqrt_w=sqrt_w,
+        scale=scale,
+        degenerate=degenerate,
+        row=row,
+        rhs=rhs,
+        z_lower=y_lower / scale,
+        z_upper=y_upper / scale,
+    )
+
+
+def _active_bounds(u: FloatArray, lower: FloatArray, upper: FloatArray) -> tuple[str, ...]:
+    tol = np.asarray(ACTIVE_TOLERANCE)
+    at_lower = u - lower <= tol
+    at_upper = upper - u <= tol
+    flags = (at_lower[0], at_upper[0], at_lower[1], at_upper[1])
+    return tuple(name for name, flag in zip(BOUND_NAMES, flags, strict=True) if flag)
+
+
+def _result(
+    inst: _Instance,
+    u: FloatArray,
+    status: Status,
+    solver_status: str,
+    *,
+    inaccurate: bool = False,
+) -> AllocationResult:
+    return AllocationResult(
+        energy_intake=float(u[0]),
+        delta=float(u[1]),
+        status=status,
+        residual=float(inst.A @ u - inst.b),
+        active_bounds=_active_bounds(u, inst.lower, inst.upper),
+        solver_status=solver_status,
+        inaccurate=inaccurate,
+    )
+
+
+def _degenerate_result(inst: _Instance) -> AllocationResult:
+    """No slope authority: keep the closest point to u_bar; ok only if the slope is already met."""
+    u = np.clip(inst.u_bar, inst.lower, inst.upper)
+    met = abs(float(inst.A @ u) - inst.b) <= SLOPE_TOLERANCE
+    return _result(inst, u, "ok" if met else "saturated", "closed_form")
+
+
+# --------------------------------------------------------------------------------------------
+# Closed form (exact; the test oracle).
+# --------------------------------------------------------------------------------------------
+
+
+def _hard_closed_form(inst: _Instance) -> FloatArray | None:
+    """Minimise 1/2 ||z||^2 on the segment {a . z = r} inside the box; None if it is empty.
+
+    Along the line ``z = r a + t p`` (``p`` the unit normal of ``a``) the objective is
+    ``1/2 (r^2 + t^2)``, so the minimiser is the feasible ``t`` closest to 0.
+    """
+    a, r = inst.row, inst.rhs
+    p = np.array([-a[1], a[0]])
+    base = r * a
+    t_lo, t_hi = -math.inf, math.inf
+    for i in range(2):
+        lo, hi = float(inst.z_lower[i] - base[i]), float(inst.z_upper[i] - base[i])
+        if p[i] == 0.0:
+            if not lo <= 0.0 <= hi:
+                return None
+            continue
+        ends = (lo / p[i], hi / p[i])
+        t_lo, t_hi = max(t_lo, min(ends)), min(t_hi, max(ends))
+    if t_lo > t_hi:
+        return None
+    t = min(max(0.0, t_lo), t_hi)
+    z: FloatArray = base + t * p
+    return z
+
+
+def _soft_closed_form(inst: _Instance, penalty: float) -> FloatArray:
+    """Minimise ``1/2 ||z||^2 + penalty/2 (a . z - r)^2`` over the box, exactly.
+
+    Strictly convex in 2-D: either the free minimiser lies in the box, or one coordinate sits at
+    a bound and the other minimises the 1-D restriction (clipped, which covers the vertices).
+    Of the four such candidates the minimiser is the one satisfying the sign condition on the
+    fixed coordinate's gradient; picking the smallest violation is robust to round-off, because
+    with strong convexity (modulus 1) a violation of e puts a candidate within about e of it.
+    """
+    a, r = inst.row, inst.rhs
+    lo, hi = inst.z_lower, inst.z_upper
+    free = (penalty * r / (1.0 + penalty)) * a
+    if np.all(free >= lo) and np.all(free <= hi):
+        return free
+
+    best: FloatArray = np.clip(free, lo, hi)
+    best_violation = math.inf
+    for i in range(2):
+        j = 1 - i
+        for fixed, is_lower in ((float(lo[i]), True), (float(hi[i]), False)):
+            zj = penalty * a[j] * (r - a[i] * fixed) / (1.0 + penalty * a[j] ** 2)
+            z = np.empty(2)
+            z[i] = fixed
+            z[j] = min(max(zj, float(lo[j])), float(hi[j]))
+            grad_i = z[i] + penalty * a[i] * (float(a @ z) - r)
+            violation = max(0.0, -grad_i) if is_lower else max(0.0, grad_i)
+            if lo[i] == hi[i]:
+                violation = 0.0
+            if violation < best_violation:
+                best, best_violation = z, violation
+    return best
+
+
+def solve_closed_form(
+    A: npt.ArrayLike,
+    b: float,
+    u_bar: npt.ArrayLike,
+    limits: AllocationLimits,
+    weights: tuple[float, float] = DEFAULT_WEIGHTS,
+    *,
+    penalty: float = DEFAULT_PENALTY,
+) -> AllocationResult:
+    """Solve the allocation QP exactly (no solver); the oracle for :class:`Allocator`.
+
+    The feasible set is the segment of the line ``A u = b`` inside the box: the minimiser is the
+    segment point closest, in the W metric, to the weighted least-norm point. If the segment is
+    empty, the soft form (module notes) is minimised over the box instead and the status is
+    ``"saturated"``.
+
+    Parameters
+    ----------
+    A : array_like, shape (2,) or (1, 2)
+        Slope sensitivity row, kg/day per kcal/day and per kcal/kg/day.
+    b : float
+        Demanded slope, kg/day.
+    u_bar : array_like, shape (2,)
+        Habitual input ``[EI_bar, delta_bar]``.
+    limits : AllocationLimits
+        The day's bounds.
+    weights : tuple of float
+        Diagonal of W, both > 0.
+    penalty : float
+        Dimensionless weight of the soft form's residual (same meaning as in :class:`Allocator`).
+
+    Returns
+    -------
+    AllocationResult
+        With ``solver_status="closed_form"``.
+
+    Raises
+    ------
+    ShapeError
+        If ``A`` or ``u_bar`` has the wrong shape.
+    ParameterError
+        If an input is not finite, or a weight or the penalty is not positive.
+    """
+    sqrt_w = np.sqrt(_check_weights(weights))
+    if not (math.isfinite(penalty) and penalty > 0.0):
+        raise ParameterError("penalty", f"must be finite and > 0, got {penalty!r}")
+    inst = _prepare(A, b, u_bar, limits, sqrt_w)
+    if inst.degenerate:
+        return _degenerate_result(inst)
+    z = _hard_closed_form(inst)
+    if z is not None:
+        return _result(inst, inst.to_u(z), "ok", "closed_form")
+    return _result(inst, inst.to_u(_soft_closed_form(inst, penalty)), "saturated", "closed_form")
+
+
+# --------------------------------------------------------------------------------------------
+# The cvxpy allocator.
+# --------------------------------------------------------------------------------------------
+
+
+class Allocator:
+    """Parametrised allocation QP, compiled once and re-solved with Clarabel.
+
+    Two DPP problems share the scaled variable ``z`` and the parameters (unit row ``a``,
+    right-hand side ``r / s``, scaled bounds): the hard form with ``a . z == r / s``, and the soft
+    form with that equality relaxed by a slack weighed by ``penalty / 2``. Both are compiled and
+    solved once with nominal values here, so a call only assigns parameter values and solves.
+    Calls are serialised with a lock (cvxpy problems are not thread-safe).
+
+    Parameters
+    ----------
+    weights : tuple of float
+        Diagonal of W, both > 0 (default ``(0.2, 1000.0)``).
+    penalty : float
+        Dimensionless weight of the squared normalised residual in the soft form (> 0).
+    tolerance : float
+        Clarabel's ``tol_gap_abs``, ``tol_gap_rel`` and ``tol_feas`` (> 0). The default 1e-10
+        keeps every solution within about 1e-6 kcal of the closed form; Clarabel's defaults
+        (1e-8) miss 1e-6 near an active bound on a fraction of a percent of instances.
+
+    Raises
+    ------
+    ParameterError
+        If a weight, the penalty or the tolerance is not finite and positive.
+    SolverFailure
+        If the warm-up solve with nominal values fails.
+    """
+
+    def __init__(
+        self,
+        weights: tuple[float, float] = DEFAULT_WEIGHTS,
+        *,
+        penalty: float = DEFAULT_PENALTY,
+        tolerance: float = 1e-10,
+    ) -> None:
+        self._sqrt_w = np.sqrt(_check_weights(weights))
+        self.weights: tuple[float, float] = (float(weights[0]), float(weights[1]))
+        if not (math.isfinite(penalty) and penalty > 0.0):
+            raise ParameterError("penalty", f"must be finite and > 0, got {penalty!r}")
+        if not (math.isfinite(tolerance) and tolerance > 0.0):
+            raise ParameterError("tolerance", f"must be finite and > 0, got {tolerance!r}")
+        self.penalty = float(penalty)
+        self.tolerance = float(tolerance)
+        self._solver_opts: dict[str, float] = {
+            "tol_gap_abs": self.tolerance,
+            "tol_gap_rel": self.tolerance,
+            "tol_feas": self.tolerance,
+        }
+        self._lock = threading.Lock()
+
+        self._z = cp.Variable(2, name="z")
+        self._slack = cp.Variable(name="slack")
+        self._row = cp.Parameter(2, name="row")
+        self._rhs = cp.Parameter(name="rhs")
+        self._z_lower = cp.Parameter(2, name="z_lower")
+        self._z_upper = cp.Parameter(2, name="z_upper")
+
+        box = [self._z >= self._z_lower, self._z <= self._z_upper]
+        distance = 0.5 * cp.sum_squares(self._z)
+        self._hard = cp.Problem(cp.Minimize(distance), [self._row @ self._z == self._rhs, *box])
+        self._soft = cp.Problem(
+            cp.Minimize(distance + (0.5 * self.penalty) * cp.square(self._slack)),
+            [self._row @ self._z - self._slack == self._rhs, *box],
+        )
+        if not (self._hard.is_dpp() and self._soft.is_dpp()):  # a programming error, not input
+            raise RuntimeError("allocation problems must be DPP")
+
+        nominal = AllocationLimits(ei_min=3000.0, ei_max=3500.0, delta_min=0.0, delta_max=20.0)
+        self.solve_hard(_NOMINAL_A, _NOMINAL_B, _NOMINAL_U_BAR, nominal)  # compiles the hard form
+        inst = _prepare(_NOMINAL_A, _NOMINAL_B, _NOMINAL_U_BAR, nominal, self._sqrt_w)
+        with self._lock:
+            self._assign(inst)
+            self._run(self._soft)  # compiles the soft form
+
+    @property
+    def is_dpp(self) -> bool:
+        """Whether both the hard and the soft problem are DPP (always True once constructed)."""
+        return bool(self._hard.is_dpp() and self._soft.is_dpp())
+
+    @property
+    def problems(self) -> tuple[cp.Problem, cp.Problem]:
+        """The ``(hard, soft)`` cvxpy problems, for inspection only: never solve them directly."""
+        return self._hard, self._soft
+
+    def solve(
+        self, A: npt.ArrayLike, b: float, u_bar: npt.ArrayLike, limits: AllocationLimits
+    ) -> AllocationResult:
+        """Allocate one day's input; never fails because the bounds cannot deliver the slope.
+
+        Solves the hard form; if it is infeasible (including ``infeasible_inaccurate``), solves
+        the soft form and returns ``status="saturated"`` with the residual slope.
+
+        Parameters
+        ----------
+        A : array_like, shape (2,) or (1, 2)
+            Slope sensitivity row ``C g``, kg/day per kcal/day and per kcal/kg/day.
+        b : float
+            Demanded slope, kg/day.
+        u_bar : array_like, shape (2,)
+            Habitual input ``[EI_bar, delta_bar]``.
+        limits : AllocationLimits
+            The day's bounds.
+
+        Returns
+        -------
+        AllocationResult
+
+        Raises
+        ------
+        ShapeError
+            If ``A`` or ``u_bar`` has the wrong shape.
+        ParameterError
+            If an input is not finite.
+        SolverFailure
+            If Clarabel fails for any reason other than infeasibility.
+        """
+        inst = _prepare(A, b, u_bar, limits, self._sqrt_w)
+        if inst.degenerate:
+            return _degenerate_result(inst)
+        with self._lock:
+            self._assign(inst)
+            status, z = self._run(self._hard)
+            if status not in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+                return self._accept(inst, status, z, "ok")
+            status, z = self._run(self._soft)
+        return self._accept(inst, status, z, "saturated")
+
+    def solve_hard(
+        self, A: npt.ArrayLike, b: float, u_bar: npt.ArrayLike, limits: AllocationLimits
+    ) -> AllocationResult:
+        """Allocate with the equality enforced; raise if the bounds cannot deliver the slope.
+
+        Parameters
+        ----------
+        A, b, u_bar, limits
+            As in :meth:`solve`.
+
+        Returns
+        -------
+        AllocationResult
+            Always with ``status="ok"``.
+
+        Raises
+        ------
+        InfeasibleAllocation
+            If the hard form is infeasible (``infeasible`` or ``infeasible_inaccurate``).
+        ShapeError, ParameterError, SolverFailure
+            As in :meth:`solve`.
+        """
+        inst = _prepare(A, b, u_bar, limits, self._sqrt_w)
+        if inst.degenerate:
+            result = _degenerate_result(inst)
+            if result.status != "ok":
+                raise InfeasibleAllocation(
+                    f"the bounds give no authority over the slope; residual {result.residual:.3g}"
+                    " kg/day"
+                )
+            return result
+        with self._lock:
+            self._assign(inst)
+            status, z = self._run(self._hard)
+        if status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+            raise InfeasibleAllocation(
+                f"no input within the bounds delivers a slope of {inst.b:.6g} kg/day ({status})"
+            )
+        return self._accept(inst, status, z, "ok")
+
+    # -- internals; _assign and _run are called with the lock held ---------------------------
+
+    def _assign(self, inst: _Instance) -> None:
+        self._row.value = inst.row
+        self._rhs.value = inst.rhs
+        self._z_lower.value = inst.z_lower
+        self._z_upper.value = inst.z_upper
+
+    def _run(self, problem: cp.Problem) -> tuple[str, FloatArray | None]:
+        try:
+            problem.solve(solver=cp.CLARABEL, enforce_dpp=True, **self._solver_opts)
+        except cp.error.SolverError as exc:
+            raise SolverFailure(f"Clarabel failed on the allocation QP: {exc}") from exc
+        status = str(problem.status)
+        value = self._z.value
+        z = None if value is None else np.array(value, dtype=np.float64)
+        return status, z
+
+    @staticmethod
+    def _accept(
+        inst: _Instance, status: str, z: FloatArray | None, outcome: Status
+    ) -> AllocationResult:
+        if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or z is None:
+            form = "hard" if outcome == "ok" else "soft"
+            raise SolverFailure(f"allocation QP ({form} form) ended with status {status!r}")
+        return _result(
+            inst, inst.to_u(z), outcome, status, inaccurate=status == cp.OPTIMAL_INACCURATE
+        )

@@ -1,0 +1,79 @@
+"""The forecast contract, shared by ``bodycomp forecast`` and ``POST /v1/forecast``."""
+
+from __future__ import annotations
+
+from typing import Annotated, Self
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+Kg = Annotated[float, Field(gt=0, le=400)]
+Kcal = Annotated[float, Field(ge=0, le=15000)]
+Delta = Annotated[float, Field(ge=0, le=100)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+class ForecastBaseline(_Strict):
+    """The subject at steady state on day 0."""
+
+    weight_kg: Annotated[float, Field(ge=20, le=400)]
+    fat_mass_kg: Kg
+    lean_mass_kg: Kg | None = None
+    ecf_kg: Kg | None = None
+    energy_intake_kcal: Annotated[float, Field(gt=0, le=15000)]
+    activity_delta: Delta = 0.0
+
+    @model_validator(mode="after")
+    def _fat_below_weight(self) -> Self:
+        if self.fat_mass_kg >= self.weight_kg:
+            raise ValueError("fat_mass_kg must be below weight_kg")
+        return self
+
+
+class ScheduleItem(_Strict):
+    """From ``from_day`` on (until the next item): intake and activity."""
+
+    from_day: Annotated[int, Field(ge=0, le=3650)]
+    energy_intake_kcal: Kcal
+    activity_delta: Delta
+
+
+class ForecastRequest(_Strict):
+    """Simulate ``days`` days from the baseline under a piecewise-constant schedule."""
+
+    baseline: ForecastBaseline
+    days: Annotated[int, Field(ge=1, le=3650)]
+    schedule: Annotated[list[ScheduleItem], Field(max_length=3650)] = []
+
+    model_config = ConfigDict(
+        extra="forbid",
+        allow_inf_nan=False,
+        json_schema_extra={
+            "examples": [
+                {
+                    "baseline": {
+                        "weight_kg": 100,
+                        "fat_mass_kg": 30,
+                        "lean_mass_kg": 45,
+                        "ecf_kg": 25,
+                        "energy_intake_kcal": 3500,
+                        "activity_delta": 0,
+                    },
+                    "days": 90,
+                    "schedule": [{"from_day": 0, "energy_intake_kcal": 3000, "activity_delta": 5}],
+                }
+            ]
+        },
+    )
+
+
+class ForecastResponse(BaseModel):
+    """Daily trajectory, N + 1 entries each (day 0 is the baseline)."""
+
+    day: list[int]
+    weight_kg: list[float]
+    fat_mass_kg: list[float]
+    lean_mass_kg: list[float]
+    ecf_kg: list[float]
