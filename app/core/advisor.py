@@ -96,9 +96,9 @@ class Advice:
     residual_slope: float
 
 
-def output_series(plan: PlanSpec, estimates: Sequence[StateEstimate]) -> list[float]:
+def output_series(output: Output, estimates: Sequence[StateEstimate]) -> list[float]:
     """The controlled output each morning: measured weight (estimate when not weighed) or fat."""
-    if plan.output == "body_mass":
+    if output == "body_mass":
         return [e.measured_weight if e.measured_weight is not None else e.weight for e in estimates]
     return [e.F for e in estimates]
 
@@ -129,7 +129,7 @@ def advise(
         raise ParameterError("estimates", "need at least one estimate")
     day = estimates[-1].day
     first = estimates[0].day
-    ys = output_series(plan, estimates)
+    ys = output_series(plan.output, estimates)
     base = model.baseline
     prev_ei, prev_delta = applied.get(day - 1, (base.EI, base.delta))
     ref = plan.reference

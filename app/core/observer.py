@@ -135,7 +135,8 @@ def observer_day(
     def rhs(t: float, F: float, L: float, E: float) -> tuple[float, float, float]:
         est = F + L + E
         if correct:
-            assert w0 is not None and w1 is not None
+            assert w0 is not None
+            assert w1 is not None
             y = w0 + (w1 - w0) * (t - day)
         else:
             y = w0 if w0 is not None else (w1 if w1 is not None else est)
@@ -262,7 +263,8 @@ def replay(
             fallback = assumed.get(day, (base.EI, base.delta))
             EI = fallback[0] if EI is None else EI
             delta = fallback[1] if delta is None else delta
-        assert EI is not None and delta is not None
+        assert EI is not None
+        assert delta is not None
         ci = log.ci_ratio if log is not None and log.ci_ratio is not None else EI / base.EI
         x = observer_day(
             model, gains, x, day, EI, delta, ci, weight(day), weight(day + 1),

@@ -126,7 +126,6 @@ def run(
     meas: Measurement | None = None
     integral = 0.0
     out_prev: float | None = None
-    C = (1.0, 1.0, 1.0) if cfg.output == "body_mass" else (1.0, 0.0, 0.0)
     for k in range(N):
         noise = 0.1 * rand() if cfg.allocation else 0.0
         y = x[0] + x[1] + x[2] + noise

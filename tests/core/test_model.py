@@ -29,7 +29,7 @@ def test_forbes_constant_and_ratio() -> None:
 
 def test_baseline_is_a_steady_state() -> None:
     plant = Plant(P, BASE)
-    assert plant.K == pytest.approx(0.76 * 3492 - 22 * 45 - 3.2 * 30)
+    assert pytest.approx(0.76 * 3492 - 22 * 45 - 3.2 * 30) == plant.K
     assert_allclose(plant.derivative(0.0, (30.0, 45.0, 25.0), (3492.0, 0.0, 1.0)), 0.0, atol=1e-12)
     # With baseline activity the steady state accounts for it.
     active = Baseline(F=30.0, L=45.0, ECF=25.0, EI=3492.0, delta=5.0)
@@ -125,7 +125,9 @@ def test_control_model_input_matrix_matches_plant_finite_difference() -> None:
     # f + g u reproduces the plant's slope (no eta terms) to the same accuracy
     u = np.array([3000.0, 5.0])
     drift = cm.f(x, 100.0) + cm.g(x, 100.0) @ u
-    assert_allclose(drift, plant.derivative(0.0, x, (3000.0, 5.0, 3000 / 3500)), rtol=2e-2, atol=1e-6)
+    assert_allclose(
+        drift, plant.derivative(0.0, x, (3000.0, 5.0, 3000 / 3500)), rtol=2e-2, atol=1e-6
+    )
 
 
 @pytest.mark.parametrize(
@@ -146,4 +148,4 @@ def test_baseline_validation() -> None:
         Baseline.from_weight(100.0, 120.0, 3500.0)
     b = Baseline.from_weight(100.0, 30.0, 3500.0)
     assert b.weight == pytest.approx(100.0)
-    assert b.ECF == pytest.approx(25.0)
+    assert pytest.approx(25.0) == b.ECF

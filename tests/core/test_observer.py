@@ -28,7 +28,9 @@ def _truth(days: int, EI: float = 3000.0, delta: float = 5.0) -> list[tuple[floa
     return xs
 
 
-def _logs(xs: list[tuple[float, float, float]], EI: float = 3000.0, delta: float = 5.0) -> list[DayInput]:
+def _logs(
+    xs: list[tuple[float, float, float]], EI: float = 3000.0, delta: float = 5.0
+) -> list[DayInput]:
     return [DayInput(k, weight=sum(x), EI=EI, delta=delta) for k, x in enumerate(xs)]
 
 

@@ -1,5 +1,7 @@
 """Reference trajectory and the model-free controllers."""
 
+import itertools
+
 import pytest
 
 from app.core.control import DeltaBounds, SwitchingGains, TDCGains, switching, tdc
@@ -16,7 +18,7 @@ def test_cubic_meets_its_end_conditions_and_holds() -> None:
     assert ref.value(800) == 70.0
     assert ref.slope(800) == 0.0
     values = [ref.value(t) for t in range(0, 501)]
-    assert all(b <= a for a, b in zip(values, values[1:], strict=False))
+    assert all(b <= a for a, b in itertools.pairwise(values))
 
 
 def test_plan_start_day_shifts_the_reference() -> None:
