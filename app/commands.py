@@ -18,7 +18,10 @@ from app.core.errors import CoreError
 from app.core.scenarios import SCENARIOS, configure, run_seeds, summarise
 from app.core.simulation import SimulationResult
 
-SERIES_COLUMNS = ["seed", "day", "reference_kg", "output_kg", "fat_kg", "lean_kg", "ecf_kg", "fat_est_kg", "lean_est_kg", "ecf_est_kg", "energy_intake_kcal", "delta", "status"]
+SERIES_COLUMNS = (
+    "seed", "day", "reference_kg", "output_kg", "fat_kg", "lean_kg", "ecf_kg", "fat_est_kg",
+    "lean_est_kg", "ecf_est_kg", "energy_intake_kcal", "delta", "status",
+)  # fmt: skip
 
 
 def add_core_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -47,16 +50,19 @@ def add_core_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     if args.horizon_days is not None and args.horizon_days < 1:
+        print("error: --horizon-days must be >= 1", file=sys.stderr)
         return 2
     try:
         cfg = configure(
             args.scenario, args.horizon_days, not args.no_disturbance, args.delta_min,
             args.delta_max,
         )  # fmt: skip
-    except CoreError:
+    except CoreError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.seeds is not None:
         if args.seeds < 1:
+            print("error: --seeds must be >= 1", file=sys.stderr)
             return 2
         seeds = list(range(args.seed_base, args.seed_base + args.seeds))
     else:
@@ -65,8 +71,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         seeds = seeds[:1]
 
     def progress(done: int, total: int) -> None:
-        if total > 1 and done == total:
-            pass
+        if total > 1:
+            print(f"\r{args.scenario}: seed {done}/{total}", end="", file=sys.stderr, flush=True)
+            if done == total:
+                print(file=sys.stderr)
 
     results = run_seeds(cfg, seeds, progress)
     out = args.out or Path("runs") / args.scenario
@@ -78,6 +86,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         from app.plots import write_figures
 
         write_figures(args.scenario, results, out)
+    print(summary_text(doc, out))
     return 0
 
 
@@ -116,7 +125,9 @@ def summary_text(doc: dict[str, object], out: Path) -> str:
         f"delta max           {de['max']['mean']:8.3f}   {de['max']['max']:8.3f}   "
         f"(peak day mean {de['peak_day']['mean']:.0f})",
         f"EI min..max (kcal)  {ei['min']['mean']:8.1f} .. {ei['max']['max']:8.1f}",
-        f"saturated days      {agg['saturated_days']['mean']:8.1f}   {agg['saturated_days']['max']:8.0f}",
+        f"saturated days      {agg['saturated_days']['mean']:8.1f}   "
+        f"{agg['saturated_days']['max']:8.0f}   (from day 30; settling days "
+        f"{agg['saturated_days_settling']['max']:.0f})",
         f"wrote {out}/metrics.json, series.csv and figures",
     ]
     return "\n".join(lines)
@@ -129,17 +140,31 @@ def cmd_forecast(args: argparse.Namespace) -> int:
     text = sys.stdin.read() if args.file == "-" else Path(args.file).read_text()
     try:
         request = ForecastRequest.model_validate_json(text)
-        forecast(request)
+        response = forecast(request)
     except ValidationError as exc:
         for err in exc.errors():
-            ".".join(str(p) for p in err["loc"])
+            loc = ".".join(str(p) for p in err["loc"])
+            print(f"error: {loc}: {err['msg']}", file=sys.stderr)
         return 2
-    except CoreError:
+    except CoreError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
+    print(response.model_dump_json())
     return 0
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
-    for _s in SCENARIOS.values():
-        pass
+    for s in SCENARIOS.values():
+        c = s.config
+        bounds = (
+            "unbounded"
+            if c.delta_bounds is None
+            else f"[{c.delta_bounds.lower:g}, {c.delta_bounds.upper:g}]"
+        )
+        print(
+            f"{s.name:21s} {s.description}\n{'':21s} output={c.output} "
+            f"y0={c.y0:g} -> y1={c.y1:g} kg, "
+            f"s0={c.s0:g} kg/day, H={c.horizon_days} d, run={c.duration_days} d, delta {bounds}, "
+            f"EI_bar={c.ei_bar:g}, DXA every {c.dxa_period_days} d"
+        )
     return 0

@@ -78,8 +78,20 @@ def main() -> int:
         settled = mean_delta[30:]
         peak = int(settled.argmax()) + 30
         dome = 30 < peak < H and settled.max() > settled[0] + 1 and settled.max() > settled[-1] + 1
-        check(f"tdc-body-mass H={H}", "delta dome (peak day)", float(peak), "30 < peak < H", bool(dome))
-        check(f"tdc-body-mass H={H}", "early spike, days 0-29", float(mean_delta[:30].max()), "reported", True)
+        check(
+            f"tdc-body-mass H={H}",
+            "delta dome (peak day)",
+            float(peak),
+            "30 < peak < H",
+            bool(dome),
+        )
+        check(
+            f"tdc-body-mass H={H}",
+            "early spike, days 0-29",
+            float(mean_delta[:30].max()),
+            "reported",
+            True,
+        )
         tdc_peaks[H] = float(settled.max())
         if H == 500:
             ob = d["aggregate"]["observer"]

@@ -236,6 +236,7 @@ class _Instance:
     rhs: float  # r / s
     z_lower: FloatArray
     z_upper: FloatArray
+    min_residual: float  # min over the box of |a . z - r / s|; > 0 iff the hard form is infeasible
 
     def to_u(self, z: FloatArray) -> FloatArray:
         """Map scaled coordinates back to the input and clip onto the box (solver round-off)."""
@@ -291,6 +292,10 @@ def _prepare(
     else:
         row = row_w / row_norm
         rhs = (b_f - float(row_u @ ubar)) / (row_norm * scale)
+    z_lower, z_upper = y_lower / scale, y_upper / scale
+    # a . z is linear, so its range over the box is reached at vertices.
+    reach_lo = float(np.sum(np.minimum(row * z_lower, row * z_upper)))
+    reach_hi = float(np.sum(np.maximum(row * z_lower, row * z_upper)))
     return _Instance(
         A=row_u,
         b=b_f,
@@ -302,8 +307,9 @@ def _prepare(
         degenerate=degenerate,
         row=row,
         rhs=rhs,
-        z_lower=y_lower / scale,
-        z_upper=y_upper / scale,
+        z_lower=z_lower,
+        z_upper=z_upper,
+        min_residual=max(0.0, reach_lo - rhs, rhs - reach_hi),
     )
 
 

@@ -174,7 +174,7 @@ def forecast(
     x0: State | None = None,
     substeps: int = 4,
 ) -> Forecast:
-    """Simulate ``days`` days from ``x0`` (default the baseline) under a piecewise-constant schedule.
+    """Simulate ``days`` days from ``x0`` (default: the baseline) under a step-wise schedule.
 
     Before the first schedule entry the baseline intake and activity hold.
     """
@@ -268,23 +268,22 @@ class ControlModel:
 
     def f(self, x: Sequence[float], y: float) -> FloatArray:
         """Drift f(x, y) (kg/day), shape (3,), for u = [EI, delta] with ci/ci_b = EI/EI_b."""
-        x = _state(x)
+        xs = _state(x)
         p = self.params
-        r = self.r(x[0])
-        rest = self.K + p.gamma_L * x[1] + p.gamma_F * x[0]
+        r = self.r(xs[0])
+        rest = self.K + p.gamma_L * xs[1] + p.gamma_F * xs[0]
         return np.array(
             [
                 -(1.0 - r) * rest / p.rho_F,
                 -r * rest / p.rho_L,
-                (p.rho_w / p.Na) * (p.zeta_Na * (self.baseline.ECF - x[2]) - p.zeta_ci),
+                (p.rho_w / p.Na) * (p.zeta_Na * (self.baseline.ECF - xs[2]) - p.zeta_ci),
             ]
         )
 
     def g(self, x: Sequence[float], y: float) -> FloatArray:
         """Input matrix g(x, y), shape (3, 2): columns EI (kg/day per kcal/day) and delta."""
-        x = _state(x)
+        r = self.r(float(_state(x)[0]))
         p = self.params
-        r = self.r(x[0])
         return np.array(
             [
                 [(1.0 - p.beta) * (1.0 - r) / p.rho_F, -(1.0 - r) * y / p.rho_F],

@@ -255,9 +255,9 @@ def replay(
     out = [first]
     x = first.x
     for day in range(first.day, last_day):
-        log = by_day.get(day)
-        EI = log.EI if log is not None else None
-        delta = log.delta if log is not None else None
+        today = by_day.get(day)
+        EI = today.EI if today is not None else None
+        delta = today.delta if today is not None else None
         was_assumed = EI is None or delta is None
         if was_assumed:
             fallback = assumed.get(day, (base.EI, base.delta))
@@ -265,7 +265,7 @@ def replay(
             delta = fallback[1] if delta is None else delta
         assert EI is not None
         assert delta is not None
-        ci = log.ci_ratio if log is not None and log.ci_ratio is not None else EI / base.EI
+        ci = today.ci_ratio if today is not None and today.ci_ratio is not None else EI / base.EI
         x = observer_day(
             model, gains, x, day, EI, delta, ci, weight(day), weight(day + 1),
             latest_measurement(day),

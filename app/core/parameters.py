@@ -27,6 +27,8 @@ import math
 from dataclasses import dataclass, fields
 from enum import IntEnum
 
+from app.core.errors import ParameterError
+
 
 class Compartment(IntEnum):
     """Index of each compartment in a state vector x = [F, L, ECF]."""
@@ -37,18 +39,14 @@ class Compartment(IntEnum):
 
 
 def _check_finite(obj: object) -> None:
-    from app.core.errors import ParameterError
-
     for f in fields(obj):  # type: ignore[arg-type]
         value = getattr(obj, f.name)
-        if isinstance(value, float | int) and not isinstance(value, bool):
-            if not math.isfinite(value):
-                raise ParameterError(f.name, f"must be finite, got {value!r}")
+        is_number = isinstance(value, float | int) and not isinstance(value, bool)
+        if is_number and not math.isfinite(value):
+            raise ParameterError(f.name, f"must be finite, got {value!r}")
 
 
 def _check_positive(obj: object, *names: str) -> None:
-    from app.core.errors import ParameterError
-
     for name in names:
         value = getattr(obj, name)
         if not value > 0:
@@ -75,8 +73,6 @@ class ModelParameters:
     def __post_init__(self) -> None:
         _check_finite(self)
         _check_positive(self, "rho_F", "rho_L", "kk", "rho_w", "Na", "zeta_Na")
-        from app.core.errors import ParameterError
-
         if not 0.0 <= self.beta < 1.0:
             raise ParameterError("beta", f"must be in [0, 1), got {self.beta!r}")
         for name in ("zeta_ci", "gamma_L", "gamma_F", "eta_L", "eta_F"):
@@ -117,8 +113,6 @@ class Baseline:
     def __post_init__(self) -> None:
         _check_finite(self)
         _check_positive(self, "F", "L", "ECF", "EI")
-        from app.core.errors import ParameterError
-
         if self.delta < 0:
             raise ParameterError("delta", f"must be >= 0, got {self.delta!r}")
 
@@ -144,8 +138,6 @@ class Baseline:
         missing lean is the remainder. Given compartments must add up to ``weight`` within
         ``tolerance_kg``.
         """
-        from app.core.errors import ParameterError
-
         if not weight > F:
             raise ParameterError("fat_mass_kg", f"must be below the weight {weight!r}, got {F!r}")
         ffm = weight - F
@@ -181,8 +173,6 @@ class ObserverGains:
     substeps: int = 10
 
     def __post_init__(self) -> None:
-        from app.core.errors import ParameterError
-
         for name in ("G1", "G2"):
             value = getattr(self, name)
             if len(value) != 3 or not all(math.isfinite(v) for v in value):

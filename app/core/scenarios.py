@@ -46,7 +46,7 @@ SCENARIOS: dict[str, Scenario] = {
                  ScenarioConfig(controller="tdc", **_FAT)),  # type: ignore[arg-type]
         Scenario("switching-body-mass", "switching INC/PI regulation of body mass to 70 kg",
                  ScenarioConfig(controller="switching", duration_days=1000)),
-        Scenario("switching-fat-mass", "switching INC/PI regulation of fat mass to 15 kg (k2 = 0.7)",
+        Scenario("switching-fat-mass", "switching INC/PI regulation of fat to 15 kg (k2 = 0.7)",
                  ScenarioConfig(controller="switching", duration_days=1000,
                                 switching_gains=SwitchingGains(k2=0.7), **_FAT)),  # type: ignore[arg-type]
         Scenario("allocation-fl", "allocation of EI and delta, feedback linearisation",

@@ -117,8 +117,7 @@ def run(
     status: list[str] = []
 
     def rand() -> float:
-        assert rng is not None
-        return float(rng.random()) if disturb else 0.0
+        return float(rng.random()) if disturb and rng is not None else 0.0
 
     x, xh = cfg.x0, cfg.x_hat0
     y_prev: float | None = None

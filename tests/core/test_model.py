@@ -79,7 +79,7 @@ def test_forecast_contract_shape_and_schedule() -> None:
     assert traj.F.shape == (11,)
     assert_allclose(traj.weight[:6], 100.0, atol=1e-12)  # baseline holds before day 5
     assert traj.weight[-1] < 100.0
-    with pytest.raises(ParameterError, match="schedule.energy_intake_kcal"):
+    with pytest.raises(ParameterError, match=r"schedule\.energy_intake_kcal"):
         forecast(plant, 3, [ScheduleEntry(0, -1.0, 0.0)])
 
 
