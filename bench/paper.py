@@ -236,7 +236,7 @@ def main() -> int:
     (out / "paper.json").write_text(
         json.dumps(
             {"seeds": args.seeds, "elapsed_s": elapsed, "checks": [
-                {"what": w, "figure": f, "value": v, "target": t, "ok": ok} for w, f, v, t, ok in rows
+                {"what": w, "figure": f, "value": float(v), "target": t, "ok": bool(ok)} for w, f, v, t, ok in rows
             ]},
             indent=2,
         )
