@@ -8,7 +8,7 @@ baseline, the plan and the logs. Only that day's QP is solved; past advice is ne
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 from app.core.allocation import AllocationLimits, Allocator, ei_lower_bound
@@ -22,7 +22,7 @@ from app.core.control import (
     tdc,
 )
 from app.core.errors import ParameterError
-from app.core.model import ControlModel
+from app.core.model import ControlModel, Plant
 from app.core.observer import StateEstimate
 from app.core.trajectory import CubicReference
 
@@ -216,3 +216,40 @@ def _held(
 ) -> Advice:
     weight = est.measured_weight or est.weight
     return Advice(day, ei, delta, delta * weight, yd, y, plan.controller, status, (), 0.0)
+
+
+def project(
+    model: ControlModel,
+    plant: Plant,
+    plan: PlanSpec,
+    history: Sequence[StateEstimate],
+    applied: Mapping[int, tuple[float, float]],
+    days: int,
+    allocator: Allocator | None,
+) -> tuple[list[StateEstimate], list[Advice]]:
+    """Forecast ``days`` days ahead under the plan's controller, without disturbances.
+
+    The subject is assumed to follow every recommendation, to weigh in each morning, and the
+    estimate to be exact (the forecast is of the plan, not of the observer). Returns the
+    projected mornings (the last history morning first) and the advice of each projected day.
+    """
+    if days < 1:
+        raise ParameterError("days", f"must be >= 1, got {days!r}")
+    estimates = list(history)
+    inputs = dict(applied)
+    advice: list[Advice] = []
+    start = estimates[-1]
+    states = [replace(start, measured_weight=start.weight)]
+    estimates[-1] = states[0]
+    for _ in range(days):
+        a = advise(model, plan, estimates, inputs, allocator)
+        advice.append(a)
+        inputs[a.day] = (a.energy_intake, a.delta)
+        x = plant.step_day(estimates[-1].x, a.energy_intake, a.delta)
+        nxt = StateEstimate(
+            day=a.day + 1, F=x[0], L=x[1], ECF=x[2], measured_weight=x[0] + x[1] + x[2],
+            q=0.0, days_since_measurement=None, inputs_assumed=True, weight_residual=0.0,
+        )  # fmt: skip
+        estimates.append(nxt)
+        states.append(nxt)
+    return states, advice

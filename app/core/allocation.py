@@ -524,14 +524,25 @@ class Allocator:
         self._slack = cp.Variable(name="slack")
         self._row = cp.Parameter(2, name="row")
         self._rhs = cp.Parameter(name="rhs")
-        self._z_lower = cp.Parameter(2, name="z_lower")
-        self._z_upper = cp.Parameter(2, name="z_upper")
+        self._v = cp.Variable(2, name="v")
+        self._z_mid = cp.Parameter(2, name="z_mid")
+        self._z_half = cp.Parameter(2, nonneg=True, name="z_half")
+        self._soft_scale = cp.Parameter(nonneg=True, name="soft_scale")
 
-        box = [self._z >= self._z_lower, self._z <= self._z_upper]
+        box = [
+            self._z - cp.multiply(self._z_half, self._v) == self._z_mid,
+            self._v >= -1.0,
+            self._v <= 1.0,
+        ]
         distance = 0.5 * cp.sum_squares(self._z)
         self._hard = cp.Problem(cp.Minimize(distance), [self._row @ self._z == self._rhs, *box])
+        # soft_scale = 1 / (1 + penalty * min_residual) multiplies the whole objective, which
+        # leaves the minimiser unchanged but brings the box multipliers (about penalty times the
+        # residual) to O(1): unscaled, Clarabel stalls (max iterations or "almost solved") on
+        # strongly saturated days.
+        penalised = distance + (0.5 * self.penalty) * cp.square(self._slack)
         self._soft = cp.Problem(
-            cp.Minimize(distance + (0.5 * self.penalty) * cp.square(self._slack)),
+            cp.Minimize(self._soft_scale * penalised),
             [self._row @ self._z - self._slack == self._rhs, *box],
         )
         if not (self._hard.is_dpp() and self._soft.is_dpp()):  # a programming error, not input
@@ -642,8 +653,9 @@ class Allocator:
     def _assign(self, inst: _Instance) -> None:
         self._row.value = inst.row
         self._rhs.value = inst.rhs
-        self._z_lower.value = inst.z_lower
-        self._z_upper.value = inst.z_upper
+        self._z_mid.value = 0.5 * (inst.z_lower + inst.z_upper)
+        self._z_half.value = 0.5 * (inst.z_upper - inst.z_lower)
+        self._soft_scale.value = 1.0 / (1.0 + self.penalty * inst.min_residual)
 
     def _run(self, problem: cp.Problem) -> tuple[str, FloatArray | None]:
         try:

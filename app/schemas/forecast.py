@@ -77,3 +77,36 @@ class ForecastResponse(BaseModel):
     fat_mass_kg: list[float]
     lean_mass_kg: list[float]
     ecf_kg: list[float]
+
+
+class SubjectForecastRequest(_Strict):
+    """Forecast a stored subject from its latest estimate.
+
+    With ``schedule`` the subject follows that intake/activity schedule (``from_day`` counts from
+    the latest estimate's day); without it, the plan's controller steers and the subject follows
+    every recommendation.
+    """
+
+    days: Annotated[int, Field(ge=1, le=730)]
+    schedule: Annotated[list[ScheduleItem], Field(max_length=730)] | None = None
+
+    model_config = ConfigDict(
+        extra="forbid",
+        allow_inf_nan=False,
+        json_schema_extra={
+            "examples": [
+                {"days": 60},
+                {"days": 30, "schedule": [{"from_day": 0, "energy_intake_kcal": 2800,
+                                           "activity_delta": 6}]},
+            ]
+        },
+    )  # fmt: skip
+
+
+class SubjectForecastResponse(ForecastResponse):
+    """The forecast with calendar dates; under the plan, also the recommended inputs per day."""
+
+    date: list[str]
+    mode: str
+    energy_intake_kcal: list[float] | None = None
+    activity_delta: list[float] | None = None

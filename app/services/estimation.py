@@ -98,7 +98,7 @@ def core_measurements(
     ]
 
 
-def _from_row(subject: models.Subject, row: models.Estimate) -> observer.StateEstimate:
+def from_row(subject: models.Subject, row: models.Estimate) -> observer.StateEstimate:
     return observer.StateEstimate(
         day=day_index(subject, row.date),
         F=row.fat_mass_kg,
@@ -174,7 +174,7 @@ def refresh(
     if start_day > 0:
         rows = repository.list_estimates(session, subject.id, date_of(subject, start_day),
                                          date_of(subject, start_day))  # fmt: skip
-        start = _from_row(subject, rows[0]) if rows else None
+        start = from_row(subject, rows[0]) if rows else None
     if start is None:
         start_day = 0
     estimates = observer.replay(
@@ -209,7 +209,7 @@ def plan_spec(
     )
 
 
-def _applied(history: History, subject: models.Subject) -> dict[int, tuple[float, float]]:
+def applied_inputs(history: History, subject: models.Subject) -> dict[int, tuple[float, float]]:
     base = baseline_of(subject)
     out: dict[int, tuple[float, float]] = {}
     logged = {log.day: log for log in history.logs}
@@ -232,10 +232,10 @@ def current_recommendation(
         raise LookupError("subject has no plan")
     history = load_history(session, subject)
     rows = repository.list_estimates(session, subject.id)
-    estimates = [_from_row(subject, r) for r in rows]
+    estimates = [from_row(subject, r) for r in rows]
     if not estimates or estimates[-1].day != history.last_day:
         estimates = replay_all(subject, plan, history)
-    applied = _applied(history, subject)
+    applied = applied_inputs(history, subject)
     spec = plan_spec(subject, plan, estimates)
     fingerprint = _fingerprint(plan, estimates, applied)
     day = date_of(subject, history.last_day)

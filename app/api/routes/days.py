@@ -1,0 +1,84 @@
+"""Daily logs: upsert one day, upload many (offline sync), list them."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, Path, Query
+from fastapi.responses import JSONResponse
+
+from app.deps import (
+    AllocatorDep,
+    IdempotencyKey,
+    OwnedSubjectDep,
+    PrincipalDep,
+    SessionDep,
+    SubjectDep,
+    get_principal,
+    replay_response,
+)
+from app.schemas.common import IsoDate
+from app.schemas.day import DayBatch, DayBatchResponse, DayPut, DayRead, DayWriteResponse
+from app.schemas.problem import AUTH, BODY, problems
+from app.services import idempotency, logs
+
+router = APIRouter(
+    prefix="/v1/subjects/{subject_id}/days", tags=["days"], dependencies=[Depends(get_principal)]
+)
+DayPath = Annotated[IsoDate, Path(description="The calendar day (YYYY-MM-DD)")]
+
+
+@router.put(
+    "/{day}",
+    summary="Log one day (upsert)",
+    response_model=DayWriteResponse,
+    responses=problems(*AUTH, 404, *BODY),
+)
+def put_day(
+    day: DayPath,
+    payload: DayPut,
+    subject: SubjectDep,
+    principal: PrincipalDep,
+    session: SessionDep,
+    allocator: AllocatorDep,
+) -> DayWriteResponse:
+    """Sent fields overwrite the stored day, absent ones are kept, so a retry is harmless.
+    Re-estimates from that day; answers the day, its estimate and the next recommendation."""
+    return logs.put_day(session, principal, subject, day, payload, allocator)
+
+
+@router.post(
+    "",
+    summary="Log many days at once (all or nothing)",
+    response_model=DayBatchResponse,
+    responses=problems(*AUTH, 404, 409, *BODY),
+)
+def put_days(
+    payload: DayBatch,
+    subject: SubjectDep,
+    principal: PrincipalDep,
+    session: SessionDep,
+    allocator: AllocatorDep,
+    idempotency_key: IdempotencyKey = None,
+) -> DayBatchResponse | JSONResponse:
+    """Each day is merged like a PUT; one invalid day rejects the whole batch."""
+    claim = idempotency.claim(session, principal.id, subject.id, idempotency_key, "days", payload)
+    if claim is not None and claim.replay is not None:
+        return replay_response(claim.replay)
+    return logs.put_days(session, principal, subject, payload, allocator, claim)
+
+
+@router.get(
+    "",
+    summary="List logged days",
+    response_model=list[DayRead],
+    responses=problems(*AUTH, 404, 422),
+)
+def list_days(
+    subject: OwnedSubjectDep,
+    session: SessionDep,
+    from_: Annotated[IsoDate | None, Query(alias="from")] = None,
+    to: Annotated[IsoDate | None, Query()] = None,
+) -> list[DayRead]:
+    """In date order, optionally within [from, to]."""
+    return logs.list_days(session, subject, from_, to)

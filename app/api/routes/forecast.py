@@ -1,0 +1,46 @@
+"""Forecasts: stateless from a baseline, or from a stored subject's latest estimate."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends
+
+from app.deps import AllocatorDep, OwnedSubjectDep, SessionDep, get_principal
+from app.schemas.forecast import (
+    ForecastRequest,
+    ForecastResponse,
+    SubjectForecastRequest,
+    SubjectForecastResponse,
+)
+from app.schemas.problem import AUTH, BODY, problems
+from app.services import forecasting, recommending
+
+router = APIRouter(tags=["forecast"], dependencies=[Depends(get_principal)])
+
+
+@router.post(
+    "/v1/forecast",
+    summary="Forecast a body under an intake/activity schedule (nothing stored)",
+    response_model=ForecastResponse,
+    responses=problems(401, *BODY),
+)
+def post_forecast(payload: ForecastRequest) -> ForecastResponse:
+    """Simulates the three-compartment model from the baseline for ``days`` days; the response
+    has ``days + 1`` entries per series (day 0 is the baseline)."""
+    return forecasting.forecast(payload)
+
+
+@router.post(
+    "/v1/subjects/{subject_id}/forecast",
+    summary="Forecast a subject from its latest estimate",
+    response_model=SubjectForecastResponse,
+    responses=problems(*AUTH, 404, *BODY),
+)
+def post_subject_forecast(
+    payload: SubjectForecastRequest,
+    subject: OwnedSubjectDep,
+    session: SessionDep,
+    allocator: AllocatorDep,
+) -> SubjectForecastResponse:
+    """Under ``schedule`` when given, else under the plan's controller (the subject assumed to
+    follow every recommendation). Nothing is stored."""
+    return recommending.forecast(session, subject, payload, allocator)

@@ -1,0 +1,67 @@
+"""Body-composition measurements (DXA)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from fastapi import APIRouter, Depends, Response, status
+from fastapi.responses import JSONResponse
+
+from app.deps import (
+    AllocatorDep,
+    IdempotencyKey,
+    OwnedSubjectDep,
+    PrincipalDep,
+    SessionDep,
+    SubjectDep,
+    get_principal,
+    replay_response,
+)
+from app.schemas.measurement import MeasurementCreate, MeasurementRead
+from app.schemas.problem import AUTH, BODY, problems
+from app.services import idempotency, logs
+
+router = APIRouter(
+    prefix="/v1/subjects/{subject_id}/measurements",
+    tags=["measurements"],
+    dependencies=[Depends(get_principal)],
+)
+
+
+@router.post(
+    "",
+    summary="Record a DXA result",
+    status_code=status.HTTP_201_CREATED,
+    response_model=MeasurementRead,
+    responses=problems(*AUTH, 404, 409, *BODY),
+)
+def create_measurement(
+    payload: MeasurementCreate,
+    subject: SubjectDep,
+    principal: PrincipalDep,
+    session: SessionDep,
+    allocator: AllocatorDep,
+    response: Response,
+    idempotency_key: IdempotencyKey = None,
+) -> MeasurementRead | JSONResponse:
+    """One result per date; send an Idempotency-Key so a retry cannot store it twice.
+    Re-estimates from the measurement's date."""
+    claim = idempotency.claim(
+        session, principal.id, subject.id, idempotency_key, "measurements", payload
+    )
+    if claim is not None and claim.replay is not None:
+        return replay_response(claim.replay)
+    created = logs.add_measurement(session, principal, subject, payload, allocator, claim)
+    response.headers["Location"] = f"/v1/subjects/{subject.id}/measurements/{created.id}"
+    return created
+
+
+@router.get(
+    "",
+    summary="List DXA results",
+    response_model=list[MeasurementRead],
+    responses=problems(*AUTH, 404, 422),
+)
+def list_measurements(subject: OwnedSubjectDep, session: SessionDep) -> Sequence[MeasurementRead]:
+    """In date order."""
+    return logs.list_measurements(session, subject)

@@ -1,0 +1,103 @@
+"""The ``bodycomp`` command: serve, migrate, create-token (and the core's verbs)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Sequence
+from datetime import timedelta
+
+from app.settings import get_settings
+
+
+def _serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from app.db import migrations
+
+    settings = get_settings()
+    logging.basicConfig(level=settings.log_level, format="%(message)s")
+    migrations.upgrade_head(settings.database_url)
+    uvicorn.run(
+        "app.main:create_app",
+        factory=True,
+        host=args.host,
+        port=args.port,
+        workers=args.workers,
+        log_level=settings.log_level.lower(),
+    )
+    return 0
+
+
+def _migrate(_: argparse.Namespace) -> int:
+    from app.db import migrations
+
+    migrations.upgrade_head(get_settings().database_url)
+    print("database at", ", ".join(sorted(migrations.head_revisions())))
+    return 0
+
+
+def _create_token(args: argparse.Namespace) -> int:
+    from app.db import migrations
+    from app.db.session import build_engine, build_sessionmaker
+    from app.services import auth
+
+    settings = get_settings()
+    migrations.upgrade_head(settings.database_url)
+    engine = build_engine(settings.database_url)
+    lifetime = None if args.expires_in_days is None else timedelta(days=args.expires_in_days)
+    try:
+        with build_sessionmaker(engine)() as session:
+            principal, secret = auth.create_token(
+                session, args.role, args.name or args.role, lifetime
+            )
+    finally:
+        engine.dispose()
+    print(f"{principal.role} {principal.name} ({principal.id})", file=sys.stderr)
+    print(secret)
+    return 0
+
+
+def _add_service_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    serve = sub.add_parser("serve", help="apply migrations, then serve the API with uvicorn")
+    serve.add_argument("--host", default="127.0.0.1")
+    serve.add_argument("--port", type=int, default=8000)
+    serve.add_argument("--workers", type=int, default=1)
+    serve.set_defaults(func=_serve)
+
+    migrate = sub.add_parser("migrate", help="apply database migrations (alembic upgrade head)")
+    migrate.set_defaults(func=_migrate)
+
+    token = sub.add_parser(
+        "create-token", help="create an admin or clinician (if needed) and print a new token"
+    )
+    token.add_argument("--role", choices=("admin", "clinician"), required=True)
+    token.add_argument("--name", help="principal name (default: the role)")
+    token.add_argument("--expires-in-days", type=int, default=None)
+    token.set_defaults(func=_create_token)
+
+
+# core commands
+
+
+def _add_core_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Register the core's verbs (simulate, forecast, scenarios, demo): one function each."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="bodycomp", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_service_commands(sub)
+    _add_core_commands(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    result: int = args.func(args)
+    return result
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Persistence: ORM models, engine and session factories, repository queries."""

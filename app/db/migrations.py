@@ -1,0 +1,36 @@
+"""Alembic from code: the config, ``upgrade head``, and the revisions a database is at."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from alembic import command
+from alembic.config import Config
+from alembic.runtime.migration import MigrationContext
+from alembic.script import ScriptDirectory
+from sqlalchemy import Connection
+
+ROOT = Path(__file__).resolve().parents[2]
+ALEMBIC_INI = ROOT / "alembic.ini"
+
+
+def alembic_config(url: str | None = None) -> Config:
+    """The project's Alembic config; ``url`` (if given) overrides the settings' URL."""
+    config = Config(str(ALEMBIC_INI))
+    config.set_main_option("script_location", str(ROOT / "alembic"))
+    config.attributes["configure_logger"] = False
+    if url is not None:
+        config.attributes["sqlalchemy.url"] = url
+    return config
+
+
+def upgrade_head(url: str | None = None) -> None:
+    command.upgrade(alembic_config(url), "head")
+
+
+def head_revisions() -> frozenset[str]:
+    return frozenset(ScriptDirectory.from_config(alembic_config()).get_heads())
+
+
+def current_revisions(connection: Connection) -> frozenset[str]:
+    return frozenset(MigrationContext.configure(connection).get_current_heads())

@@ -1,0 +1,308 @@
+"""ORM tables. CHECK constraints repeat the schemas' physical ranges as the last line of defence."""
+
+from __future__ import annotations
+
+import uuid
+from datetime import date, datetime
+from typing import Any
+
+from sqlalchemy import (
+    JSON,
+    CheckConstraint,
+    Double,
+    ForeignKey,
+    Index,
+    Integer,
+    String,
+    UniqueConstraint,
+    event,
+    text,
+)
+from sqlalchemy.orm import Mapped, mapped_column, relationship
+
+from app.db.base import Base, utcnow
+
+ROLES = ("admin", "clinician", "device")
+SEXES = ("female", "male")
+OUTPUTS = ("body_mass", "fat_mass")
+CONTROLLERS = ("allocation_fl", "allocation_smc", "tdc", "switching")
+RECOMMENDATION_STATUSES = ("ok", "saturated", "insufficient_data")
+
+
+def _one_of(column: str, values: tuple[str, ...]) -> str:
+    return f"{column} IN ({', '.join(repr(v) for v in values)})"
+
+
+def _between(column: str, low: float, high: float, nullable: bool = True) -> str:
+    rule = f"{column} >= {low} AND {column} <= {high}"
+    return f"{column} IS NULL OR ({rule})" if nullable else rule
+
+
+class Principal(Base):
+    """Someone or something holding tokens: an admin, a clinician or one subject's device."""
+
+    __tablename__ = "principals"
+    __table_args__ = (
+        CheckConstraint(_one_of("role", ROLES), name="role"),
+        CheckConstraint(
+            "(role = 'device' AND subject_id IS NOT NULL AND owner_id IS NOT NULL)"
+            " OR (role <> 'device' AND subject_id IS NULL)",
+            name="device_binding",
+        ),
+    )
+
+    id: Mapped[uuid.UUID] = mapped_column(primary_key=True, default=uuid.uuid4)
+    name: Mapped[str] = mapped_column(String(200))
+    role: Mapped[str] = mapped_column(String(16))
+    owner_id: Mapped[uuid.UUID | None] = mapped_column(ForeignKey("principals.id"), index=True)
+    subject_id: Mapped[uuid.UUID | None] = mapped_column(
+        ForeignKey("subjects.id", use_alter=True), index=True
+    )
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+    tokens: Mapped[list[ApiToken]] = relationship(back_populates="principal", lazy="raise")
+
+
+class ApiToken(Base):
+    """A bearer token; only the SHA-256 of the secret is stored."""
+
+    __tablename__ = "api_tokens"
+
+    id: Mapped[uuid.UUID] = mapped_column(primary_key=True, default=uuid.uuid4)
+    principal_id: Mapped[uuid.UUID] = mapped_column(
+        ForeignKey("principals.id", ondelete="CASCADE"), index=True
+    )
+    token_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    expires_at: Mapped[datetime | None]
+    revoked_at: Mapped[datetime | None]
+    last_used_at: Mapped[datetime | None]
+
+    principal: Mapped[Principal] = relationship(back_populates="tokens", lazy="raise")
+
+
+class Subject(Base):
+    """A person followed by a clinician, with the baseline that calibrates the model."""
+
+    __tablename__ = "subjects"
+    __table_args__ = (
+        CheckConstraint(_one_of("sex", SEXES), name="sex"),
+        CheckConstraint(_between("height_cm", 50, 272), name="height_cm"),
+        CheckConstraint(_between("baseline_weight_kg", 20, 400, False), name="baseline_weight"),
+        CheckConstraint(
+            "baseline_fat_mass_kg > 0 AND baseline_fat_mass_kg < baseline_weight_kg",
+            name="baseline_fat",
+        ),
+        CheckConstraint("baseline_lean_mass_kg > 0", name="baseline_lean"),
+        CheckConstraint("baseline_ecf_kg > 0", name="baseline_ecf"),
+        CheckConstraint(
+            "baseline_energy_intake_kcal > 0 AND baseline_energy_intake_kcal <= 15000",
+            name="baseline_intake",
+        ),
+        CheckConstraint(_between("baseline_activity_delta", 0, 100, False), name="baseline_delta"),
+        Index(
+            "uq_subjects_owner_id_external_id",
+            "owner_id",
+            "external_id",
+            unique=True,
+            sqlite_where=text("deleted_at IS NULL"),
+            postgresql_where=text("deleted_at IS NULL"),
+        ),
+    )
+
+    id: Mapped[uuid.UUID] = mapped_column(primary_key=True, default=uuid.uuid4)
+    owner_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("principals.id"), index=True)
+    external_id: Mapped[str | None] = mapped_column(String(100))
+    sex: Mapped[str] = mapped_column(String(8))
+    birth_date: Mapped[date | None]
+    height_cm: Mapped[float | None] = mapped_column(Double)
+    baseline_date: Mapped[date]
+    baseline_weight_kg: Mapped[float] = mapped_column(Double)
+    baseline_fat_mass_kg: Mapped[float] = mapped_column(Double)
+    baseline_lean_mass_kg: Mapped[float] = mapped_column(Double)
+    baseline_ecf_kg: Mapped[float] = mapped_column(Double)
+    lean_derived: Mapped[bool]
+    ecf_derived: Mapped[bool]
+    baseline_energy_intake_kcal: Mapped[float] = mapped_column(Double)
+    baseline_activity_delta: Mapped[float] = mapped_column(Double)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow)
+    deleted_at: Mapped[datetime | None]
+
+    plans: Mapped[list[Plan]] = relationship(lazy="raise", order_by="Plan.version")
+
+
+class Plan(Base):
+    """One version of a subject's plan; the current plan is the highest version."""
+
+    __tablename__ = "plans"
+    __table_args__ = (
+        UniqueConstraint("subject_id", "version"),
+        CheckConstraint("version >= 1", name="version"),
+        CheckConstraint(_one_of("output", OUTPUTS), name="output"),
+        CheckConstraint(_one_of("controller", CONTROLLERS), name="controller"),
+        CheckConstraint(_between("target_kg", 1, 400, False), name="target_kg"),
+        CheckConstraint("ei_min >= 0 AND ei_min <= ei_max AND ei_max <= 15000", name="ei_bounds"),
+        CheckConstraint(
+            "delta_min >= 0 AND delta_min <= delta_max AND delta_max <= 100", name="delta_bounds"
+        ),
+    )
+
+    id: Mapped[uuid.UUID] = mapped_column(primary_key=True, default=uuid.uuid4)
+    subject_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("subjects.id"), index=True)
+    version: Mapped[int] = mapped_column(Integer)
+    output: Mapped[str] = mapped_column(String(16))
+    controller: Mapped[str] = mapped_column(String(16))
+    target_kg: Mapped[float] = mapped_column(Double)
+    target_date: Mapped[date]
+    initial_slope_kg_per_day: Mapped[float] = mapped_column(Double)
+    ei_min: Mapped[float] = mapped_column(Double)
+    ei_max: Mapped[float] = mapped_column(Double)
+    delta_min: Mapped[float] = mapped_column(Double)
+    delta_max: Mapped[float] = mapped_column(Double)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class DayLog(Base):
+    """What was logged for one calendar day: morning weight, that day's intake and activity."""
+
+    __tablename__ = "day_logs"
+    __table_args__ = (
+        CheckConstraint(_between("weight_kg", 20, 400), name="weight"),
+        CheckConstraint(_between("energy_intake_kcal", 0, 15000), name="intake"),
+        CheckConstraint(_between("carbohydrate_g", 0, 4000), name="carbohydrate"),
+        CheckConstraint(_between("fat_g", 0, 2000), name="fat"),
+        CheckConstraint(_between("protein_g", 0, 4000), name="protein"),
+        CheckConstraint(_between("activity_delta", 0, 100), name="activity_delta"),
+        CheckConstraint(_between("physical_activity_kcal", 0, 20000), name="activity_kcal"),
+        CheckConstraint(
+            "activity_delta IS NULL OR physical_activity_kcal IS NULL", name="one_activity"
+        ),
+    )
+
+    subject_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("subjects.id"), primary_key=True)
+    date: Mapped[date] = mapped_column(primary_key=True)
+    weight_kg: Mapped[float | None] = mapped_column(Double)
+    energy_intake_kcal: Mapped[float | None] = mapped_column(Double)
+    carbohydrate_g: Mapped[float | None] = mapped_column(Double)
+    fat_g: Mapped[float | None] = mapped_column(Double)
+    protein_g: Mapped[float | None] = mapped_column(Double)
+    activity_delta: Mapped[float | None] = mapped_column(Double)
+    physical_activity_kcal: Mapped[float | None] = mapped_column(Double)
+    note: Mapped[str | None] = mapped_column(String(500))
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class Measurement(Base):
+    """A body-composition measurement (DXA): fat mass, optionally lean mass."""
+
+    __tablename__ = "measurements"
+    __table_args__ = (
+        UniqueConstraint("subject_id", "date", "method"),
+        CheckConstraint("method = 'dxa'", name="method"),
+        CheckConstraint("fat_mass_kg > 0 AND fat_mass_kg < 400", name="fat_mass"),
+        CheckConstraint(
+            "lean_mass_kg IS NULL OR (lean_mass_kg > 0 AND lean_mass_kg < 400)", name="lean_mass"
+        ),
+    )
+
+    id: Mapped[uuid.UUID] = mapped_column(primary_key=True, default=uuid.uuid4)
+    subject_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("subjects.id"), index=True)
+    date: Mapped[date]
+    method: Mapped[str] = mapped_column(String(16))
+    fat_mass_kg: Mapped[float] = mapped_column(Double)
+    lean_mass_kg: Mapped[float | None] = mapped_column(Double)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class Estimate(Base):
+    """The observer's estimate for the morning of one day (derived data, rebuilt on replay)."""
+
+    __tablename__ = "estimates"
+    __table_args__ = (
+        CheckConstraint("q >= 0 AND q <= 1", name="q"),
+        CheckConstraint("days_since_dxa IS NULL OR days_since_dxa >= 0", name="days_since_dxa"),
+    )
+
+    subject_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("subjects.id"), primary_key=True)
+    date: Mapped[date] = mapped_column(primary_key=True)
+    fat_mass_kg: Mapped[float] = mapped_column(Double)
+    lean_mass_kg: Mapped[float] = mapped_column(Double)
+    ecf_kg: Mapped[float] = mapped_column(Double)
+    weight_kg: Mapped[float] = mapped_column(Double)
+    measured_weight_kg: Mapped[float | None] = mapped_column(Double)
+    days_since_dxa: Mapped[int | None] = mapped_column(Integer)
+    inputs_assumed: Mapped[bool]
+    q: Mapped[float] = mapped_column(Double)
+    weight_residual_kg: Mapped[float | None] = mapped_column(Double)
+
+
+class Recommendation(Base):
+    """An issued next-day recommendation. Immutable: a changed input issues a new version."""
+
+    __tablename__ = "recommendations"
+    __table_args__ = (
+        UniqueConstraint("subject_id", "date", "version"),
+        CheckConstraint("version >= 1", name="version"),
+        CheckConstraint(_one_of("status", RECOMMENDATION_STATUSES), name="status"),
+        CheckConstraint(_one_of("controller", CONTROLLERS), name="controller"),
+        CheckConstraint(_between("energy_intake_kcal", 0, 15000, False), name="intake"),
+        CheckConstraint("activity_delta >= 0", name="activity_delta"),
+        CheckConstraint("physical_activity_kcal >= 0", name="activity_kcal"),
+    )
+
+    id: Mapped[uuid.UUID] = mapped_column(primary_key=True, default=uuid.uuid4)
+    subject_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("subjects.id"), index=True)
+    date: Mapped[date]
+    version: Mapped[int] = mapped_column(Integer)
+    energy_intake_kcal: Mapped[float] = mapped_column(Double)
+    activity_delta: Mapped[float] = mapped_column(Double)
+    physical_activity_kcal: Mapped[float] = mapped_column(Double)
+    reference_kg: Mapped[float] = mapped_column(Double)
+    output_kg: Mapped[float] = mapped_column(Double)
+    controller: Mapped[str] = mapped_column(String(16))
+    status: Mapped[str] = mapped_column(String(24))
+    active_bounds: Mapped[list[str]] = mapped_column(JSON)
+    residual_slope_kg_per_day: Mapped[float | None] = mapped_column(Double)
+    inputs_fingerprint: Mapped[str] = mapped_column(String(64))
+    inputs: Mapped[dict[str, Any]] = mapped_column(JSON)
+    model_version: Mapped[str] = mapped_column(String(40))
+    issued_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+@event.listens_for(Recommendation, "before_update")
+def _refuse_recommendation_update(*_: object) -> None:
+    raise ValueError("issued recommendations are immutable; issue a new version instead")
+
+
+class IdempotencyKey(Base):
+    """A POST's Idempotency-Key with the response it produced, stored with the write itself."""
+
+    __tablename__ = "idempotency_keys"
+    __table_args__ = (
+        UniqueConstraint("principal_id", "subject_id", "key", postgresql_nulls_not_distinct=True),
+    )
+
+    id: Mapped[uuid.UUID] = mapped_column(primary_key=True, default=uuid.uuid4)
+    principal_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("principals.id", ondelete="CASCADE"))
+    subject_id: Mapped[uuid.UUID | None] = mapped_column(ForeignKey("subjects.id"))
+    key: Mapped[str] = mapped_column(String(255))
+    request_hash: Mapped[str] = mapped_column(String(64))
+    status_code: Mapped[int] = mapped_column(Integer)
+    response_body: Mapped[Any] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class AuditEntry(Base):
+    """Who wrote what and when. ``detail`` holds ids and dates only, never health values."""
+
+    __tablename__ = "audit_log"
+
+    id: Mapped[uuid.UUID] = mapped_column(primary_key=True, default=uuid.uuid4)
+    principal_id: Mapped[uuid.UUID | None] = mapped_column(
+        ForeignKey("principals.id", ondelete="SET NULL"), index=True
+    )
+    action: Mapped[str] = mapped_column(String(64))
+    subject_id: Mapped[uuid.UUID | None] = mapped_column(ForeignKey("subjects.id"), index=True)
+    at: Mapped[datetime] = mapped_column(default=utcnow)
+    detail: Mapped[dict[str, Any]] = mapped_column(JSON)

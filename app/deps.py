@@ -1,0 +1,159 @@
+"""Dependencies as ``Annotated`` aliases: session, settings, allocator, caller, subject."""
+
+from __future__ import annotations
+
+import uuid
+from collections.abc import Callable, Iterator
+from typing import Annotated, Any, TypeVar
+
+from fastapi import Depends, Header, Path, Request
+from fastapi.responses import JSONResponse
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from sqlalchemy.orm import Session
+
+from app.core.allocation import Allocator
+from app.db import repository
+from app.db.models import Principal, Subject
+from app.db.session import begin_write
+from app.errors import Forbidden, NotFound, Unauthorized
+from app.services import auth
+from app.services.idempotency import Replay
+from app.settings import Settings
+
+SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+bearer_scheme = HTTPBearer(
+    auto_error=False,
+    description="`Authorization: Bearer <token>`; tokens come from `bodycomp create-token` "
+    "or the token routes.",
+)
+
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def writes(endpoint: F) -> F:
+    """Mark a GET endpoint that may write (say, issue a recommendation on first read).
+
+    Its session opens a write transaction up front like a POST's: on SQLite a read that
+    later writes could otherwise fail at once with "database is locked". Put it below the
+    route decorator.
+    """
+    endpoint.opens_write_transaction = True  # type: ignore[attr-defined]
+    return endpoint
+
+
+def is_write(request: Request) -> bool:
+    """Whether the request's session opens a write transaction."""
+    if request.method not in SAFE_METHODS:
+        return True
+    endpoint = getattr(request.scope.get("route"), "endpoint", None)
+    return bool(getattr(endpoint, "opens_write_transaction", False))
+
+
+def get_session(request: Request) -> Iterator[Session]:
+    """One session per request; writes (see ``is_write``) open a write transaction at once.
+
+    The use case commits; this only closes (rolling back anything uncommitted).
+    """
+    factory = request.app.state.sessionmaker
+    with factory() as session:
+        if is_write(request):
+            begin_write(session)
+        yield session
+
+
+def get_settings(request: Request) -> Settings:
+    settings: Settings = request.app.state.settings
+    return settings
+
+
+def get_allocator(request: Request) -> Allocator:
+    allocator: Allocator = request.app.state.allocator
+    return allocator
+
+
+SessionDep = Annotated[Session, Depends(get_session)]
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+AllocatorDep = Annotated[Allocator, Depends(get_allocator)]
+
+
+def get_principal(
+    request: Request,
+    session: SessionDep,
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer_scheme)],
+) -> Principal:
+    """The caller; 401 when the token is missing, unknown, expired or revoked."""
+    if credentials is None:
+        raise Unauthorized("A bearer token is required.", error=None)
+    principal = auth.authenticate(session, credentials.credentials, touch=is_write(request))
+    request.state.principal_id = str(principal.id)
+    return principal
+
+
+PrincipalDep = Annotated[Principal, Depends(get_principal)]
+
+
+def get_admin(principal: PrincipalDep) -> Principal:
+    if principal.role != "admin":
+        raise Forbidden("Only an admin may do this.")
+    return principal
+
+
+def get_clinician(principal: PrincipalDep) -> Principal:
+    if principal.role != "clinician":
+        raise Forbidden("Only a clinician may do this.")
+    return principal
+
+
+AdminDep = Annotated[Principal, Depends(get_admin)]
+ClinicianDep = Annotated[Principal, Depends(get_clinician)]
+SubjectId = Annotated[uuid.UUID, Path(description="The subject's id")]
+
+
+def get_owned_subject(
+    subject_id: SubjectId, session: SessionDep, clinician: ClinicianDep
+) -> Subject:
+    """A live subject of the calling clinician; anything else is 404 (never 403)."""
+    subject = repository.get_subject(session, subject_id)
+    if subject is None or subject.owner_id != clinician.id:
+        raise NotFound("No such subject.")
+    return subject
+
+
+def get_accessible_subject(
+    subject_id: SubjectId, session: SessionDep, principal: PrincipalDep
+) -> Subject:
+    """A live subject the caller may log for and read: its clinician's, or its own device's."""
+    if principal.role == "admin":
+        raise Forbidden("Admins manage principals and tokens, not subjects.")
+    subject = repository.get_subject(session, subject_id)
+    allowed = subject is not None and (
+        (principal.role == "clinician" and subject.owner_id == principal.id)
+        or (principal.role == "device" and principal.subject_id == subject.id)
+    )
+    if subject is None or not allowed:
+        raise NotFound("No such subject.")
+    return subject
+
+
+OwnedSubjectDep = Annotated[Subject, Depends(get_owned_subject)]
+SubjectDep = Annotated[Subject, Depends(get_accessible_subject)]
+
+
+IdempotencyKey = Annotated[
+    str | None,
+    Header(
+        alias="Idempotency-Key",
+        min_length=1,
+        max_length=255,
+        pattern=r"^[\x21-\x7e]+$",
+        description="Retry-safe POST: the same key and body replay the stored response",
+    ),
+]
+
+
+def replay_response(replay: Replay) -> JSONResponse:
+    """The stored response of an earlier request with the same Idempotency-Key."""
+    return JSONResponse(
+        replay.body, status_code=replay.status_code, headers={"Idempotent-Replayed": "true"}
+    )

@@ -1,0 +1,334 @@
+"""Every error becomes an RFC 9457 problem document (``application/problem+json``).
+
+``AppError`` subclasses carry a fixed ``type``, ``title`` and ``status``; ``detail`` describes
+the occurrence. Core errors know nothing about HTTP: ``CORE_PROBLEMS`` maps each to a type.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping, Sequence
+from typing import Any, ClassVar
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from sqlalchemy.exc import IntegrityError, OperationalError
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from app.core import errors as core_errors
+
+PROBLEM_MEDIA_TYPE = "application/problem+json"
+REQUEST_ID_HEADER = "X-Request-ID"
+logger = logging.getLogger("bodycomp.errors")
+
+Loc = Sequence[str | int]
+
+
+class AppError(Exception):
+    """An error the service raises on purpose; the handler renders it as a problem."""
+
+    type: ClassVar[str] = "/problems/internal-error"
+    title: ClassVar[str] = "Internal server error"
+    status: ClassVar[int] = 500
+
+    def __init__(
+        self,
+        detail: str,
+        *,
+        headers: Mapping[str, str] | None = None,
+        **extensions: Any,
+    ) -> None:
+        super().__init__(detail)
+        self.detail = detail
+        self.headers = dict(headers or {})
+        self.extensions = extensions
+
+
+class NotFound(AppError):
+    type = "/problems/not-found"
+    title = "Not found"
+    status = 404
+
+
+class Conflict(AppError):
+    type = "/problems/conflict"
+    title = "Conflict"
+    status = 409
+
+
+class RequestInFlight(AppError):
+    type = "/problems/request-in-flight"
+    title = "A request with this Idempotency-Key is still being processed"
+    status = 409
+
+
+class SecretAlreadyIssued(AppError):
+    type = "/problems/secret-already-issued"
+    title = "The token for this Idempotency-Key was already issued"
+    status = 409
+
+
+class PreconditionFailed(AppError):
+    type = "/problems/precondition-failed"
+    title = "Precondition failed"
+    status = 412
+
+
+class Unauthorized(AppError):
+    type = "/problems/unauthorized"
+    title = "Unauthorized"
+    status = 401
+
+    def __init__(self, detail: str, *, error: str | None = "invalid_token") -> None:
+        challenge = "Bearer" if error is None else f'Bearer error="{error}"'
+        super().__init__(detail, headers={"WWW-Authenticate": challenge})
+
+
+class Forbidden(AppError):
+    type = "/problems/forbidden"
+    title = "Forbidden for this role"
+    status = 403
+
+
+class PayloadTooLarge(AppError):
+    type = "/problems/payload-too-large"
+    title = "Payload too large"
+    status = 413
+
+
+class ValidationProblem(AppError):
+    """422 with ``errors: [{loc, msg}]``; ``loc`` follows FastAPI's ("body", field, ...)."""
+
+    type = "/problems/validation-error"
+    title = "Request validation failed"
+    status = 422
+
+    def __init__(self, errors: Sequence[tuple[Loc, str]], detail: str | None = None) -> None:
+        items = [{"loc": list(loc), "msg": msg} for loc, msg in errors]
+        super().__init__(detail or _summarise(items), errors=items)
+
+    @classmethod
+    def single(cls, loc: Loc, msg: str) -> ValidationProblem:
+        return cls([(loc, msg)])
+
+
+class InvalidPlan(AppError):
+    """A plan the core refuses (not monotone, too fast); ``errors`` names the plan field."""
+
+    type = "/problems/invalid-plan"
+    title = "Invalid plan"
+    status = 422
+
+
+class IdempotencyKeyReused(AppError):
+    type = "/problems/idempotency-key-reused"
+    title = "Idempotency-Key reused with a different request"
+    status = 422
+
+
+class NotReady(AppError):
+    type = "/problems/not-ready"
+    title = "Service not ready"
+    status = 503
+
+
+# core error -> (type, title, status); looked up along the exception's MRO
+CORE_PROBLEMS: dict[type[core_errors.CoreError], tuple[str, str, int]] = {
+    core_errors.ParameterError: ("/problems/invalid-parameter", "Invalid parameter", 422),
+    core_errors.PlanError: ("/problems/invalid-plan", "Invalid plan", 422),
+    core_errors.InfeasibleAllocation: (
+        "/problems/infeasible-allocation",
+        "No allocation satisfies the bounds",
+        422,
+    ),
+    core_errors.SolverFailure: ("/problems/solver-failure", "Solver failure", 500),
+    core_errors.CoreError: ("/problems/internal-error", "Internal server error", 500),
+}
+
+HTTP_PROBLEMS: dict[int, tuple[str, str]] = {
+    400: ("/problems/bad-request", "Bad request"),
+    404: ("/problems/not-found", "Not found"),
+    405: ("/problems/method-not-allowed", "Method not allowed"),
+    406: ("/problems/not-acceptable", "Not acceptable"),
+    413: ("/problems/payload-too-large", "Payload too large"),
+    415: ("/problems/unsupported-media-type", "Unsupported media type"),
+}
+
+
+def _summarise(items: Sequence[Mapping[str, Any]]) -> str:
+    if not items:
+        return "The request is invalid."
+    first = items[0]
+    where = ".".join(str(part) for part in first["loc"])
+    more = f" (and {len(items) - 1} more)" if len(items) > 1 else ""
+    return f"{where}: {first['msg']}{more}"
+
+
+def problem_body(
+    request: Request | None,
+    *,
+    type_: str,
+    title: str,
+    status: int,
+    detail: str,
+    path: str | None = None,
+    request_id: str | None = None,
+    **extensions: Any,
+) -> dict[str, Any]:
+    """The problem document; ``instance`` is the request path, ``request_id`` the request's."""
+    if request is not None:
+        path = request.url.path
+        request_id = getattr(request.state, "request_id", None)
+    return {
+        "type": type_,
+        "title": title,
+        "status": status,
+        "detail": detail,
+        "instance": path or "",
+        "request_id": request_id,
+        **extensions,
+    }
+
+
+def problem_response(
+    request: Request,
+    *,
+    type_: str,
+    title: str,
+    status: int,
+    detail: str,
+    headers: Mapping[str, str] | None = None,
+    **extensions: Any,
+) -> JSONResponse:
+    body = problem_body(
+        request, type_=type_, title=title, status=status, detail=detail, **extensions
+    )
+    all_headers = dict(headers or {})
+    if body["request_id"]:
+        all_headers[REQUEST_ID_HEADER] = body["request_id"]
+    return JSONResponse(
+        body, status_code=status, headers=all_headers, media_type=PROBLEM_MEDIA_TYPE
+    )
+
+
+def _safe_loc(loc: Any) -> list[str | int]:
+    parts = loc if isinstance(loc, list | tuple) else [loc]
+    return [
+        part if isinstance(part, int) and not isinstance(part, bool) else str(part)
+        for part in parts
+    ]
+
+
+async def app_error_handler(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, AppError)
+    return problem_response(
+        request,
+        type_=exc.type,
+        title=exc.title,
+        status=exc.status,
+        detail=exc.detail,
+        headers=exc.headers,
+        **exc.extensions,
+    )
+
+
+async def validation_error_handler(request: Request, exc: Exception) -> JSONResponse:
+    """422 for invalid requests. Never echoes inputs: they may be NaN, huge, or health data."""
+    assert isinstance(exc, RequestValidationError)
+    items = [
+        {"loc": _safe_loc(error.get("loc", ())), "msg": str(error.get("msg", "invalid value"))}
+        for error in exc.errors()
+    ]
+    return problem_response(
+        request,
+        type_=ValidationProblem.type,
+        title=ValidationProblem.title,
+        status=422,
+        detail=_summarise(items),
+        errors=items,
+    )
+
+
+async def core_error_handler(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, core_errors.CoreError)
+    type_, title, status = next(
+        CORE_PROBLEMS[cls] for cls in type(exc).__mro__ if cls in CORE_PROBLEMS
+    )
+    if status >= 500:
+        logger.error("core error %s", type(exc).__name__, exc_info=exc)
+        return problem_response(
+            request, type_=type_, title=title, status=status, detail="The computation failed."
+        )
+    extensions: dict[str, Any] = {}
+    field = getattr(exc, "field", None)
+    if isinstance(field, str):
+        extensions = {
+            "field": field,
+            "errors": [{"loc": [field], "msg": getattr(exc, "message", str(exc))}],
+        }
+    return problem_response(
+        request, type_=type_, title=title, status=status, detail=str(exc), **extensions
+    )
+
+
+async def http_error_handler(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, StarletteHTTPException)
+    type_, title = HTTP_PROBLEMS.get(exc.status_code, ("/problems/http-error", "HTTP error"))
+    detail = exc.detail if isinstance(exc.detail, str) else title
+    return problem_response(
+        request,
+        type_=type_,
+        title=title,
+        status=exc.status_code,
+        detail=detail,
+        headers=exc.headers,
+    )
+
+
+async def integrity_error_handler(request: Request, exc: Exception) -> JSONResponse:
+    """A constraint caught what the checks before it missed (usually a concurrent duplicate)."""
+    logger.warning("integrity error on %s: %s", request.url.path, type(exc).__name__)
+    return problem_response(
+        request,
+        type_=Conflict.type,
+        title=Conflict.title,
+        status=409,
+        detail="The request conflicts with stored data (a concurrent duplicate?); retry.",
+    )
+
+
+async def database_busy_handler(request: Request, exc: Exception) -> JSONResponse:
+    """The database is locked past its busy timeout or unreachable: retry later."""
+    logger.error("database unavailable on %s", request.url.path, exc_info=exc)
+    return problem_response(
+        request,
+        type_=NotReady.type,
+        title=NotReady.title,
+        status=503,
+        detail="The database is busy or unreachable; retry shortly.",
+        headers={"Retry-After": "1"},
+    )
+
+
+async def unhandled_error_handler(request: Request, exc: Exception) -> JSONResponse:
+    """Last resort: log the traceback, return a generic 500 that reveals nothing."""
+    logger.error("unhandled %s on %s", type(exc).__name__, request.url.path, exc_info=exc)
+    return problem_response(
+        request,
+        type_=AppError.type,
+        title=AppError.title,
+        status=500,
+        detail="An unexpected error occurred; quote the request id when reporting it.",
+    )
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    """Register the problem handlers on ``app``."""
+    app.add_exception_handler(AppError, app_error_handler)
+    app.add_exception_handler(RequestValidationError, validation_error_handler)
+    app.add_exception_handler(core_errors.CoreError, core_error_handler)
+    app.add_exception_handler(StarletteHTTPException, http_error_handler)
+    app.add_exception_handler(IntegrityError, integrity_error_handler)
+    app.add_exception_handler(OperationalError, database_busy_handler)
+    app.add_exception_handler(Exception, unhandled_error_handler)

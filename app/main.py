@@ -1,0 +1,111 @@
+"""The FastAPI application: ``create_app(settings)`` wires lifespan, middleware, routers and
+problem handlers. Nothing heavy happens at import time."""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from typing import Any
+
+from fastapi import FastAPI
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.openapi.utils import get_openapi
+from fastapi_offline import FastAPIOffline
+
+from app.api.routes import (
+    days,
+    estimates,
+    forecast,
+    health,
+    measurements,
+    recommendations,
+    subjects,
+    tokens,
+)
+from app.core.allocation import Allocator
+from app.db import migrations
+from app.db.session import build_engine, build_sessionmaker
+from app.errors import install_error_handlers
+from app.middleware import BodyLimitMiddleware, RequestContextMiddleware
+from app.schemas.problem import Problem
+from app.settings import Settings, get_settings
+
+API_DESCRIPTION = """Decision support for steering body weight and body composition.
+
+Every error is an RFC 9457 problem document (`application/problem+json`) with a stable `type`,
+and a `request_id` that is also in the `X-Request-ID` header. Authenticate with
+`Authorization: Bearer <token>`."""
+
+
+def build_allocator() -> Allocator:
+    """The allocation QP, compiled once per process (hook: called from the lifespan)."""
+    from app.core.allocation import Allocator
+
+    return Allocator()
+
+
+@asynccontextmanager
+async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+    """Engine, sessionmaker and allocator are built once here and disposed of at shutdown."""
+    settings: Settings = app.state.settings
+    engine = build_engine(settings.database_url, echo=settings.database_echo)
+    app.state.engine = engine
+    app.state.sessionmaker = build_sessionmaker(engine)
+    app.state.migration_heads = migrations.head_revisions()
+    app.state.allocator = build_allocator()
+    try:
+        yield
+    finally:
+        engine.dispose()
+
+
+def _openapi(app: FastAPI) -> dict[str, Any]:
+    if app.openapi_schema is None:
+        schema = get_openapi(
+            title=app.title,
+            version=app.version,
+            description=app.description,
+            routes=app.routes,
+        )
+        components = schema.setdefault("components", {}).setdefault("schemas", {})
+        problem = Problem.model_json_schema(ref_template="#/components/schemas/{model}")
+        components.update(problem.pop("$defs", {}))
+        components["Problem"] = problem
+        app.openapi_schema = schema
+    return app.openapi_schema
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """Build the application; tests pass explicit settings."""
+    settings = settings or get_settings()
+    # FastAPIOffline: /docs and /redoc serve Swagger UI / ReDoc from the package, no CDN
+    app = FastAPIOffline(
+        title="bodycomp",
+        version="0.1.0",
+        description=API_DESCRIPTION,
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    install_error_handlers(app)
+    for module in (health, subjects, days, measurements, estimates, recommendations, forecast):
+        app.include_router(module.router)
+    app.include_router(tokens.router)
+    # added innermost first: request context wraps CORS wraps the body limit
+    app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
+    app.add_middleware(
+        CORSMiddleware,
+        allow_origins=settings.cors_origins,
+        allow_methods=["GET", "POST", "PUT", "PATCH", "DELETE"],
+        allow_headers=[
+            "Authorization",
+            "Content-Type",
+            "Idempotency-Key",
+            "If-Match",
+            "X-Request-ID",
+        ],
+        expose_headers=["ETag", "Location", "X-Request-ID", "Idempotent-Replayed"],
+        max_age=600,
+    )
+    app.add_middleware(RequestContextMiddleware)
+    app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
+    return app

@@ -1,0 +1,1 @@
+"""Pydantic contracts of the HTTP API."""

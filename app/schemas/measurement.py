@@ -1,0 +1,35 @@
+"""Body-composition measurements (DXA)."""
+
+from __future__ import annotations
+
+import uuid
+from datetime import date, datetime
+from typing import Literal
+
+from pydantic import ConfigDict
+
+from app.schemas.common import InputModel, IsoDate, MassKg, ReadModel
+
+
+class MeasurementCreate(InputModel):
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {"date": "2026-04-01", "method": "dxa", "fat_mass_kg": 26.4, "lean_mass_kg": 44.1}
+            ]
+        }
+    )
+
+    date: IsoDate
+    method: Literal["dxa"]
+    fat_mass_kg: MassKg
+    lean_mass_kg: MassKg | None = None
+
+
+class MeasurementRead(ReadModel):
+    id: uuid.UUID
+    date: date
+    method: Literal["dxa"]
+    fat_mass_kg: float
+    lean_mass_kg: float | None
+    created_at: datetime

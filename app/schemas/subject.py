@@ -1,0 +1,216 @@
+"""Subjects: baseline and plan in, the stored subject with its current plan out."""
+
+from __future__ import annotations
+
+import uuid
+from datetime import date, datetime
+from typing import Annotated, Any, Literal, Self
+
+from pydantic import ConfigDict, Field, Strict, ValidationInfo, field_validator, model_validator
+
+from app.schemas.common import (
+    ActivityDelta,
+    InputModel,
+    IntakeKcal,
+    IsoDate,
+    MassKg,
+    ReadModel,
+    WeightKg,
+)
+
+Output = Literal["body_mass", "fat_mass"]
+Controller = Literal["allocation_fl", "allocation_smc", "tdc", "switching"]
+Sex = Literal["female", "male"]
+ExternalId = Annotated[str, Field(min_length=1, max_length=100, pattern=r"^[\x21-\x7e]+$")]
+HeightCm = Annotated[float, Strict(), Field(ge=50, le=272, description="Height (cm)")]
+SlopeKgPerDay = Annotated[
+    float, Strict(), Field(ge=-1, le=1, description="Planned slope at the start (kg/day)")
+]
+
+BASELINE_EXAMPLE: dict[str, Any] = {
+    "date": "2026-01-01",
+    "weight_kg": 100.0,
+    "fat_mass_kg": 30.0,
+    "lean_mass_kg": 45.0,
+    "ecf_kg": 25.0,
+    "energy_intake_kcal": 3500.0,
+    "activity_delta": 0.0,
+}
+PLAN_EXAMPLE: dict[str, Any] = {
+    "output": "body_mass",
+    "controller": "allocation_fl",
+    "target_kg": 70.0,
+    "target_date": "2027-05-16",
+    "initial_slope_kg_per_day": -0.05,
+    "bounds": {
+        "energy_intake_kcal": {"min": 3000.0, "max": 3500.0},
+        "activity_delta": {"min": 0.0, "max": 20.0},
+    },
+}
+
+
+class BaselineIn(InputModel):
+    """The subject at steady state on day 0; missing lean/ECF are derived."""
+
+    date: IsoDate
+    weight_kg: WeightKg
+    fat_mass_kg: MassKg
+    lean_mass_kg: MassKg | None = None
+    ecf_kg: MassKg | None = None
+    energy_intake_kcal: Annotated[IntakeKcal, Field(gt=0)]
+    activity_delta: ActivityDelta = 0.0
+
+    @field_validator("fat_mass_kg")
+    @classmethod
+    def _fat_below_weight(cls, value: float, info: ValidationInfo) -> float:
+        weight = info.data.get("weight_kg")
+        if weight is not None and value >= weight:
+            raise ValueError(f"must be below weight_kg ({weight} kg)")
+        return value
+
+
+class IntakeRange(InputModel):
+    min: IntakeKcal
+    max: IntakeKcal
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Self:
+        if self.min > self.max:
+            raise ValueError("min must not exceed max")
+        return self
+
+
+class ActivityRange(InputModel):
+    min: ActivityDelta
+    max: ActivityDelta
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Self:
+        if self.min > self.max:
+            raise ValueError("min must not exceed max")
+        return self
+
+
+class PlanBounds(InputModel):
+    energy_intake_kcal: IntakeRange | None = None
+    activity_delta: ActivityRange | None = None
+
+
+class PlanIn(InputModel):
+    """Output to steer, controller, target; defaults are the paper's where absent."""
+
+    output: Output
+    controller: Controller
+    target_kg: Annotated[float, Strict(), Field(gt=0, le=400)]
+    target_date: IsoDate
+    initial_slope_kg_per_day: SlopeKgPerDay | None = None
+    bounds: PlanBounds | None = None
+
+
+class SubjectCreate(InputModel):
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {
+                    "external_id": "patient-0042",
+                    "sex": "male",
+                    "birth_date": "1980-03-14",
+                    "height_cm": 180.0,
+                    "baseline": BASELINE_EXAMPLE,
+                    "plan": PLAN_EXAMPLE,
+                }
+            ]
+        }
+    )
+
+    external_id: ExternalId | None = None
+    sex: Sex
+    birth_date: IsoDate | None = None
+    height_cm: HeightCm | None = None
+    baseline: BaselineIn
+    plan: PlanIn
+
+
+class SubjectUpdate(InputModel):
+    """Changed fields only; a ``plan`` creates a new plan version (history is kept)."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{"plan": PLAN_EXAMPLE}]})
+
+    external_id: ExternalId | None = None
+    sex: Sex | None = None
+    birth_date: IsoDate | None = None
+    height_cm: HeightCm | None = None
+    plan: PlanIn | None = None
+
+    @model_validator(mode="after")
+    def _not_empty(self) -> Self:
+        if not self.model_fields_set:
+            raise ValueError("at least one field is required")
+        if "sex" in self.model_fields_set and self.sex is None:
+            raise ValueError("sex cannot be cleared")
+        if "plan" in self.model_fields_set and self.plan is None:
+            raise ValueError("plan cannot be cleared")
+        return self
+
+
+class BaselineRead(ReadModel):
+    date: date
+    weight_kg: float
+    fat_mass_kg: float
+    lean_mass_kg: float
+    ecf_kg: float
+    lean_derived: bool
+    ecf_derived: bool
+    energy_intake_kcal: float
+    activity_delta: float
+
+
+class Range(ReadModel):
+    min: float
+    max: float
+
+
+class BoundsRead(ReadModel):
+    energy_intake_kcal: Range
+    activity_delta: Range
+
+
+class PlanRead(ReadModel):
+    version: int
+    output: Output
+    controller: Controller
+    target_kg: float
+    target_date: date
+    initial_slope_kg_per_day: float
+    bounds: BoundsRead
+    created_at: datetime
+
+
+class SubjectRead(ReadModel):
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {
+                    "id": "0b6f2f0e-8a1c-4c53-9a43-7c7b1d1f3a10",
+                    "external_id": "patient-0042",
+                    "sex": "male",
+                    "birth_date": "1980-03-14",
+                    "height_cm": 180.0,
+                    "baseline": {**BASELINE_EXAMPLE, "lean_derived": False, "ecf_derived": False},
+                    "plan": {**PLAN_EXAMPLE, "version": 1, "created_at": "2026-01-01T08:00:00Z"},
+                    "created_at": "2026-01-01T08:00:00Z",
+                    "updated_at": "2026-01-01T08:00:00Z",
+                }
+            ]
+        }
+    )
+
+    id: uuid.UUID
+    external_id: str | None
+    sex: Sex
+    birth_date: date | None
+    height_cm: float | None
+    baseline: BaselineRead
+    plan: PlanRead
+    created_at: datetime
+    updated_at: datetime

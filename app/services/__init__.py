@@ -1,0 +1,1 @@
+"""Use cases: load -> (core) -> save, one commit each."""

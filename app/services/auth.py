@@ -1,0 +1,210 @@
+"""Principals and bearer tokens. Secrets are random, shown once and stored only as SHA-256.
+
+SHA-256 without salt or stretching is right here: a token is 32 random bytes, so there is
+nothing to guess, unlike a password.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import secrets
+import uuid
+from datetime import timedelta
+
+from sqlalchemy.orm import Session
+
+from app.db import repository
+from app.db.base import utcnow
+from app.db.models import ApiToken, Principal, Subject
+from app.errors import Conflict, NotFound, Unauthorized, ValidationProblem
+from app.schemas.token import (
+    DeviceTokenCreate,
+    PrincipalCreate,
+    PrincipalRead,
+    TokenCreate,
+    TokenCreated,
+)
+from app.services import idempotency
+
+TOKEN_PREFIX = "bct_"
+LAST_USED_RESOLUTION = timedelta(minutes=1)
+
+
+def hash_secret(secret: str) -> str:
+    return hashlib.sha256(secret.encode("utf-8")).hexdigest()
+
+
+def _issue(
+    session: Session, principal: Principal, lifetime: timedelta | None
+) -> tuple[ApiToken, str]:
+    secret = TOKEN_PREFIX + secrets.token_urlsafe(32)
+    now = utcnow()
+    token = ApiToken(
+        principal_id=principal.id,
+        token_hash=hash_secret(secret),
+        created_at=now,
+        expires_at=None if lifetime is None else now + lifetime,
+    )
+    session.add(token)
+    session.flush()
+    return token, secret
+
+
+def _lifetime(days: int | None, default_days: int | None) -> timedelta | None:
+    chosen = days if days is not None else default_days
+    return None if chosen is None else timedelta(days=chosen)
+
+
+def created(token: ApiToken, principal: Principal, secret: str) -> TokenCreated:
+    return TokenCreated(
+        id=token.id,
+        principal_id=principal.id,
+        role=principal.role,
+        token=secret,
+        created_at=token.created_at,
+        expires_at=token.expires_at,
+    )
+
+
+def authenticate(session: Session, secret: str, *, touch: bool) -> Principal:
+    """The principal holding ``secret``; 401 when unknown, revoked or expired.
+
+    ``touch`` records ``last_used_at`` (at most once a minute); only write requests touch,
+    so a read never has to take the database's write lock.
+    """
+    found = repository.token_by_hash(session, hash_secret(secret))
+    if found is None:
+        raise Unauthorized("The bearer token is not valid.")
+    token, principal = found
+    now = utcnow()
+    if token.revoked_at is not None:
+        raise Unauthorized("The bearer token has been revoked.")
+    if token.expires_at is not None and token.expires_at <= now:
+        raise Unauthorized("The bearer token has expired.")
+    if touch and (token.last_used_at is None or now - token.last_used_at > LAST_USED_RESOLUTION):
+        token.last_used_at = now
+    return principal
+
+
+def create_token(
+    session: Session, role: str, name: str, lifetime: timedelta | None = None
+) -> tuple[Principal, str]:
+    """Create (or reuse, by role and name) an admin or clinician and issue it a token.
+
+    Used by ``bodycomp create-token``; commits.
+    """
+    if role not in ("admin", "clinician"):
+        raise ValueError(f"role must be admin or clinician, got {role!r}")
+    principal = repository.find_principal(session, role, name)
+    if principal is None:
+        principal = Principal(name=name, role=role)
+        session.add(principal)
+        session.flush()
+        repository.add_audit(session, None, "principal.create", detail={"id": str(principal.id)})
+    token, secret = _issue(session, principal, lifetime)
+    repository.add_audit(
+        session, None, "token.create", detail={"id": str(token.id), "principal": str(principal.id)}
+    )
+    session.commit()
+    return principal, secret
+
+
+def _record_token(session: Session, claim: idempotency.Claim | None, view: TokenCreated) -> None:
+    # the stored replay never holds the secret: a replay answers 409 secret-already-issued
+    idempotency.record(session, claim, 201, view.model_dump(mode="json", exclude={"token"}))
+
+
+def create_clinician(
+    session: Session, admin: Principal, payload: PrincipalCreate, claim: idempotency.Claim | None
+) -> PrincipalRead:
+    """A new clinician (names are unique among clinicians). Commits."""
+    if repository.find_principal(session, "clinician", payload.name) is not None:
+        raise Conflict(f"A clinician named {payload.name!r} already exists.")
+    principal = Principal(name=payload.name, role="clinician")
+    session.add(principal)
+    session.flush()
+    repository.add_audit(session, admin.id, "principal.create", detail={"id": str(principal.id)})
+    view = PrincipalRead.model_validate(principal)
+    idempotency.record(session, claim, 201, view)
+    session.commit()
+    return view
+
+
+def mint_token(
+    session: Session,
+    admin: Principal,
+    payload: TokenCreate,
+    default_days: int | None,
+    claim: idempotency.Claim | None,
+) -> TokenCreated:
+    """An admin issues a token to an admin or clinician. Commits."""
+    principal = repository.get_principal(session, payload.principal_id)
+    if principal is None:
+        raise ValidationProblem.single(["body", "principal_id"], "no such principal")
+    if principal.role == "device":
+        raise ValidationProblem.single(
+            ["body", "principal_id"], "device tokens are minted by the subject's clinician"
+        )
+    token, secret = _issue(session, principal, _lifetime(payload.expires_in_days, default_days))
+    repository.add_audit(
+        session,
+        admin.id,
+        "token.create",
+        detail={"id": str(token.id), "principal": str(principal.id)},
+    )
+    view = created(token, principal, secret)
+    _record_token(session, claim, view)
+    session.commit()
+    return view
+
+
+def mint_device_token(
+    session: Session,
+    clinician: Principal,
+    subject: Subject,
+    payload: DeviceTokenCreate,
+    default_days: int | None,
+    claim: idempotency.Claim | None,
+) -> TokenCreated:
+    """A new device principal bound to ``subject`` and its token. Commits."""
+    device = Principal(
+        name=payload.name, role="device", owner_id=clinician.id, subject_id=subject.id
+    )
+    session.add(device)
+    session.flush()
+    token, secret = _issue(session, device, _lifetime(payload.expires_in_days, default_days))
+    repository.add_audit(
+        session,
+        clinician.id,
+        "token.create",
+        subject.id,
+        {"id": str(token.id), "principal": str(device.id)},
+    )
+    view = created(token, device, secret)
+    _record_token(session, claim, view)
+    session.commit()
+    return view
+
+
+def revoke_token(session: Session, caller: Principal, token_id: uuid.UUID) -> None:
+    """Revoke a token: admins any, clinicians their own and their devices', anyone their own.
+
+    Anything else is 404, like a token that does not exist. Commits.
+    """
+    found = repository.get_token(session, token_id)
+    if found is None:
+        raise NotFound("No such token.")
+    token, holder = found
+    allowed = (
+        caller.role == "admin"
+        or holder.id == caller.id
+        or (holder.role == "device" and holder.owner_id == caller.id)
+    )
+    if not allowed:
+        raise NotFound("No such token.")
+    if token.revoked_at is None:
+        token.revoked_at = utcnow()
+        repository.add_audit(
+            session, caller.id, "token.revoke", holder.subject_id, {"id": str(token.id)}
+        )
+    session.commit()

@@ -1,0 +1,94 @@
+"""Idempotency-Key handling for POST routes, stored in the same transaction as the write.
+
+A claim is scoped to the caller and the subject. Same key and same request: the stored
+response is replayed. Same key, other request: 422. On PostgreSQL a transaction-scoped
+advisory lock marks a key as in flight, so a concurrent retry gets 409 at once; on SQLite
+``BEGIN IMMEDIATE`` serialises writers, so a retry waits and then gets the replay.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import uuid
+from dataclasses import dataclass
+from typing import Any
+
+from pydantic import BaseModel
+from sqlalchemy import text
+from sqlalchemy.orm import Session
+
+from app.db import repository
+from app.db.models import IdempotencyKey
+from app.errors import IdempotencyKeyReused, RequestInFlight
+
+
+@dataclass(frozen=True, slots=True)
+class Replay:
+    status_code: int
+    body: Any
+
+
+@dataclass(frozen=True, slots=True)
+class Claim:
+    principal_id: uuid.UUID
+    subject_id: uuid.UUID | None
+    key: str
+    request_hash: str
+    replay: Replay | None
+
+
+def _request_hash(scope: str, payload: BaseModel | None) -> str:
+    body = None if payload is None else payload.model_dump(mode="json")
+    canonical = json.dumps({"scope": scope, "body": body}, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(canonical.encode()).hexdigest()
+
+
+def _lock_id(principal_id: uuid.UUID, subject_id: uuid.UUID | None, key: str) -> int:
+    digest = hashlib.sha256(f"{principal_id}|{subject_id}|{key}".encode()).digest()
+    return int.from_bytes(digest[:8], "big", signed=True)
+
+
+def claim(
+    session: Session,
+    principal_id: uuid.UUID,
+    subject_id: uuid.UUID | None,
+    key: str | None,
+    scope: str,
+    payload: BaseModel | None,
+) -> Claim | None:
+    """Check ``key`` before a write; None when the request carries no key."""
+    if key is None:
+        return None
+    request_hash = _request_hash(scope, payload)
+    if session.get_bind().dialect.name == "postgresql":
+        lock = text("SELECT pg_try_advisory_xact_lock(:id)")
+        if not session.scalar(lock, {"id": _lock_id(principal_id, subject_id, key)}):
+            raise RequestInFlight("A request with this Idempotency-Key is still in flight; retry.")
+    stored = repository.get_idempotency_key(session, principal_id, subject_id, key)
+    replay = None
+    if stored is not None:
+        if stored.request_hash != request_hash:
+            raise IdempotencyKeyReused(
+                "This Idempotency-Key was used for a different request; use a new key."
+            )
+        replay = Replay(stored.status_code, stored.response_body)
+    return Claim(principal_id, subject_id, key, request_hash, replay)
+
+
+def record(session: Session, claim_: Claim | None, status_code: int, body: Any) -> None:
+    """Store the response under the claimed key (before the write's commit)."""
+    if claim_ is None:
+        return
+    if isinstance(body, BaseModel):
+        body = body.model_dump(mode="json")
+    session.add(
+        IdempotencyKey(
+            principal_id=claim_.principal_id,
+            subject_id=claim_.subject_id,
+            key=claim_.key,
+            request_hash=claim_.request_hash,
+            status_code=status_code,
+            response_body=body,
+        )
+    )

@@ -1,0 +1,259 @@
+"""Daily logs and DXA measurements: validate against stored history, store, re-estimate.
+
+Each write holds the subject's lock, re-runs the observer from the earliest changed date
+(``estimation.refresh``) and commits once, so a response never reports unsaved data.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from datetime import UTC, date, datetime, timedelta
+from typing import Any
+
+from sqlalchemy.orm import Session
+
+from app.core.allocation import Allocator
+from app.db import repository
+from app.db.base import utcnow
+from app.db.models import DayLog, Measurement, Principal, Subject
+from app.errors import Conflict, NotFound, ValidationProblem
+from app.schemas.day import (
+    DAY_FIELDS,
+    DayBatch,
+    DayBatchResponse,
+    DayFields,
+    DayPut,
+    DayRead,
+    DayWriteResponse,
+)
+from app.schemas.estimate import EstimateRead, RecommendationRead
+from app.schemas.measurement import MeasurementCreate, MeasurementRead
+from app.services import estimation, idempotency
+
+MAX_FUTURE_DAYS = 1
+MAX_DAILY_WEIGHT_CHANGE_KG = 5.0
+Loc = list[str | int]
+Values = dict[str, Any]
+
+
+def _lock(session: Session, subject: Subject) -> None:
+    """Take the subject's write lock and re-read it: it may have been deleted meanwhile."""
+    repository.lock_subject(session, subject.id)
+    session.refresh(subject)
+    if subject.deleted_at is not None:
+        raise NotFound("No such subject.")
+
+
+def today_utc() -> date:
+    return datetime.now(UTC).date()
+
+
+def check_date(subject: Subject, day: date, loc: Loc) -> None:
+    """A log date lies between the baseline and tomorrow (server UTC)."""
+    if day < subject.baseline_date:
+        raise ValidationProblem.single(
+            loc, f"must not be before the baseline date {subject.baseline_date.isoformat()}"
+        )
+    if day > today_utc() + timedelta(days=MAX_FUTURE_DAYS):
+        raise ValidationProblem.single(
+            loc, f"must not be more than {MAX_FUTURE_DAYS} day in the future"
+        )
+
+
+def _values(row: DayLog | None) -> Values:
+    return {name: None if row is None else getattr(row, name) for name in DAY_FIELDS}
+
+
+def _merge(stored: Values, payload: DayFields) -> Values:
+    """Sent fields overwrite (null clears); logging one kind of activity clears the other."""
+    given = payload.given()
+    merged = {**stored, **given}
+    if given.get("activity_delta") is not None:
+        merged["physical_activity_kcal"] = None
+    if given.get("physical_activity_kcal") is not None:
+        merged["activity_delta"] = None
+    return merged
+
+
+def _check_jumps(
+    subject: Subject, days: Mapping[date, Values], changed: Mapping[date, Loc]
+) -> None:
+    """Refuse a day-to-day weight change over the limit unless the later day has a note."""
+
+    def weight(day: date) -> float | None:
+        if day in days and days[day]["weight_kg"] is not None:
+            return float(days[day]["weight_kg"])
+        return subject.baseline_weight_kg if day == subject.baseline_date else None
+
+    def has_note(day: date) -> bool:
+        return day in days and bool(days[day]["note"])
+
+    errors: list[tuple[Loc, str]] = []
+    for day, loc in changed.items():
+        here = weight(day)
+        if here is None:
+            continue
+        for earlier, later in ((day - timedelta(days=1), day), (day, day + timedelta(days=1))):
+            a, b = weight(earlier), weight(later)
+            if a is None or b is None or has_note(later):
+                continue
+            if abs(b - a) > MAX_DAILY_WEIGHT_CHANGE_KG:
+                side = "the day before" if later == day else "the day after"
+                errors.append((
+                    [*loc, "weight_kg"],
+                    f"differs by {abs(b - a):.1f} kg from {side} (over "
+                    f"{MAX_DAILY_WEIGHT_CHANGE_KG:g} kg); add a note to the later day if real",
+                ))  # fmt: skip
+    if errors:
+        raise ValidationProblem(errors)
+
+
+def _store(
+    session: Session, subject: Subject, rows: dict[date, DayLog], day: date, v: Values
+) -> DayLog:
+    row = rows.get(day)
+    if row is None:
+        row = DayLog(subject_id=subject.id, date=day)
+        session.add(row)
+    for name, value in v.items():
+        setattr(row, name, value)
+    row.updated_at = utcnow()
+    return row
+
+
+def _extras(
+    session: Session, subject: Subject, day: date, allocator: Allocator | None
+) -> tuple[EstimateRead | None, RecommendationRead | None]:
+    estimate, recommendation = estimation.day_response_extras(session, subject, day, allocator)
+    return (
+        None if estimate is None else EstimateRead.model_validate(estimate),
+        None if recommendation is None else RecommendationRead.model_validate(recommendation),
+    )
+
+
+def put_day(
+    session: Session,
+    principal: Principal,
+    subject: Subject,
+    day: date,
+    payload: DayPut,
+    allocator: Allocator | None,
+) -> DayWriteResponse:
+    """Upsert one day's log, re-estimate from that day, commit."""
+    _lock(session, subject)
+    check_date(subject, day, ["path", "date"])
+    window = repository.list_days(
+        session, subject.id, day - timedelta(days=1), day + timedelta(days=1)
+    )
+    rows = {row.date: row for row in window}
+    days = {d: _values(row) for d, row in rows.items()}
+    days[day] = _merge(days.get(day, _values(None)), payload)
+    _check_jumps(subject, days, {day: ["body"]})
+    row = _store(session, subject, rows, day, days[day])
+    session.flush()
+    repository.add_audit(session, principal.id, "day.put", subject.id, {"date": day.isoformat()})
+    estimation.refresh(session, subject, day, allocator)
+    estimate, recommendation = _extras(session, subject, day, allocator)
+    result = DayWriteResponse(
+        day=DayRead.model_validate(row), estimate=estimate, recommendation=recommendation
+    )
+    session.commit()
+    return result
+
+
+def put_days(
+    session: Session,
+    principal: Principal,
+    subject: Subject,
+    payload: DayBatch,
+    allocator: Allocator | None,
+    claim: idempotency.Claim | None,
+) -> DayBatchResponse:
+    """Upsert many days, all or nothing; re-estimate from the earliest, commit."""
+    _lock(session, subject)
+    changed: dict[date, Loc] = {}
+    for i, item in enumerate(payload.days):
+        loc: Loc = ["body", "days", i]
+        check_date(subject, item.date, [*loc, "date"])
+        if item.date in changed:
+            raise ValidationProblem.single([*loc, "date"], "appears more than once in the batch")
+        changed[item.date] = loc
+    first, last = min(changed), max(changed)
+    window = repository.list_days(
+        session, subject.id, first - timedelta(days=1), last + timedelta(days=1)
+    )
+    rows = {row.date: row for row in window}
+    days = {d: _values(row) for d, row in rows.items()}
+    for item in payload.days:
+        days[item.date] = _merge(days.get(item.date, _values(None)), item)
+    _check_jumps(subject, days, changed)
+    stored = [_store(session, subject, rows, d, days[d]) for d in sorted(changed)]
+    session.flush()
+    repository.add_audit(
+        session, principal.id, "days.put", subject.id,
+        {"dates": [d.isoformat() for d in sorted(changed)]},
+    )  # fmt: skip
+    estimation.refresh(session, subject, first, allocator)
+    estimate, recommendation = _extras(session, subject, last, allocator)
+    result = DayBatchResponse(
+        days=[DayRead.model_validate(row) for row in stored],
+        estimate=estimate,
+        recommendation=recommendation,
+    )
+    idempotency.record(session, claim, 200, result)
+    session.commit()
+    return result
+
+
+def list_days(
+    session: Session, subject: Subject, from_date: date | None, to_date: date | None
+) -> list[DayRead]:
+    rows = repository.list_days(session, subject.id, from_date, to_date)
+    return [DayRead.model_validate(row) for row in rows]
+
+
+def add_measurement(
+    session: Session,
+    principal: Principal,
+    subject: Subject,
+    payload: MeasurementCreate,
+    allocator: Allocator | None,
+    claim: idempotency.Claim | None,
+) -> MeasurementRead:
+    """Store a DXA result (one per date), re-estimate from its date, commit."""
+    _lock(session, subject)
+    check_date(subject, payload.date, ["body", "date"])
+    if repository.get_measurement_on(session, subject.id, payload.date, payload.method):
+        raise Conflict(f"A {payload.method} result for {payload.date.isoformat()} already exists.")
+    weight = repository.latest_weight_on_or_before(session, subject.id, payload.date)
+    weight = subject.baseline_weight_kg if weight is None else weight
+    measured = payload.fat_mass_kg + (payload.lean_mass_kg or 0.0)
+    if measured >= weight:
+        field = "fat_mass_kg" if payload.lean_mass_kg is None else "lean_mass_kg"
+        raise ValidationProblem.single(
+            ["body", field], f"fat (+ lean) mass must be below the body weight ({weight:.1f} kg)"
+        )
+    row = Measurement(
+        subject_id=subject.id,
+        date=payload.date,
+        method=payload.method,
+        fat_mass_kg=payload.fat_mass_kg,
+        lean_mass_kg=payload.lean_mass_kg,
+    )
+    session.add(row)
+    session.flush()
+    repository.add_audit(
+        session, principal.id, "measurement.create", subject.id,
+        {"id": str(row.id), "date": payload.date.isoformat()},
+    )  # fmt: skip
+    estimation.refresh(session, subject, payload.date, allocator)
+    result = MeasurementRead.model_validate(row)
+    idempotency.record(session, claim, 201, result)
+    session.commit()
+    return result
+
+
+def list_measurements(session: Session, subject: Subject) -> Sequence[MeasurementRead]:
+    return [
+        MeasurementRead.model_validate(m) for m in repository.list_measurements(session, subject.id)
+    ]

@@ -1,0 +1,105 @@
+"""Use cases that read derived data: estimates, recommendations and subject forecasts."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from datetime import date
+
+from sqlalchemy.orm import Session
+
+from app.core import advisor, model
+from app.core.allocation import Allocator
+from app.db import repository
+from app.db.models import Subject
+from app.db.session import begin_write
+from app.errors import NotFound
+from app.schemas.estimate import EstimateRead, RecommendationRead
+from app.schemas.forecast import SubjectForecastRequest, SubjectForecastResponse
+from app.services import estimation
+
+
+def list_estimates(
+    session: Session, subject: Subject, from_date: date | None, to_date: date | None
+) -> Sequence[EstimateRead]:
+    rows = repository.list_estimates(session, subject.id, from_date, to_date)
+    return [EstimateRead.model_validate(estimation.estimate_dict(r)) for r in rows]
+
+
+def list_recommendations(session: Session, subject: Subject) -> Sequence[RecommendationRead]:
+    rows = repository.list_recommendations(session, subject.id)
+    return [RecommendationRead.model_validate(estimation.recommendation_dict(r)) for r in rows]
+
+
+def current(session: Session, subject: Subject, allocator: Allocator) -> RecommendationRead:
+    """The next day's recommendation: the stored record, or a new version issued and committed.
+
+    A read may issue a record, so it runs as a write under the subject's lock: the read
+    transaction that authenticated the caller is ended first (on SQLite a read transaction
+    cannot safely be upgraded to a write).
+    """
+    subject_id = subject.id
+    session.rollback()
+    begin_write(session)
+    repository.lock_subject(session, subject_id)
+    fresh = repository.get_subject(session, subject_id)
+    if fresh is None:
+        raise NotFound("No such subject.")
+    try:
+        rec = estimation.current_recommendation(session, fresh, allocator)
+    except LookupError as exc:
+        raise NotFound("The subject has no plan.") from exc
+    result = RecommendationRead.model_validate(estimation.recommendation_dict(rec))
+    session.commit()
+    return result
+
+
+def forecast(
+    session: Session, subject: Subject, request: SubjectForecastRequest, allocator: Allocator
+) -> SubjectForecastResponse:
+    """Forecast from the latest estimate, under a schedule or under the plan's controller."""
+    plan = repository.current_plan(session, subject.id)
+    history = estimation.load_history(session, subject)
+    rows = repository.list_estimates(session, subject.id)
+    estimates = [estimation.from_row(subject, r) for r in rows]
+    if not estimates or estimates[-1].day != history.last_day:
+        estimates = estimation.replay_all(subject, plan, history)
+    start = estimates[-1]
+    plant = model.Plant(estimation.PARAMS, estimation.baseline_of(subject))
+    if request.schedule is not None:
+        schedule = [
+            model.ScheduleEntry(s.from_day, s.energy_intake_kcal, s.activity_delta)
+            for s in request.schedule
+        ]
+        if not schedule or schedule[0].from_day > 0:
+            last = estimation.applied_inputs(history, subject).get(start.day - 1)
+            if last is not None:
+                schedule.insert(0, model.ScheduleEntry(0, *last))
+        traj = model.forecast(plant, request.days, schedule, x0=start.x)
+        days = [start.day + int(d) for d in traj.day]
+        return SubjectForecastResponse(
+            mode="schedule",
+            day=days,
+            date=[estimation.date_of(subject, d).isoformat() for d in days],
+            weight_kg=traj.weight.tolist(),
+            fat_mass_kg=traj.F.tolist(),
+            lean_mass_kg=traj.L.tolist(),
+            ecf_kg=traj.ECF.tolist(),
+        )
+    if plan is None:
+        raise NotFound("The subject has no plan to forecast under.")
+    spec = estimation.plan_spec(subject, plan, estimates)
+    states, advice = advisor.project(
+        estimation.control_model(subject, plan), plant, spec, estimates,
+        estimation.applied_inputs(history, subject), request.days, allocator,
+    )  # fmt: skip
+    return SubjectForecastResponse(
+        mode="plan",
+        day=[s.day for s in states],
+        date=[estimation.date_of(subject, s.day).isoformat() for s in states],
+        weight_kg=[s.weight for s in states],
+        fat_mass_kg=[s.F for s in states],
+        lean_mass_kg=[s.L for s in states],
+        ecf_kg=[s.ECF for s in states],
+        energy_intake_kcal=[a.energy_intake for a in advice],
+        activity_delta=[a.delta for a in advice],
+    )

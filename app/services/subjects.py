@@ -1,0 +1,278 @@
+"""Subjects and their plans: create, read, change (a new plan version), soft-delete."""
+
+from __future__ import annotations
+
+import math
+import uuid
+from collections.abc import Sequence
+from datetime import UTC, date, datetime
+
+from sqlalchemy.orm import Session
+
+from app.core.errors import ParameterError, PlanError
+from app.core.parameters import Baseline
+from app.core.trajectory import CubicReference
+from app.db import repository
+from app.db.base import utcnow
+from app.db.models import Plan, Principal, Subject
+from app.errors import Conflict, InvalidPlan, PreconditionFailed, ValidationProblem
+from app.schemas.common import Page
+from app.schemas.subject import (
+    BaselineRead,
+    BoundsRead,
+    PlanIn,
+    PlanRead,
+    Range,
+    SubjectCreate,
+    SubjectRead,
+    SubjectUpdate,
+)
+from app.services import idempotency
+
+# the paper's values where a plan leaves them out
+DEFAULT_SLOPE_KG_PER_DAY = {"body_mass": 0.05, "fat_mass": 0.02}
+DEFAULT_INTAKE_CUT_KCAL = 500.0  # rho1: the intake floor is EI_bar - 500
+DEFAULT_DELTA_BOUNDS = (0.0, 20.0)
+# core symbols -> request fields, for errors raised by Baseline
+_BASELINE_FIELDS = {
+    "F": "fat_mass_kg",
+    "L": "lean_mass_kg",
+    "ECF": "ecf_kg",
+    "EI": "energy_intake_kcal",
+    "delta": "activity_delta",
+}
+
+_PLAN_FIELDS = {"y1": "target_kg", "s0": "initial_slope_kg_per_day", "horizon": "target_date"}
+
+
+def etag(subject: Subject, plan: Plan) -> str:
+    """Weak ETag of a subject: its plan version and last change (microseconds)."""
+    stamp = round(subject.updated_at.timestamp() * 1_000_000)
+    return f'W/"{plan.version}-{stamp}"'
+
+
+def check_if_match(if_match: str | None, current: str) -> None:
+    """412 unless ``If-Match`` is absent, ``*`` or lists the current ETag (W/ ignored)."""
+    if if_match is None:
+        return
+
+    def opaque(tag: str) -> str:
+        tag = tag.strip()
+        return tag[2:] if tag.startswith("W/") else tag
+
+    given = [opaque(tag) for tag in if_match.split(",")]
+    if "*" not in given and opaque(current) not in given:
+        raise PreconditionFailed(
+            "The subject changed since it was read (ETag mismatch); read it again and retry."
+        )
+
+
+def view(subject: Subject, plan: Plan) -> SubjectRead:
+    return SubjectRead(
+        id=subject.id,
+        external_id=subject.external_id,
+        sex=subject.sex,
+        birth_date=subject.birth_date,
+        height_cm=subject.height_cm,
+        baseline=BaselineRead(
+            date=subject.baseline_date,
+            weight_kg=subject.baseline_weight_kg,
+            fat_mass_kg=subject.baseline_fat_mass_kg,
+            lean_mass_kg=subject.baseline_lean_mass_kg,
+            ecf_kg=subject.baseline_ecf_kg,
+            lean_derived=subject.lean_derived,
+            ecf_derived=subject.ecf_derived,
+            energy_intake_kcal=subject.baseline_energy_intake_kcal,
+            activity_delta=subject.baseline_activity_delta,
+        ),
+        plan=PlanRead(
+            version=plan.version,
+            output=plan.output,
+            controller=plan.controller,
+            target_kg=plan.target_kg,
+            target_date=plan.target_date,
+            initial_slope_kg_per_day=plan.initial_slope_kg_per_day,
+            bounds=BoundsRead(
+                energy_intake_kcal=Range(min=plan.ei_min, max=plan.ei_max),
+                activity_delta=Range(min=plan.delta_min, max=plan.delta_max),
+            ),
+            created_at=plan.created_at,
+        ),
+        created_at=subject.created_at,
+        updated_at=subject.updated_at,
+    )
+
+
+def _baseline(payload: SubjectCreate) -> Baseline:
+    b = payload.baseline
+    try:
+        return Baseline.from_weight(
+            b.weight_kg, b.fat_mass_kg, b.energy_intake_kcal, b.activity_delta,
+            L=b.lean_mass_kg, ECF=b.ecf_kg,
+        )  # fmt: skip
+    except ParameterError as exc:
+        field = _BASELINE_FIELDS.get(exc.field, exc.field)
+        raise ValidationProblem.single(["body", "baseline", field], exc.message) from exc
+
+
+def _default_slope(output: str, gap_kg: float, horizon_days: int) -> float:
+    # The paper's start slope, flattened when the gap is small: a cubic with an end slope of 0
+    # stays monotone only while |s0| <= 3 |gap| / H.
+    if gap_kg == 0:
+        return 0.0
+    magnitude = min(DEFAULT_SLOPE_KG_PER_DAY[output], 1.5 * abs(gap_kg) / horizon_days)
+    return math.copysign(magnitude, gap_kg)
+
+
+def _check_plan(y0_kg: float, slope: float, spec: PlanIn, horizon: int, weight_kg: float) -> None:
+    """The core's checks: a monotone trajectory within the safe rate (1% of weight a week)."""
+    try:
+        reference = CubicReference(y0_kg, slope, spec.target_kg, 0.0, float(horizon))
+        reference.check_rate(min(weight_kg, weight_kg + spec.target_kg - y0_kg))
+    except PlanError as exc:
+        field = _PLAN_FIELDS.get(exc.field, exc.field)
+        raise InvalidPlan(
+            str(exc), field=field, errors=[{"loc": ["body", "plan", field], "msg": exc.message}]
+        ) from exc
+
+
+def _new_plan(
+    subject: Subject, spec: PlanIn, version: int, start: date, y0_kg: float, weight_kg: float
+) -> Plan:
+    """A checked plan row starting on ``start`` from ``y0_kg``, with defaults filled in."""
+    horizon = (spec.target_date - start).days
+    if horizon <= 0:
+        raise ValidationProblem.single(
+            ["body", "plan", "target_date"], f"must be after {start.isoformat()}"
+        )
+    slope = spec.initial_slope_kg_per_day
+    if slope is None:
+        slope = _default_slope(spec.output, spec.target_kg - y0_kg, horizon)
+    _check_plan(y0_kg, slope, spec, horizon, weight_kg)
+    intake_max = subject.baseline_energy_intake_kcal
+    intake = (max(0.0, intake_max - DEFAULT_INTAKE_CUT_KCAL), intake_max)
+    delta = DEFAULT_DELTA_BOUNDS
+    if spec.bounds is not None and spec.bounds.energy_intake_kcal is not None:
+        intake = (spec.bounds.energy_intake_kcal.min, spec.bounds.energy_intake_kcal.max)
+    if spec.bounds is not None and spec.bounds.activity_delta is not None:
+        delta = (spec.bounds.activity_delta.min, spec.bounds.activity_delta.max)
+    return Plan(
+        subject_id=subject.id, version=version, output=spec.output,
+        controller=spec.controller, target_kg=spec.target_kg, target_date=spec.target_date,
+        initial_slope_kg_per_day=slope, ei_min=intake[0], ei_max=intake[1],
+        delta_min=delta[0], delta_max=delta[1],
+    )  # fmt: skip
+
+
+def _check_birth_date(birth_date: date | None, baseline_date: date) -> None:
+    if birth_date is not None and birth_date >= baseline_date:
+        raise ValidationProblem.single(["body", "birth_date"], "must be before the baseline date")
+
+
+def _check_external_id(session: Session, owner_id: uuid.UUID, external_id: str | None) -> None:
+    if external_id is None:
+        return
+    if repository.subject_by_external_id(session, owner_id, external_id) is not None:
+        raise Conflict(f"A subject with external_id {external_id!r} already exists.")
+
+
+def create_subject(
+    session: Session,
+    owner: Principal,
+    payload: SubjectCreate,
+    claim: idempotency.Claim | None,
+) -> tuple[SubjectRead, str]:
+    """Store a subject (missing lean/ECF derived and marked) with plan version 1. Commits."""
+    baseline = _baseline(payload)
+    _check_birth_date(payload.birth_date, payload.baseline.date)
+    _check_external_id(session, owner.id, payload.external_id)
+    b = payload.baseline
+    subject = Subject(
+        owner_id=owner.id, external_id=payload.external_id, sex=payload.sex,
+        birth_date=payload.birth_date, height_cm=payload.height_cm, baseline_date=b.date,
+        baseline_weight_kg=b.weight_kg, baseline_fat_mass_kg=baseline.F,
+        baseline_lean_mass_kg=baseline.L, baseline_ecf_kg=baseline.ECF,
+        lean_derived=b.lean_mass_kg is None, ecf_derived=b.ecf_kg is None,
+        baseline_energy_intake_kcal=baseline.EI, baseline_activity_delta=baseline.delta,
+    )  # fmt: skip
+    session.add(subject)
+    session.flush()
+    y0 = b.weight_kg if payload.plan.output == "body_mass" else baseline.F
+    plan = _new_plan(subject, payload.plan, 1, b.date, y0, b.weight_kg)
+    session.add(plan)
+    session.flush()
+    repository.add_audit(session, owner.id, "subject.create", subject.id, {"plan_version": 1})
+    result = view(subject, plan)
+    idempotency.record(session, claim, 201, result)
+    session.commit()
+    return result, etag(subject, plan)
+
+
+def read_subject(session: Session, subject: Subject) -> tuple[SubjectRead, str]:
+    """The subject with its current plan, and its ETag."""
+    plan = repository.current_plan(session, subject.id)
+    assert plan is not None, "every subject is created with a plan"
+    return view(subject, plan), etag(subject, plan)
+
+
+def list_subjects(session: Session, owner: Principal, limit: int, offset: int) -> Page[SubjectRead]:
+    rows, total = repository.list_subjects(session, owner.id, limit, offset)
+    plans = repository.current_plans(session, [row.id for row in rows])
+    items = [view(row, plans[row.id]) for row in rows]
+    return Page[SubjectRead](items=items, total=total, limit=limit, offset=offset)
+
+
+def update_subject(
+    session: Session,
+    principal: Principal,
+    subject: Subject,
+    payload: SubjectUpdate,
+    if_match: str | None,
+) -> tuple[SubjectRead, str]:
+    """Change descriptive fields and/or add a plan version, under If-Match. Commits."""
+    repository.lock_subject(session, subject.id)
+    session.refresh(subject)
+    plan = repository.current_plan(session, subject.id)
+    assert plan is not None
+    check_if_match(if_match, etag(subject, plan))
+    fields = payload.model_fields_set
+    if "external_id" in fields and payload.external_id != subject.external_id:
+        _check_external_id(session, subject.owner_id, payload.external_id)
+        subject.external_id = payload.external_id
+    if "birth_date" in fields:
+        _check_birth_date(payload.birth_date, subject.baseline_date)
+        subject.birth_date = payload.birth_date
+    if "height_cm" in fields:
+        subject.height_cm = payload.height_cm
+    if payload.sex is not None:
+        subject.sex = payload.sex
+    detail: dict[str, object] = {"fields": sorted(fields)}
+    if payload.plan is not None:
+        # a new version starts today (the baseline day at the earliest) from the latest estimate
+        start = max(subject.baseline_date, datetime.now(UTC).date())
+        known = repository.list_estimates(session, subject.id, to_date=start)
+        weight = known[-1].weight_kg if known else subject.baseline_weight_kg
+        fat = known[-1].fat_mass_kg if known else subject.baseline_fat_mass_kg
+        y0 = weight if payload.plan.output == "body_mass" else fat
+        plan = _new_plan(subject, payload.plan, plan.version + 1, start, y0, weight)
+        session.add(plan)
+        detail["plan_version"] = plan.version
+    subject.updated_at = utcnow()
+    session.flush()
+    repository.add_audit(session, principal.id, "subject.update", subject.id, detail)
+    session.commit()
+    return view(subject, plan), etag(subject, plan)
+
+
+def delete_subject(session: Session, principal: Principal, subject: Subject) -> None:
+    """Hide the subject (soft delete: its health records are kept). Commits."""
+    repository.lock_subject(session, subject.id)
+    now = utcnow()
+    subject.deleted_at = now
+    subject.updated_at = now
+    repository.add_audit(session, principal.id, "subject.delete", subject.id)
+    session.commit()
+
+
+def plans_of(session: Session, subject: Subject) -> Sequence[Plan]:
+    return repository.list_plans(session, subject.id)

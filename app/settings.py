@@ -1,0 +1,33 @@
+"""Service settings, read from the environment (prefix ``APP_``) with defaults that run locally."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+from pydantic import AliasChoices, Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    """Runtime configuration; build one explicitly in tests, ``get_settings()`` elsewhere."""
+
+    model_config = SettingsConfigDict(env_prefix="APP_", env_file=".env", extra="ignore")
+
+    # The issue names DATABASE_URL without a prefix; APP_DATABASE_URL works too.
+    database_url: str = Field(
+        default="sqlite:///./bodycomp.db",
+        validation_alias=AliasChoices("DATABASE_URL", "APP_DATABASE_URL"),
+    )
+    database_echo: bool = False
+    max_body_bytes: int = Field(default=1024 * 1024, ge=1)
+    cors_origins: list[str] = Field(default_factory=list)
+    page_size_default: int = Field(default=50, ge=1)
+    page_size_max: int = Field(default=100, ge=1)
+    token_lifetime_days: int | None = Field(default=365, ge=1)
+    log_level: str = "INFO"
+
+
+@lru_cache
+def get_settings() -> Settings:
+    """The process-wide settings, read once."""
+    return Settings()

@@ -1,0 +1,113 @@
+"""Object-level authorization, table-driven: every subject route x caller x object.
+
+Objects are relative to the first clinician: its subject ("own"), the second clinician's
+("other") and an id that does not exist ("unknown"). Another owner's subject is always 404,
+never 403 and never data; a role's forbidden route is 403 whatever the object; no token or a
+revoked one is 401. 9 routes x 7 callers x 3 objects = 189 cells per engine.
+"""
+
+from __future__ import annotations
+
+from datetime import date, timedelta
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.db.models import ApiToken
+from app.services import auth
+from tests.support import PROBLEM_JSON, bearer
+
+UNKNOWN = "00000000-0000-4000-8000-000000000000"
+
+
+def _day_body(baseline: str) -> dict[str, Any]:
+    day = (date.fromisoformat(baseline) + timedelta(days=1)).isoformat()
+    return {"days": [{"date": day, "weight_kg": 99.0}]}
+
+
+def _dxa(baseline: str) -> dict[str, Any]:
+    day = (date.fromisoformat(baseline) + timedelta(days=2)).isoformat()
+    return {"date": day, "method": "dxa", "fat_mass_kg": 29.5}
+
+
+# (name, method, path suffix, body factory(baseline date), success status, device may use)
+ROUTES: list[tuple[str, str, str, Any, int, bool]] = [
+    ("read", "GET", "", None, 200, False),
+    ("patch", "PATCH", "", lambda b: {"height_cm": 175.0}, 200, False),
+    ("delete", "DELETE", "", None, 204, False),
+    ("put-day", "PUT", "/days/{baseline}", lambda b: {"weight_kg": 99.5}, 200, True),
+    ("post-days", "POST", "/days", _day_body, 200, True),
+    ("list-days", "GET", "/days", None, 200, False),
+    ("post-dxa", "POST", "/measurements", _dxa, 201, True),
+    ("list-dxa", "GET", "/measurements", None, 200, False),
+    ("device-token", "POST", "/device-tokens", lambda b: {"name": "p"}, 201, False),
+]
+CALLERS = ["admin", "clinician", "other_clinician", "device", "other_device", "none", "revoked"]
+OWNER = {"clinician": "own", "other_clinician": "other", "device": "own", "other_device": "other"}
+
+
+def expected(caller: str, obj: str, route: tuple[str, str, str, Any, int, bool]) -> int:
+    success, device_allowed = route[4], route[5]
+    if caller in ("none", "revoked"):
+        return 401
+    if caller == "admin":
+        return 403
+    if caller.endswith("device") and not device_allowed:
+        return 403
+    return success if OWNER[caller] == obj else 404
+
+
+@pytest.fixture
+def callers(
+    db_session: Session,
+    admin_token: str,
+    clinician_token: str,
+    other_clinician_token: str,
+    device_token: str,
+    other_device_token: str,
+) -> dict[str, dict[str, str]]:
+    _, revoked = auth.create_token(db_session, "clinician", "dr-revoked")
+    token = db_session.scalars(
+        select(ApiToken).where(ApiToken.token_hash == auth.hash_secret(revoked))
+    ).one()
+    token.revoked_at = token.created_at
+    db_session.commit()
+    tokens = {
+        "admin": admin_token,
+        "clinician": clinician_token,
+        "other_clinician": other_clinician_token,
+        "device": device_token,
+        "other_device": other_device_token,
+        "revoked": revoked,
+    }
+    headers = {name: bearer(secret) for name, secret in tokens.items()}
+    headers["none"] = {}
+    return headers
+
+
+@pytest.mark.parametrize("caller", CALLERS)
+@pytest.mark.parametrize("route", ROUTES, ids=[r[0] for r in ROUTES])
+def test_authorization_matrix(
+    client: TestClient,
+    callers: dict[str, dict[str, str]],
+    subject: dict[str, Any],
+    other_subject: dict[str, Any],
+    caller: str,
+    route: tuple[str, str, str, Any, int, bool],
+) -> None:
+    _, method, suffix, body, _, _ = route
+    objects = {"unknown": UNKNOWN, "other": other_subject["id"], "own": subject["id"]}
+    baseline = subject["baseline"]["date"]
+    for obj, subject_id in objects.items():  # "own" last: a successful DELETE hides it
+        url = f"/v1/subjects/{subject_id}{suffix.format(baseline=baseline)}"
+        response = client.request(
+            method, url, json=None if body is None else body(baseline), headers=callers[caller]
+        )
+        want = expected(caller, obj, route)
+        assert response.status_code == want, (caller, obj, route[0], response.text)
+        if want >= 400:
+            assert response.headers["content-type"].startswith(PROBLEM_JSON)
+            assert subject_id not in response.json()["detail"]

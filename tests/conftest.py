@@ -1,0 +1,216 @@
+"""Shared fixtures: one migrated database per engine and run, a rolled-back transaction per
+test, the app with its lifespan, and tokens for every role.
+
+Engines: SQLite always; PostgreSQL when BODYCOMP_TEST_POSTGRES_URL is set (skipped when it is
+not, failed when BODYCOMP_REQUIRE_POSTGRES=1 and the server is missing or unreachable). Each
+run works in a fresh PostgreSQL schema that it drops at the end, so runs never collide.
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import pytest
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
+from sqlalchemy import Engine, create_engine, text
+from sqlalchemy.engine import make_url
+from sqlalchemy.exc import OperationalError
+from sqlalchemy.orm import Session
+
+from app.db.migrations import upgrade_head
+from app.db.session import build_engine
+from app.deps import get_session
+from app.main import create_app
+from app.services import auth
+from app.settings import Settings
+from tests.support import bearer, mint_device_token, subject_payload
+
+POSTGRES_URL_ENV = "BODYCOMP_TEST_POSTGRES_URL"
+REQUIRE_POSTGRES_ENV = "BODYCOMP_REQUIRE_POSTGRES"
+ENGINES = ["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)]
+DASHBOARD_ORIGIN = "https://dashboard.example"
+
+
+def postgres_base_url() -> str:
+    """The PostgreSQL URL to test against, or skip/fail per the environment."""
+    url = os.environ.get(POSTGRES_URL_ENV, "").strip()
+    required = os.environ.get(REQUIRE_POSTGRES_ENV) == "1"
+    if not url:
+        reason = f"PostgreSQL tests need {POSTGRES_URL_ENV} (e.g. postgresql+psycopg://postgres@127.0.0.1:5432/test)"
+        if required:
+            pytest.fail(f"{REQUIRE_POSTGRES_ENV}=1 but {reason}")
+        pytest.skip(reason)
+    probe = create_engine(url, connect_args={"connect_timeout": 5})
+    try:
+        with probe.connect() as connection:
+            connection.execute(text("SELECT 1"))
+    except OperationalError as exc:
+        where = make_url(url).render_as_string(hide_password=True)
+        message = f"PostgreSQL at {where} is unreachable: {exc.orig}"
+        if required:
+            pytest.fail(f"{REQUIRE_POSTGRES_ENV}=1 and {message}")
+        pytest.skip(message)
+    finally:
+        probe.dispose()
+    return url
+
+
+@contextmanager
+def fresh_postgres_schema(base_url: str) -> Iterator[str]:
+    """A URL whose search_path is a new, empty schema (dropped on exit)."""
+    schema = f"bc_test_{uuid.uuid4().hex[:12]}"
+    admin = create_engine(base_url, isolation_level="AUTOCOMMIT")
+    with admin.connect() as connection:
+        connection.execute(text(f'CREATE SCHEMA "{schema}"'))
+    url = make_url(base_url).update_query_dict({"options": f"-csearch_path={schema}"})
+    try:
+        yield url.render_as_string(hide_password=False)
+    finally:
+        with admin.connect() as connection:
+            connection.execute(text(f'DROP SCHEMA IF EXISTS "{schema}" CASCADE'))
+        admin.dispose()
+
+
+@contextmanager
+def empty_database(kind: str, directory: Path) -> Iterator[str]:
+    """The URL of a new, empty database of ``kind`` ("sqlite" or "postgres")."""
+    if kind == "sqlite":
+        yield f"sqlite:///{directory / f'{uuid.uuid4().hex}.db'}"
+        return
+    with fresh_postgres_schema(postgres_base_url()) as url:
+        yield url
+
+
+@pytest.fixture(scope="session", params=ENGINES)
+def database_url(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[str]:
+    """One migrated database per engine for the whole run (migrations via Alembic's API)."""
+    with empty_database(request.param, tmp_path_factory.mktemp("db")) as url:
+        upgrade_head(url)
+        yield url
+
+
+@pytest.fixture(scope="session")
+def engine(database_url: str) -> Iterator[Engine]:
+    engine = build_engine(database_url)
+    yield engine
+    engine.dispose()
+
+
+@pytest.fixture
+def db_session(engine: Engine) -> Iterator[Session]:
+    """A session inside an outer transaction that is rolled back after the test.
+
+    Commits in the code under test only release a SAVEPOINT (on SQLite this needs the
+    pysqlite recipe in app/db/session.py), so nothing outlives the test.
+    """
+    connection = engine.connect()
+    outer = connection.begin()
+    session = Session(
+        bind=connection, join_transaction_mode="create_savepoint", expire_on_commit=False
+    )
+    try:
+        yield session
+    finally:
+        session.close()
+        outer.rollback()
+        connection.close()
+
+
+@pytest.fixture(scope="session")
+def app(database_url: str) -> FastAPI:
+    settings = Settings(database_url=database_url, cors_origins=[DASHBOARD_ORIGIN])
+    return create_app(settings)
+
+
+@pytest.fixture(scope="session")
+def running_client(app: FastAPI) -> Iterator[TestClient]:
+    """The TestClient entered once per engine, so the lifespan (allocator build) runs once."""
+    with TestClient(app) as client:
+        yield client
+
+
+@pytest.fixture
+def client(app: FastAPI, running_client: TestClient, db_session: Session) -> Iterator[TestClient]:
+    """The client with every request's session bound to this test's transaction."""
+
+    def session_override() -> Iterator[Session]:
+        try:
+            yield db_session
+        finally:
+            db_session.rollback()  # what closing a real session does to uncommitted work
+
+    app.dependency_overrides[get_session] = session_override
+    running_client.headers.clear()
+    try:
+        yield running_client
+    finally:
+        app.dependency_overrides.clear()
+
+
+# payloads and tokens
+
+
+@pytest.fixture
+def admin_token(db_session: Session) -> str:
+    return auth.create_token(db_session, "admin", "admin")[1]
+
+
+@pytest.fixture
+def clinician_token(db_session: Session) -> str:
+    return auth.create_token(db_session, "clinician", "dr-one")[1]
+
+
+@pytest.fixture
+def other_clinician_token(db_session: Session) -> str:
+    return auth.create_token(db_session, "clinician", "dr-two")[1]
+
+
+@pytest.fixture
+def make_subject(client: TestClient) -> Callable[..., dict[str, Any]]:
+    """Create a subject through the API as the clinician holding ``token``."""
+
+    def make(token: str, **changes: Any) -> dict[str, Any]:
+        response = client.post(
+            "/v1/subjects", json=subject_payload(**changes), headers=bearer(token)
+        )
+        assert response.status_code == 201, response.text
+        body: dict[str, Any] = response.json()
+        return body
+
+    return make
+
+
+@pytest.fixture
+def subject(make_subject: Callable[..., dict[str, Any]], clinician_token: str) -> dict[str, Any]:
+    """A subject of the first clinician."""
+    return make_subject(clinician_token)
+
+
+@pytest.fixture
+def other_subject(
+    make_subject: Callable[..., dict[str, Any]], other_clinician_token: str
+) -> dict[str, Any]:
+    """A subject of the second clinician."""
+    return make_subject(other_clinician_token)
+
+
+@pytest.fixture
+def device_token(client: TestClient, clinician_token: str, subject: dict[str, Any]) -> str:
+    """A device token bound to ``subject``."""
+    return mint_device_token(client, clinician_token, subject["id"])
+
+
+@pytest.fixture
+def other_device_token(
+    client: TestClient, other_clinician_token: str, other_subject: dict[str, Any]
+) -> str:
+    """A device token bound to ``other_subject``."""
+    return mint_device_token(client, other_clinician_token, other_subject["id"])

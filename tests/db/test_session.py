@@ -1,0 +1,168 @@
+"""Engine and session behaviour: SQLite pragmas and transaction recipe, per-test rollback,
+write locks, UTC timestamps, CHECK constraints and immutable recommendations."""
+
+from __future__ import annotations
+
+import sqlite3
+import uuid
+from datetime import UTC, date, datetime
+from pathlib import Path
+
+import pytest
+from sqlalchemy import Engine, select, text
+from sqlalchemy.exc import IntegrityError, OperationalError, StatementError
+from sqlalchemy.orm import Session
+
+from app.db import repository
+from app.db.migrations import upgrade_head
+from app.db.models import DayLog, Principal, Recommendation, Subject
+from app.db.session import begin_write, build_engine, build_sessionmaker
+
+
+def _subject(session: Session) -> Subject:
+    owner = Principal(name=f"dr-{uuid.uuid4().hex[:6]}", role="clinician")
+    session.add(owner)
+    session.flush()
+    subject = Subject(
+        owner_id=owner.id, sex="female", baseline_date=date(2026, 1, 1), baseline_weight_kg=80.0,
+        baseline_fat_mass_kg=28.0, baseline_lean_mass_kg=33.0, baseline_ecf_kg=19.0,
+        lean_derived=False, ecf_derived=False, baseline_energy_intake_kcal=2600.0,
+        baseline_activity_delta=0.0,
+    )  # fmt: skip
+    session.add(subject)
+    session.flush()
+    return subject
+
+
+@pytest.fixture
+def sqlite_engine(tmp_path: Path) -> Engine:
+    url = f"sqlite:///{tmp_path / 'session.db'}"
+    upgrade_head(url)
+    return build_engine(url)
+
+
+def test_sqlite_connections_get_the_pragmas(sqlite_engine: Engine) -> None:
+    with sqlite_engine.connect() as connection:
+        assert connection.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1
+        assert connection.exec_driver_sql("PRAGMA journal_mode").scalar() == "wal"
+        assert connection.exec_driver_sql("PRAGMA busy_timeout").scalar() == 30000
+
+
+def test_commit_inside_a_test_transaction_does_not_outlive_it(engine: Engine) -> None:
+    """The per-test pattern: a commit releases a SAVEPOINT, the outer rollback undoes it."""
+    name = f"ghost-{uuid.uuid4().hex}"
+    connection = engine.connect()
+    outer = connection.begin()
+    session = Session(bind=connection, join_transaction_mode="create_savepoint")
+    session.add(Principal(name=name, role="admin"))
+    session.commit()
+    assert session.scalar(select(Principal).where(Principal.name == name)) is not None
+    session.close()
+    outer.rollback()
+    connection.close()
+    with Session(engine) as fresh:
+        assert fresh.scalar(select(Principal).where(Principal.name == name)) is None
+
+
+def test_savepoint_rollback_keeps_the_outer_work(db_session: Session) -> None:
+    db_session.add(Principal(name="kept", role="admin"))
+    db_session.flush()
+    with db_session.begin_nested() as nested:
+        db_session.add(Principal(name="dropped", role="admin"))
+        db_session.flush()
+        nested.rollback()
+    names = set(db_session.scalars(select(Principal.name)))
+    assert "kept" in names
+    assert "dropped" not in names
+
+
+def test_sqlite_write_session_takes_the_write_lock_at_begin(
+    sqlite_engine: Engine, tmp_path: Path
+) -> None:
+    with build_sessionmaker(sqlite_engine)() as session:
+        begin_write(session)
+        other = sqlite3.connect(tmp_path / "session.db", timeout=0, isolation_level=None)
+        with pytest.raises(sqlite3.OperationalError, match="locked"):
+            other.execute("BEGIN IMMEDIATE")
+        other.close()
+
+
+def test_sqlite_read_session_does_not_block_writers(sqlite_engine: Engine, tmp_path: Path) -> None:
+    with build_sessionmaker(sqlite_engine)() as session:
+        session.execute(select(Principal)).all()
+        assert session.in_transaction()
+        other = sqlite3.connect(tmp_path / "session.db", timeout=0, isolation_level=None)
+        other.execute("BEGIN IMMEDIATE")
+        other.execute("ROLLBACK")
+        other.close()
+
+
+def test_lock_subject_blocks_a_second_writer_on_postgres(engine: Engine) -> None:
+    if engine.dialect.name != "postgresql":
+        pytest.skip("row locks are PostgreSQL's; SQLite serialises writers with BEGIN IMMEDIATE")
+    with Session(engine) as setup:
+        subject_id = _subject(setup).id
+        setup.commit()
+    try:
+        with Session(engine) as first, engine.connect() as second:
+            repository.lock_subject(first, subject_id)
+            with pytest.raises(OperationalError, match="lock"):
+                second.execute(
+                    text("SELECT id FROM subjects WHERE id = :id FOR UPDATE NOWAIT"),
+                    {"id": subject_id},
+                )
+    finally:
+        with Session(engine) as cleanup:
+            row = cleanup.get(Subject, subject_id)
+            assert row is not None
+            owner = cleanup.get(Principal, row.owner_id)
+            cleanup.delete(row)
+            cleanup.flush()
+            cleanup.delete(owner)
+            cleanup.commit()
+
+
+def test_timestamps_come_back_in_utc(db_session: Session) -> None:
+    subject = _subject(db_session)
+    db_session.expire_all()
+    loaded = db_session.get(Subject, subject.id)
+    assert loaded is not None
+    assert loaded.created_at.tzinfo is not None
+    assert loaded.created_at.utcoffset() == UTC.utcoffset(None)
+
+
+def test_naive_timestamps_are_refused(db_session: Session) -> None:
+    subject = _subject(db_session)
+    subject.updated_at = datetime(2026, 1, 1, 8, 0)
+    with pytest.raises(StatementError, match="naive"):
+        db_session.flush()
+
+
+@pytest.mark.parametrize(
+    "fields",
+    [
+        {"weight_kg": 500.0},
+        {"energy_intake_kcal": -10.0},
+        {"activity_delta": 1.0, "physical_activity_kcal": 100.0},
+    ],
+)
+def test_check_constraints_are_the_last_line(db_session: Session, fields: dict[str, float]) -> None:
+    subject = _subject(db_session)
+    db_session.add(DayLog(subject_id=subject.id, date=date(2026, 1, 2), **fields))
+    with pytest.raises(IntegrityError):
+        db_session.flush()
+
+
+def test_issued_recommendations_cannot_be_updated(db_session: Session) -> None:
+    subject = _subject(db_session)
+    rec = Recommendation(
+        subject_id=subject.id, date=date(2026, 1, 2), version=1, energy_intake_kcal=2500.0,
+        activity_delta=2.0, physical_activity_kcal=160.0, reference_kg=79.9, output_kg=80.0,
+        controller="tdc", status="ok", active_bounds=[], inputs_fingerprint="0" * 64, inputs={},
+        model_version="test",
+    )  # fmt: skip
+    db_session.add(rec)
+    db_session.flush()
+    rec.energy_intake_kcal = 1000.0
+    with pytest.raises(ValueError, match="immutable"):
+        db_session.flush()

@@ -1,0 +1,75 @@
+"""Request helpers shared by the API tests."""
+
+from __future__ import annotations
+
+import uuid
+from datetime import UTC, date, datetime, timedelta
+from typing import Any
+
+from fastapi.testclient import TestClient
+
+PROBLEM_JSON = "application/problem+json"
+
+
+def today() -> date:
+    return datetime.now(UTC).date()
+
+
+def subject_payload(**changes: Any) -> dict[str, Any]:
+    """A valid subject: the paper's 100 kg body (30/45/25 kg) starting 30 days ago."""
+    baseline_date = today() - timedelta(days=30)
+    payload: dict[str, Any] = {
+        "external_id": f"ext-{uuid.uuid4().hex[:8]}",
+        "sex": "male",
+        "birth_date": "1980-03-14",
+        "height_cm": 180.0,
+        "baseline": {
+            "date": baseline_date.isoformat(),
+            "weight_kg": 100.0,
+            "fat_mass_kg": 30.0,
+            "lean_mass_kg": 45.0,
+            "ecf_kg": 25.0,
+            "energy_intake_kcal": 3500.0,
+            "activity_delta": 0.0,
+        },
+        "plan": {
+            "output": "body_mass",
+            "controller": "allocation_fl",
+            "target_kg": 70.0,
+            "target_date": (baseline_date + timedelta(days=500)).isoformat(),
+        },
+    }
+    payload.update(changes)
+    return payload
+
+
+def bearer(token: str) -> dict[str, str]:
+    return {"Authorization": f"Bearer {token}"}
+
+
+def mint_device_token(client: TestClient, clinician_token: str, subject_id: str) -> str:
+    response = client.post(
+        f"/v1/subjects/{subject_id}/device-tokens",
+        json={"name": "phone"},
+        headers=bearer(clinician_token),
+    )
+    assert response.status_code == 201, response.text
+    token: str = response.json()["token"]
+    return token
+
+
+def assert_problem(response: Any, status: int, type_: str) -> dict[str, Any]:
+    """The response is a problem document of ``type_`` with every required member."""
+    assert response.status_code == status, response.text
+    assert response.headers["content-type"].startswith(PROBLEM_JSON), response.headers
+    body: dict[str, Any] = response.json()
+    assert body["type"] == type_, body
+    assert body["status"] == status
+    for member in ("title", "detail", "instance", "request_id"):
+        assert body[member], (member, body)
+    assert response.headers["x-request-id"] == body["request_id"]
+    return body
+
+
+def error_locs(body: dict[str, Any]) -> list[list[str | int]]:
+    return [error["loc"] for error in body.get("errors", [])]
