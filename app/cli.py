@@ -81,8 +81,36 @@ def _add_service_commands(sub: argparse._SubParsersAction[argparse.ArgumentParse
 # core commands
 
 
+def _demo(args: argparse.Namespace) -> int:
+    from app.core.allocation import Allocator
+    from app.db import migrations
+    from app.db.session import build_engine, build_sessionmaker
+    from app.services.demo import create_demo
+
+    settings = get_settings()
+    migrations.upgrade_head(settings.database_url)
+    engine = build_engine(settings.database_url)
+    try:
+        with build_sessionmaker(engine)() as session:
+            token, subject_id = create_demo(session, Allocator(), days=args.days)
+    finally:
+        engine.dispose()
+    print(f"demo subject {subject_id} with {args.days} simulated days", file=sys.stderr)
+    print("clinician token (use as 'Authorization: Bearer <token>'):", file=sys.stderr)
+    print(token)
+    return 0
+
+
 def _add_core_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Register the core's verbs (simulate, forecast, scenarios, demo): one function each."""
+    """Register the core's verbs (simulate, forecast, scenarios) and ``demo``."""
+    from app.commands import add_core_commands
+
+    add_core_commands(sub)
+    demo = sub.add_parser(
+        "demo", help="create a demo clinician, its token and a subject with simulated days"
+    )
+    demo.add_argument("--days", type=int, default=120, help="simulated days (default 120)")
+    demo.set_defaults(func=_demo)
 
 
 def build_parser() -> argparse.ArgumentParser:

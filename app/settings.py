@@ -21,7 +21,6 @@ class Settings(BaseSettings):
     database_echo: bool = False
     max_body_bytes: int = Field(default=1024 * 1024, ge=1)
     cors_origins: list[str] = Field(default_factory=list)
-    page_size_default: int = Field(default=50, ge=1)
     page_size_max: int = Field(default=100, ge=1)
     token_lifetime_days: int | None = Field(default=365, ge=1)
     log_level: str = "INFO"

@@ -73,6 +73,11 @@ residual below it as met."""
 _SCALE_FLOOR: Final[float] = 1.0
 """Smallest internal scale s (whitened units): a box within 1 unit of u_bar is not blown up."""
 
+_SEGMENT_SLACK: Final[float] = 1e-12
+"""Scaled units (the box is inside [-1, 1]^2). The closed form widens the box by this much before
+intersecting it with the line, so that round-off in the inputs (b computed as A u for a u on a
+bound, a box of zero width) does not turn a feasible day into a saturated one."""
+
 _NOMINAL_A: Final[tuple[float, float]] = (8e-5, -1.3e-2)
 _NOMINAL_B: Final[float] = -0.02
 _NOMINAL_U_BAR: Final[tuple[float, float]] = (3500.0, 0.0)
@@ -363,7 +368,8 @@ def _hard_closed_form(inst: _Instance) -> FloatArray | None:
     base = r * a
     t_lo, t_hi = -math.inf, math.inf
     for i in range(2):
-        lo, hi = float(inst.z_lower[i] - base[i]), float(inst.z_upper[i] - base[i])
+        lo = float(inst.z_lower[i] - base[i]) - _SEGMENT_SLACK
+        hi = float(inst.z_upper[i] - base[i]) + _SEGMENT_SLACK
         if p[i] == 0.0:
             if not lo <= 0.0 <= hi:
                 return None
@@ -374,7 +380,7 @@ def _hard_closed_form(inst: _Instance) -> FloatArray | None:
         return None
     t = min(max(0.0, t_lo), t_hi)
     z: FloatArray = base + t * p
-    return z
+    return z  # callers clip onto the unwidened box
 
 
 def _soft_closed_form(inst: _Instance, penalty: float) -> FloatArray:
