@@ -18,11 +18,13 @@ b          demanded slope                              kg/day
 
 Numerics. Both solvers work in whitened, centred, scaled coordinates
 ``z = W^(1/2) (u - u_bar) / s``, where ``s`` (>= 1) is the largest whitened distance from ``u_bar``
-to a bound, so the box lies inside ``[-1, 1]^2`` and the objective is ``1/2 ||z||^2`` for every
-instance. The equality row is divided by its norm ``||A W^(-1/2)||``, so in these coordinates
-``a . z = r`` with ``||a|| = 1`` and the residual of ``r`` is a distance. ``u_bar`` enters the
-parametrised problem through ``r`` and the bounds (centring), which keeps the objective free of
-parameters and the problem DPP without a product of parameters.
+to a bound: the box lies inside ``[-1, 1]^2``, the objective is ``1/2 ||z||^2`` whatever the
+instance, and an error ``e`` in ``z_i`` is an error ``s e / sqrt(w_i)`` in ``u_i`` (with the default
+weights the kcal error is 71 times the delta error, close to the 100:1 ratio of the accuracy
+targets 0.05 kcal/day and 5e-4 kcal/kg/day). The equality row is divided by ``||A W^(-1/2)||``:
+``a . z = r`` with ``||a|| = 1``, so ``|a . z - r|`` is the scaled distance from ``z`` to the line.
+``u_bar`` enters the parametrised problem only through ``r`` and the bounds, which keeps the
+objective free of parameters.
 
 Saturation. When the bounds cannot deliver the slope (the segment of the line ``A u = b`` inside
 the box is empty), the soft form is solved instead:
@@ -60,11 +62,11 @@ DEFAULT_WEIGHTS: Final[tuple[float, float]] = (0.2, 1000.0)
 DEFAULT_PENALTY: Final[float] = 1e6
 """Dimensionless weight of the squared, normalised slope residual in the soft form."""
 
-ACTIVE_TOLERANCE: Final[tuple[float, float]] = (1e-3, 1e-5)
-"""A bound is reported active within (1e-3 kcal/day, 1e-5 kcal/kg/day) of the solution.
+ACTIVE_TOLERANCE: Final[tuple[float, float]] = (1e-2, 1e-4)
+"""A bound is reported active within (1e-2 kcal/day, 1e-4 kcal/kg/day) of the solution.
 
-Far above the QP's error (about 1e-6 kcal, 1e-8 kcal/kg/day) and far below anything a clinician
-would read."""
+Above the QP's worst error seen (3e-3 kcal/day, 1.5e-5 kcal/kg/day; typically 1e-7) and far
+below anything a clinician would read."""
 
 SLOPE_TOLERANCE: Final[float] = 1e-9
 """kg/day. A row whose slope authority over the box is below this is treated as zero, and a
@@ -479,11 +481,16 @@ def solve_closed_form(
 class Allocator:
     """Parametrised allocation QP, compiled once and re-solved with Clarabel.
 
-    Two DPP problems share the scaled variable ``z`` and the parameters (unit row ``a``,
-    right-hand side ``r / s``, scaled bounds): the hard form with ``a . z == r / s``, and the soft
-    form with that equality relaxed by a slack weighed by ``penalty / 2``. Both are compiled and
-    solved once with nominal values here, so a call only assigns parameter values and solves.
-    Calls are serialised with a lock (cvxpy problems are not thread-safe).
+    Two DPP problems share the variables and parameters. The variable is the scaled input ``z``
+    (module notes), written as ``z = mid + half * v`` with ``-1 <= v <= 1``: the box enters
+    through its centre and half-widths, so Clarabel always sees a unit box with an interior,
+    even on day 0 when ``ei_min == ei_max`` (with plain bounds ``lo <= z <= hi``, Clarabel cycles
+    to its iteration limit on a few instances in 10^4 with a narrow box). Parameters: the unit
+    row ``a``, the right-hand side ``r / s``, ``mid``, ``half`` and the soft form's objective
+    scale. The hard form has ``a . z == r / s``; the soft form relaxes it with a slack weighed by
+    ``penalty / 2``. Both are compiled and solved once with nominal values here, so a call only
+    assigns parameter values and solves. Calls are serialised with a lock (cvxpy problems are
+    not thread-safe).
 
     Parameters
     ----------
@@ -492,9 +499,11 @@ class Allocator:
     penalty : float
         Dimensionless weight of the squared normalised residual in the soft form (> 0).
     tolerance : float
-        Clarabel's ``tol_gap_abs``, ``tol_gap_rel`` and ``tol_feas`` (> 0). The default 1e-10
-        keeps every solution within about 1e-6 kcal of the closed form; Clarabel's defaults
-        (1e-8) miss 1e-6 near an active bound on a fraction of a percent of instances.
+        Clarabel's ``tol_gap_abs``, ``tol_gap_rel`` and ``tol_feas`` (> 0). With the default
+        1e-10, on 28 000 random instances (narrow and zero-width boxes included) the median
+        error against the closed form was below 1e-7 kcal/day, 99.9% were below 2e-5 kcal/day
+        and 1e-7 kcal/kg/day, and the worst 3e-3 kcal/day and 1.5e-5 kcal/kg/day (a bound a few
+        hundredths of a kcal from the solution). 1e-8 gives a worst case of 0.08 kcal/day.
 
     Raises
     ------
@@ -526,27 +535,32 @@ class Allocator:
         }
         self._lock = threading.Lock()
 
-        self._z = cp.Variable(2, name="z")
-        self._slack = cp.Variable(name="slack")
+        self._z = cp.Variable(2, name="z")  # scaled input
+        self._v = cp.Variable(2, name="v")  # position in the box, in [-1, 1]^2
+        self._slack = cp.Variable(name="slack")  # soft form: a . z - r / s
         self._row = cp.Parameter(2, name="row")
         self._rhs = cp.Parameter(name="rhs")
-        self._v = cp.Variable(2, name="v")
         self._z_mid = cp.Parameter(2, name="z_mid")
         self._z_half = cp.Parameter(2, nonneg=True, name="z_half")
         self._soft_scale = cp.Parameter(nonneg=True, name="soft_scale")
 
+        # Parameters multiply only parameter-free expressions (DPP); the objective has none.
+        # (cvxpy re-exports its atoms by a star import that strict mypy does not follow, hence
+        # the attr-defined ignores.)
+        offset = cp.multiply(self._z_half, self._v)  # type: ignore[attr-defined]
         box = [
-            self._z - cp.multiply(self._z_half, self._v) == self._z_mid,
+            self._z - offset == self._z_mid,
             self._v >= -1.0,
             self._v <= 1.0,
         ]
-        distance = 0.5 * cp.sum_squares(self._z)
+        distance = 0.5 * cp.sum_squares(self._z)  # type: ignore[attr-defined]
         self._hard = cp.Problem(cp.Minimize(distance), [self._row @ self._z == self._rhs, *box])
         # soft_scale = 1 / (1 + penalty * min_residual) multiplies the whole objective, which
         # leaves the minimiser unchanged but brings the box multipliers (about penalty times the
         # residual) to O(1): unscaled, Clarabel stalls (max iterations or "almost solved") on
         # strongly saturated days.
-        penalised = distance + (0.5 * self.penalty) * cp.square(self._slack)
+        slack_cost = cp.square(self._slack)  # type: ignore[attr-defined]
+        penalised = distance + (0.5 * self.penalty) * slack_cost
         self._soft = cp.Problem(
             cp.Minimize(self._soft_scale * penalised),
             [self._row @ self._z - self._slack == self._rhs, *box],
@@ -660,12 +674,14 @@ class Allocator:
         self._row.value = inst.row
         self._rhs.value = inst.rhs
         self._z_mid.value = 0.5 * (inst.z_lower + inst.z_upper)
-        self._z_half.value = 0.5 * (inst.z_upper - inst.z_lower)
+        self._z_half.value = np.maximum(0.5 * (inst.z_upper - inst.z_lower), 0.0)
         self._soft_scale.value = 1.0 / (1.0 + self.penalty * inst.min_residual)
 
     def _run(self, problem: cp.Problem) -> tuple[str, FloatArray | None]:
         try:
-            problem.solve(solver=cp.CLARABEL, enforce_dpp=True, **self._solver_opts)
+            problem.solve(  # type: ignore[no-untyped-call]
+                solver=cp.CLARABEL, enforce_dpp=True, **self._solver_opts
+            )
         except cp.error.SolverError as exc:
             raise SolverFailure(f"Clarabel failed on the allocation QP: {exc}") from exc
         status = str(problem.status)

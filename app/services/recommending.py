@@ -11,7 +11,6 @@ from app.core import advisor, model
 from app.core.allocation import Allocator
 from app.db import repository
 from app.db.models import Subject
-from app.db.session import begin_write
 from app.errors import NotFound
 from app.schemas.estimate import EstimateRead, RecommendationRead
 from app.schemas.forecast import SubjectForecastRequest, SubjectForecastResponse
@@ -33,19 +32,12 @@ def list_recommendations(session: Session, subject: Subject) -> Sequence[Recomme
 def current(session: Session, subject: Subject, allocator: Allocator) -> RecommendationRead:
     """The next day's recommendation: the stored record, or a new version issued and committed.
 
-    A read may issue a record, so it runs as a write under the subject's lock: the read
-    transaction that authenticated the caller is ended first (on SQLite a read transaction
-    cannot safely be upgraded to a write).
+    A read may issue a record, so its route opens a write transaction up front (``writes``)
+    and the subject's lock is taken here.
     """
-    subject_id = subject.id
-    session.rollback()
-    begin_write(session)
-    repository.lock_subject(session, subject_id)
-    fresh = repository.get_subject(session, subject_id)
-    if fresh is None:
-        raise NotFound("No such subject.")
+    repository.lock_subject(session, subject.id)
     try:
-        rec = estimation.current_recommendation(session, fresh, allocator)
+        rec = estimation.current_recommendation(session, subject, allocator)
     except LookupError as exc:
         raise NotFound("The subject has no plan.") from exc
     result = RecommendationRead.model_validate(estimation.recommendation_dict(rec))

@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 from fastapi import APIRouter, Depends
 
-from app.deps import AllocatorDep, SessionDep, SubjectDep, get_principal
+from app.deps import AllocatorDep, SessionDep, SubjectDep, get_principal, writes
 from app.schemas.estimate import RecommendationRead
 from app.schemas.problem import AUTH, problems
 from app.services import recommending
@@ -24,6 +24,7 @@ router = APIRouter(
     response_model=RecommendationRead,
     responses=problems(*AUTH, 404, 422),
 )
+@writes
 def get_recommendation(
     subject: SubjectDep, session: SessionDep, allocator: AllocatorDep
 ) -> RecommendationRead:
