@@ -5,11 +5,31 @@ from __future__ import annotations
 import uuid
 from datetime import date, datetime
 
+from pydantic import ConfigDict
+
 from app.schemas.common import ReadModel
 
 
 class EstimateRead(ReadModel):
     """The observer's estimate for the morning of ``date``."""
+
+    model_config = ConfigDict(
+        from_attributes=True,
+        json_schema_extra={
+            "examples": [
+                {
+                    "date": "2026-05-02",
+                    "fat_mass_kg": 27.91,
+                    "lean_mass_kg": 43.62,
+                    "ecf_kg": 24.88,
+                    "weight_kg": 96.41,
+                    "measured_weight_kg": 96.4,
+                    "days_since_dxa": 12,
+                    "inputs_assumed": False,
+                }
+            ]
+        },
+    )
 
     date: date
     fat_mass_kg: float
@@ -23,6 +43,29 @@ class EstimateRead(ReadModel):
 
 class RecommendationRead(ReadModel):
     """An issued recommendation for ``date`` (the day after the latest log)."""
+
+    model_config = ConfigDict(
+        from_attributes=True,
+        json_schema_extra={
+            "examples": [
+                {
+                    "id": "6f1d2c7e-0a5b-4d8e-9f3a-2b1c0d9e8f7a",
+                    "date": "2026-05-03",
+                    "version": 1,
+                    "energy_intake_kcal": 3144.2,
+                    "activity_delta": 2.01,
+                    "physical_activity_kcal": 185.5,
+                    "reference_kg": 92.27,
+                    "output_kg": 92.17,
+                    "controller": "allocation_fl",
+                    "status": "ok",
+                    "active_bounds": [],
+                    "residual_slope_kg_per_day": 0.0,
+                    "issued_at": "2026-05-02T07:31:12Z",
+                }
+            ]
+        },
+    )
 
     id: uuid.UUID | None = None
     date: date

@@ -72,6 +72,20 @@ class ForecastRequest(_Strict):
 class ForecastResponse(BaseModel):
     """Daily trajectory, N + 1 entries each (day 0 is the baseline)."""
 
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {
+                    "day": [0, 1, 2],
+                    "weight_kg": [100.0, 99.79, 99.63],
+                    "fat_mass_kg": [30.0, 29.94, 29.88],
+                    "lean_mass_kg": [45.0, 44.99, 44.98],
+                    "ecf_kg": [25.0, 24.86, 24.77],
+                }
+            ]
+        }
+    )
+
     day: list[int]
     weight_kg: list[float]
     fat_mass_kg: list[float]
@@ -105,6 +119,24 @@ class SubjectForecastRequest(_Strict):
 
 class SubjectForecastResponse(ForecastResponse):
     """The forecast with calendar dates; under the plan, also the recommended inputs per day."""
+
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {
+                    "mode": "plan",
+                    "day": [120, 121, 122],
+                    "date": ["2026-05-03", "2026-05-04", "2026-05-05"],
+                    "weight_kg": [92.17, 92.15, 92.1],
+                    "fat_mass_kg": [24.99, 24.95, 24.91],
+                    "lean_mass_kg": [42.37, 42.35, 42.34],
+                    "ecf_kg": [24.82, 24.85, 24.85],
+                    "energy_intake_kcal": [3144.2, 3124.0],
+                    "activity_delta": [2.01, 2.05],
+                }
+            ]
+        }
+    )
 
     date: list[str]
     mode: str
