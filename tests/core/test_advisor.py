@@ -1,0 +1,103 @@
+"""The advisor (a day's advice from a stored history) agrees with the closed-loop simulator."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from app.core.advisor import PlanSpec, SafetyRails, advise, project
+from app.core.allocation import Allocator
+from app.core.control import DeltaBounds
+from app.core.model import ControlModel, Plant
+from app.core.observer import StateEstimate
+from app.core.parameters import Baseline, ModelParameters
+from app.core.scenarios import configure
+from app.core.simulation import SimulationResult, run
+from app.core.trajectory import CubicReference
+
+WIDE = SafetyRails(max_ei_step=1e9, max_delta_step=1e9, stale_weight_days=7)
+
+
+def _history(r: SimulationResult, upto: int, weights: np.ndarray) -> list[StateEstimate]:
+    return [
+        StateEstimate(k, *r.x_hat[k], measured_weight=float(weights[k]), q=0.0,
+                      days_since_measurement=None, inputs_assumed=False, weight_residual=None)
+        for k in range(upto + 1)
+    ]  # fmt: skip
+
+
+def _setup(name: str, **kw: object) -> tuple[SimulationResult, ControlModel, np.ndarray]:
+    cfg = replace(configure(name, horizon_days=200), duration_days=60, **kw)  # type: ignore[arg-type]
+    r = run(cfg, None)  # no disturbance: the measured weight is the true weight
+    base = Baseline(*cfg.x0, EI=cfg.ei_bar, delta=cfg.delta_bar)
+    model = ControlModel.fitted(cfg.params, base, *cfg.fat_fit_range)
+    return r, model, r.x.sum(axis=1)
+
+
+@pytest.mark.parametrize("name", ["tdc-body-mass", "switching-body-mass", "switching-fat-mass"])
+def test_model_free_advice_equals_the_simulator_command(name: str) -> None:
+    r, model, w = _setup(name, delta_bounds=DeltaBounds(-1e6, 1e6))
+    cfg = r.config
+    ref = CubicReference(cfg.y0, cfg.s0, cfg.y1, cfg.s1, float(cfg.horizon_days))
+    plan = PlanSpec(cfg.output, cfg.controller, ref, 0.0, cfg.ei_bar,
+                    delta_bounds=DeltaBounds(-1e6, 1e6), switching_gains=cfg.switching_gains,
+                    rails=WIDE)  # fmt: skip
+    applied = {k: (cfg.ei_bar, float(r.delta[k])) for k in range(60)}
+    for day in (1, 10, 37, 59):
+        a = advise(model, plan, _history(r, day, w), applied, None)
+        assert a.delta == pytest.approx(float(r.delta[day]), abs=1e-9)
+
+
+def test_allocation_advice_equals_the_simulator_qp() -> None:
+    r, model, w = _setup("allocation-smc")
+    cfg = r.config
+    ref = CubicReference(cfg.y0, cfg.s0, cfg.y1, cfg.s1, float(cfg.horizon_days))
+    plan = PlanSpec(cfg.output, cfg.controller, ref, cfg.ei_bar - 500.0, cfg.ei_bar,
+                    delta_bounds=DeltaBounds(0.0, 30.0), rails=WIDE)  # fmt: skip
+    applied = {k: (float(r.energy_intake[k]), float(r.delta[k])) for k in range(60)}
+    allocator = Allocator()
+    for day in (3, 20, 59):
+        a = advise(model, plan, _history(r, day, w), applied, allocator)
+        assert a.energy_intake == pytest.approx(float(r.energy_intake[day]), abs=1e-4)
+        assert a.delta == pytest.approx(float(r.delta[day]), abs=1e-6)
+
+
+def _simple() -> tuple[ControlModel, PlanSpec, list[StateEstimate]]:
+    base = Baseline(30.0, 45.0, 25.0, EI=3500.0)
+    model = ControlModel.fitted(ModelParameters(), base, 10.0, 35.0)
+    ref = CubicReference(100.0, -0.05, 70.0, 0.0, 500.0)
+    plan = PlanSpec("body_mass", "tdc", ref, 3000.0, 3500.0)
+    hist = [
+        StateEstimate(k, 30.0, 45.0, 25.0, 100.0 + 0.3 * k, 0.0, None, False, 0.0) for k in range(4)
+    ]
+    return model, plan, hist
+
+
+def test_daily_step_rail_limits_the_change() -> None:
+    model, plan, hist = _simple()  # heavier than planned: TDC asks for a big step up
+    a = advise(model, plan, hist, {k: (3500.0, 1.0) for k in range(4)}, None)
+    assert a.delta == pytest.approx(1.0 + 5.0)
+    assert a.status == "saturated"
+    assert a.active_bounds == ("delta_max",)
+
+
+def test_stale_weighings_give_insufficient_data_and_hold_inputs() -> None:
+    model, plan, hist = _simple()
+    stale = hist + [replace(hist[-1], day=d, measured_weight=None) for d in range(4, 13)]
+    a = advise(model, plan, stale, {11: (3400.0, 3.0)}, None)
+    assert a.status == "insufficient_data"
+    assert (a.energy_intake, a.delta) == (3400.0, 3.0)
+
+
+def test_projection_under_the_plan_moves_towards_the_target() -> None:
+    model, plan, hist = _simple()
+    plan = replace(plan, controller="allocation_fl")
+    plant = Plant(ModelParameters(), model.baseline)
+    hist = [replace(h, measured_weight=100.0) for h in hist]
+    states, advice = project(model, plant, plan, hist, {}, 30, Allocator())
+    assert len(states) == 31
+    assert len(advice) == 30
+    assert states[-1].weight < states[0].weight
+    assert all(3000.0 - 1e-6 <= a.energy_intake <= 3500.0 + 1e-6 for a in advice)
+    with pytest.raises(ValueError, match="days"):
+        project(model, plant, plan, hist, {}, 0, None)
