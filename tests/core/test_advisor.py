@@ -75,7 +75,7 @@ def _simple() -> tuple[ControlModel, PlanSpec, list[StateEstimate]]:
 
 def test_daily_step_rail_limits_the_change() -> None:
     model, plan, hist = _simple()  # heavier than planned: TDC asks for a big step up
-    a = advise(model, plan, hist, {k: (3500.0, 1.0) for k in range(4)}, None)
+    a = advise(model, plan, hist, dict.fromkeys(range(4), (3500.0, 1.0)), None)
     assert a.delta == pytest.approx(1.0 + 5.0)
     assert a.status == "saturated"
     assert a.active_bounds == ("delta_max",)
