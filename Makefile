@@ -15,9 +15,11 @@ $(STAMP): pyproject.toml
 serve: $(STAMP)
 	$(BIN)/bodycomp serve
 
+LINTED := $(wildcard app tests bench scripts alembic)
+
 lint: $(STAMP)
-	$(BIN)/ruff check app tests bench scripts
-	$(BIN)/ruff format --check app tests bench scripts
+	$(BIN)/ruff check $(LINTED)
+	$(BIN)/ruff format --check $(LINTED)
 
 typecheck: $(STAMP)
 	$(BIN)/mypy
