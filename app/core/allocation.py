@@ -33,16 +33,20 @@ the box is empty), the soft form is solved instead:
 
 i.e. ``1/2 ||z||^2 + penalty/2 (a . z - r)^2``: the penalty is dimensionless (it weighs the
 residual in the same whitened metric as the distance to ``u_bar``), so it does not depend on the
-units of ``A`` or on the internal scale ``s``. As ``penalty -> inf`` it tends to the box point
-that minimises ``|A u - b|`` and then the weighted distance; whenever the hard form is feasible
-the two differ by ``O(1/penalty)``.
+units of ``A`` or on the internal scale ``s``. Whenever the hard form is feasible, the soft and
+hard solutions differ by ``O(1/penalty)``. As ``penalty -> inf`` the soft solution tends to the
+box point that minimises ``|A u - b|`` and then the weighted distance; with the finite default it
+differs from that limit only when the shortfall is small and one input has little authority over
+the slope (the soft form then keeps that input near its habit rather than spend it on a
+negligible gain).
 """
 
 from __future__ import annotations
 
 import math
+import numbers
 import threading
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Final, Literal
 
 import cvxpy as cp
@@ -62,11 +66,12 @@ DEFAULT_WEIGHTS: Final[tuple[float, float]] = (0.2, 1000.0)
 DEFAULT_PENALTY: Final[float] = 1e6
 """Dimensionless weight of the squared, normalised slope residual in the soft form."""
 
-ACTIVE_TOLERANCE: Final[tuple[float, float]] = (1e-2, 1e-4)
-"""A bound is reported active within (1e-2 kcal/day, 1e-4 kcal/kg/day) of the solution.
+ACTIVE_TOLERANCE: Final[tuple[float, float]] = (0.05, 5e-4)
+"""A bound is reported active within (0.05 kcal/day, 5e-4 kcal/kg/day) of the solution.
 
-Above the QP's worst error seen (3e-3 kcal/day, 1.5e-5 kcal/kg/day; typically 1e-7) and far
-below anything a clinician would read."""
+The accuracy the QP path is held to against the exact solution: a bound that close may be active
+in the exact solution (typical errors are 1e-7 kcal/day, but a bound that is active with a zero
+multiplier, e.g. EI left at EI_bar = ei_max, is only resolved to about 1e-2 kcal/day)."""
 
 SLOPE_TOLERANCE: Final[float] = 1e-9
 """kg/day. A row whose slope authority over the box is below this is treated as zero, and a
@@ -114,7 +119,7 @@ class AllocationLimits:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
                 raise ParameterError(f.name, f"must be a real number, got {value!r}")
             if not math.isfinite(value):
                 raise ParameterError(f.name, f"must be finite, got {value!r}")
@@ -243,6 +248,7 @@ class _Instance:
     rhs: float  # r / s
     z_lower: FloatArray
     z_upper: FloatArray
+    reach: tuple[float, float]  # range of a . z over the box
     min_residual: float  # min over the box of |a . z - r / s|; > 0 iff the hard form is infeasible
 
     def to_u(self, z: FloatArray) -> FloatArray:
@@ -316,8 +322,14 @@ def _prepare(
         rhs=rhs,
         z_lower=z_lower,
         z_upper=z_upper,
+        reach=(reach_lo, reach_hi),
         min_residual=max(0.0, reach_lo - rhs, rhs - reach_hi),
     )
+
+
+def _reachable(inst: _Instance) -> bool:
+    """Whether some input in the box delivers the slope (up to round-off, see _SEGMENT_SLACK)."""
+    return inst.min_residual <= _SEGMENT_SLACK
 
 
 def _active_bounds(u: FloatArray, lower: FloatArray, upper: FloatArray) -> tuple[str, ...]:
@@ -467,7 +479,7 @@ def solve_closed_form(
     inst = _prepare(A, b, u_bar, limits, sqrt_w)
     if inst.degenerate:
         return _degenerate_result(inst)
-    z = _hard_closed_form(inst)
+    z = _hard_closed_form(inst) if _reachable(inst) else None
     if z is not None:
         return _result(inst, inst.to_u(z), "ok", "closed_form")
     return _result(inst, inst.to_u(_soft_closed_form(inst, penalty)), "saturated", "closed_form")
@@ -484,13 +496,20 @@ class Allocator:
     Two DPP problems share the variables and parameters. The variable is the scaled input ``z``
     (module notes), written as ``z = mid + half * v`` with ``-1 <= v <= 1``: the box enters
     through its centre and half-widths, so Clarabel always sees a unit box with an interior,
-    even on day 0 when ``ei_min == ei_max`` (with plain bounds ``lo <= z <= hi``, Clarabel cycles
-    to its iteration limit on a few instances in 10^4 with a narrow box). Parameters: the unit
-    row ``a``, the right-hand side ``r / s``, ``mid``, ``half`` and the soft form's objective
-    scale. The hard form has ``a . z == r / s``; the soft form relaxes it with a slack weighed by
+    even on day 0 when ``ei_min == ei_max`` (with plain bounds ``lo <= z <= hi`` Clarabel cycled
+    to its iteration limit on one narrow box in 28 000). Parameters: the unit row ``a``, the
+    right-hand side ``r / s``, ``mid``, ``half`` and the soft form's objective scale. The hard
+    form has ``a . z == r / s``; the soft form relaxes it with a slack weighed by
     ``penalty / 2``. Both are compiled and solved once with nominal values here, so a call only
     assigns parameter values and solves. Calls are serialised with a lock (cvxpy problems are
     not thread-safe).
+
+    A day is routed by the exact range of slopes the box can deliver (a linear function's range
+    over a box): reachable -> hard form; otherwise, and if the hard form reports infeasibility
+    anyway -> soft form, then the hard form again at the slope the soft solution delivers
+    (:meth:`_polish`). Asking the interior-point method to decide feasibility itself fails on
+    days that are infeasible by less than about 1e-6 kg/day (iteration limit or numerical
+    error on about 5% of such days).
 
     Parameters
     ----------
@@ -500,10 +519,13 @@ class Allocator:
         Dimensionless weight of the squared normalised residual in the soft form (> 0).
     tolerance : float
         Clarabel's ``tol_gap_abs``, ``tol_gap_rel`` and ``tol_feas`` (> 0). With the default
-        1e-10, on 28 000 random instances (narrow and zero-width boxes included) the median
-        error against the closed form was below 1e-7 kcal/day, 99.9% were below 2e-5 kcal/day
-        and 1e-7 kcal/kg/day, and the worst 3e-3 kcal/day and 1.5e-5 kcal/kg/day (a bound a few
-        hundredths of a kcal from the solution). 1e-8 gives a worst case of 0.08 kcal/day.
+        1e-10, on about 70 000 random instances (narrow and zero-width boxes, days just inside
+        and just outside the reachable slopes) the worst error against the closed form was
+        3e-3 kcal/day and 1.5e-5 kcal/kg/day for rows like the model's (typically 1e-7 kcal/day),
+        and 0.035 kcal/day for rows in which an input has no or almost no authority over the
+        slope (that input stays at its bound ``u_bar`` with a zero multiplier, which an
+        interior-point method resolves only to about the square root of its tolerance). 1e-8
+        gives a worst case of 0.08 kcal/day on the first kind.
 
     Raises
     ------
@@ -590,8 +612,12 @@ class Allocator:
     ) -> AllocationResult:
         """Allocate one day's input; never fails because the bounds cannot deliver the slope.
 
-        Solves the hard form; if it is infeasible (including ``infeasible_inaccurate``), solves
-        the soft form and returns ``status="saturated"`` with the residual slope.
+        If the box can reach the slope, solves the hard form. Otherwise, or if the hard form
+        reports ``infeasible`` or ``infeasible_inaccurate``, solves the soft form, polishes its
+        solution with the hard form at the slope it delivers, and returns ``status="saturated"``
+        with the residual slope; ``solver_status`` is then the soft form's, and ``inaccurate`` is
+        set if either solve was ``optimal_inaccurate`` or the polish failed (the soft solution is
+        then returned as is).
 
         Parameters
         ----------
@@ -622,11 +648,20 @@ class Allocator:
             return _degenerate_result(inst)
         with self._lock:
             self._assign(inst)
-            status, z = self._run(self._hard)
-            if status not in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
-                return self._accept(inst, status, z, "ok")
+            if _reachable(inst):
+                status, z = self._run(self._hard)
+                if status not in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+                    return self._accept(inst, status, z, "ok")
             status, z = self._run(self._soft)
-        return self._accept(inst, status, z, "saturated")
+            soft = self._accept(inst, status, z, "saturated")
+            polished = None if z is None else self._polish(inst, z)
+        if polished is None:
+            return replace(soft, inaccurate=True)
+        return replace(
+            polished,
+            solver_status=soft.solver_status,
+            inaccurate=soft.inaccurate or polished.inaccurate,
+        )
 
     def solve_hard(
         self, A: npt.ArrayLike, b: float, u_bar: npt.ArrayLike, limits: AllocationLimits
@@ -646,7 +681,8 @@ class Allocator:
         Raises
         ------
         InfeasibleAllocation
-            If the hard form is infeasible (``infeasible`` or ``infeasible_inaccurate``).
+            If no input in the box delivers the slope (checked exactly beforehand), or the hard
+            form reports ``infeasible`` or ``infeasible_inaccurate``.
         ShapeError, ParameterError, SolverFailure
             As in :meth:`solve`.
         """
@@ -659,6 +695,10 @@ class Allocator:
                     " kg/day"
                 )
             return result
+        if not _reachable(inst):
+            raise InfeasibleAllocation(
+                f"no input within the bounds delivers a slope of {inst.b:.6g} kg/day"
+            )
         with self._lock:
             self._assign(inst)
             status, z = self._run(self._hard)
@@ -668,7 +708,31 @@ class Allocator:
             )
         return self._accept(inst, status, z, "ok")
 
-    # -- internals; _assign and _run are called with the lock held ---------------------------
+    # -- internals; _assign, _run and _polish are called with the lock held -----------------
+
+    def _polish(self, inst: _Instance, z_soft: FloatArray) -> AllocationResult | None:
+        """Re-solve the hard form at the slope the soft solution delivers; None if that fails.
+
+        The soft minimiser is also the minimiser of the hard form with right-hand side
+        ``t = a . z_soft`` (on that level set the penalty is constant). The soft form resolves
+        ``t`` well but, its objective being dominated by the penalty, resolves the position along
+        the level set poorly when that direction carries little or no slope (an input with no
+        authority over the slope can be off by tens of kcal); the hard form at ``t`` resolves it
+        to its usual accuracy. ``t`` is clipped onto the slopes the box can reach.
+        """
+        reach_lo, reach_hi = inst.reach
+        self._rhs.value = min(max(float(inst.row @ z_soft), reach_lo), reach_hi)
+        try:
+            status, z = self._run(self._hard)
+        except SolverFailure:
+            return None
+        finally:
+            self._rhs.value = inst.rhs
+        if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or z is None:
+            return None
+        return _result(
+            inst, inst.to_u(z), "saturated", status, inaccurate=status == cp.OPTIMAL_INACCURATE
+        )
 
     def _assign(self, inst: _Instance) -> None:
         self._row.value = inst.row

@@ -224,6 +224,37 @@ def test_barely_infeasible_soft_solution_matches_closed_form(allocator: Allocato
     assert_allclose(result.residual, exact.residual, rtol=0, atol=SLOPE_ATOL)
 
 
+def test_input_without_slope_authority_stays_at_its_habit(allocator: Allocator) -> None:
+    # EI does not move the slope: it stays at EI_bar (= ei_max, active with a zero multiplier,
+    # which the interior-point method resolves only to about 1e-2 kcal, hence the acceptance
+    # tolerances) and delta does all the work, or saturates at delta_max.
+    row = np.array([0.0, -1.3e-2])
+    feasible = allocator.solve(row, -0.1, U_BAR, LIMITS)
+    _assert_close(feasible, np.array([3500.0, 0.1 / 1.3e-2]), ACCEPT_EI, ACCEPT_DELTA)
+    assert feasible.status == "ok"
+    assert feasible.active_bounds == ("ei_max",)
+
+    saturated = allocator.solve(row, -0.5, U_BAR, LIMITS)
+    _assert_close(saturated, solve_closed_form(row, -0.5, U_BAR, LIMITS), ACCEPT_EI, ACCEPT_DELTA)
+    _assert_close(saturated, np.array([3500.0, LIMITS.delta_max]), ACCEPT_EI, 1e-6)
+    assert saturated.status == "saturated"
+    assert saturated.active_bounds == ("ei_max", "delta_max")
+
+
+def test_saturated_day_keeps_the_finite_penalty_trade_off(allocator: Allocator) -> None:
+    # EI has almost no authority here (whitened row about [4e-5, 1]) and the day is 1e-4 kg/day
+    # beyond reach. Cutting EI to the floor would win back only 4e-6 kg/day, which the
+    # penalty -> infinity limit would still do; the finite penalty keeps EI near EI_bar.
+    row = np.array([8e-9, -1.3e-2])
+    b = float(row @ [LIMITS.ei_min, LIMITS.delta_max]) - 1e-4
+    exact = solve_closed_form(row, b, U_BAR, LIMITS)
+    result = allocator.solve(row, b, U_BAR, LIMITS)
+    assert exact.status == result.status == "saturated"
+    _assert_close(result, exact, ACCEPT_EI, ACCEPT_DELTA)
+    assert result.energy_intake > LIMITS.ei_min + 400.0
+    assert result.delta == pytest.approx(LIMITS.delta_max, abs=1e-6)
+
+
 def test_different_parameters_give_different_answers(allocator: Allocator) -> None:
     first_args = (A_TYPICAL, -0.02, U_BAR, LIMITS)
     second_args = (
