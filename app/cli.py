@@ -18,7 +18,10 @@ def _serve(args: argparse.Namespace) -> int:
 
     settings = get_settings()
     logging.basicConfig(level=settings.log_level, format="%(message)s")
-    migrations.upgrade_head(settings.database_url)
+    if args.migrate:
+        migrations.upgrade_head(settings.database_url)
+    # /readyz compares the database with the migrations; that check is not news
+    logging.getLogger("alembic.runtime.migration").setLevel(logging.WARNING)
     uvicorn.run(
         "app.main:create_app",
         factory=True,
@@ -64,6 +67,12 @@ def _add_service_commands(sub: argparse._SubParsersAction[argparse.ArgumentParse
     serve.add_argument("--host", default="127.0.0.1")
     serve.add_argument("--port", type=int, default=8000)
     serve.add_argument("--workers", type=int, default=1)
+    serve.add_argument(
+        "--no-migrate",
+        dest="migrate",
+        action="store_false",
+        help="do not apply migrations first (deployments run `bodycomp migrate` once instead)",
+    )
     serve.set_defaults(func=_serve)
 
     migrate = sub.add_parser("migrate", help="apply database migrations (alembic upgrade head)")

@@ -83,9 +83,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     (out / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n")
     write_series(out / "series.csv", results)
     if not args.no_plots:
-        from app.plots import write_figures
-
-        write_figures(args.scenario, results, out)
+        try:
+            from app.plots import write_figures
+        except ModuleNotFoundError as exc:
+            print(f"figures skipped: {exc.name} is not installed (pip install 'bodycomp[plots]')",
+                  file=sys.stderr)  # fmt: skip
+        else:
+            write_figures(args.scenario, results, out)
     print(summary_text(doc, out))
     return 0
 

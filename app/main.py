@@ -13,6 +13,7 @@ from fastapi.openapi.utils import get_openapi
 from fastapi_offline import FastAPIOffline
 
 from app.api.routes import (
+    dashboard,
     days,
     estimates,
     forecast,
@@ -90,6 +91,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     for module in (health, subjects, days, measurements, estimates, recommendations, forecast):
         app.include_router(module.router)
     app.include_router(tokens.router)
+    app.include_router(dashboard.router)
     # added innermost first: request context wraps CORS wraps the body limit
     app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
     app.add_middleware(

@@ -1,0 +1,316 @@
+// One subject: cards, four charts, the day and DXA forms; the what-if panel is whatif.js.
+import { api, idempotencyKey } from "./api.js";
+import { COLORS, dots, draw, line, renderTable } from "./charts.js";
+import { announce, el, fillDefinitions, fromTemplate, slot, statusBadge } from "./dom.js";
+import { dayNumber, num, todayIso } from "./format.js";
+import { busy, clearErrors, readFields, setFieldError, showProblem } from "./forms.js";
+import { OUTPUT_LABEL, planReference } from "./plan.js";
+import { setupWhatIf } from "./whatif.js";
+
+const BOUND_TEXT = {
+  ei_min: ["energy intake", "lower"],
+  ei_max: ["energy intake", "upper"],
+  delta_min: ["activity δ", "lower"],
+  delta_max: ["activity δ", "upper"],
+};
+
+async function load(state) {
+  const base = `/v1/subjects/${state.id}`;
+  const [subject, days, measurements, estimates, current] = await Promise.all([
+    api(base),
+    api(`${base}/days`),
+    api(`${base}/measurements`),
+    api(`${base}/estimates`),
+    api(`${base}/recommendation`).catch((error) => {
+      if (error.status === 401 || error.status === 404) throw error;
+      return { error };
+    }),
+  ]);
+  // after the current one, so the list holds it
+  const recommendations = await api(`${base}/recommendations`);
+  Object.assign(state, { subject, days, measurements, estimates, recommendations });
+  state.current = current.error ? null : current;
+  state.currentError = current.error ?? null;
+  state.reference = planReference(subject, estimates);
+}
+
+const point = (date, y) => ({ x: dayNumber(date), y });
+
+/** The plan's reference on each estimated morning from the plan's start. */
+function referencePoints(state) {
+  const ref = state.reference;
+  if (!ref) return [];
+  return state.estimates
+    .map((e) => dayNumber(e.date))
+    .filter((x) => x - ref.baselineDay >= ref.startDay)
+    .map((x) => ({ x, y: ref.value(x - ref.baselineDay) }));
+}
+
+/** The latest version issued for each date, plus the current one. */
+function issued(state) {
+  const byDate = new Map();
+  for (const rec of state.recommendations) byDate.set(rec.date, rec);
+  if (state.current) byDate.set(state.current.date, state.current);
+  return [...byDate.values()].sort((a, b) => a.date.localeCompare(b.date));
+}
+
+function boundLines(label, range, fromX, toX) {
+  const extra = { borderDash: [2, 4], borderWidth: 1, pointHoverRadius: 0 };
+  return [
+    line(`${label} minimum`, [{ x: fromX, y: range.min }, { x: toX, y: range.min }], COLORS.bound, extra),
+    line(`${label} maximum`, [{ x: fromX, y: range.max }, { x: toX, y: range.max }], COLORS.bound, extra),
+  ];
+}
+
+function renderHeader(page, state) {
+  const { subject } = state;
+  const { plan } = subject;
+  const title = subject.external_id ?? `Subject ${subject.id.slice(0, 8)}`;
+  slot(page, "title").textContent = title;
+  document.title = `${title} · bodycomp`;
+  const b = plan.bounds;
+  slot(page, "plan").textContent =
+    `Plan version ${plan.version}: ${OUTPUT_LABEL[plan.output]} to ${num(plan.target_kg, 1)} kg ` +
+    `by ${plan.target_date} (${plan.controller}); intake ${num(b.energy_intake_kcal.min, 0)}–` +
+    `${num(b.energy_intake_kcal.max, 0)} kcal/day, δ ${num(b.activity_delta.min, 1)}–` +
+    `${num(b.activity_delta.max, 1)}. Baseline ${subject.baseline.date}.`;
+}
+
+function renderRecommendation(page, state) {
+  const dl = slot(page, "recommendation");
+  const rec = state.current;
+  if (!rec) {
+    fillDefinitions(dl, [["Unavailable", state.currentError?.message ?? "no recommendation"]]);
+    return;
+  }
+  const bounds = state.subject.plan.bounds;
+  // the bound in force may be tighter than the plan's: a day's change is capped as well
+  const active = rec.active_bounds.length
+    ? el("ul", { className: "plain" }, ...rec.active_bounds.map((name) => {
+      const [what, side] = BOUND_TEXT[name] ?? [name, ""];
+      return el("li", { "data-bound": name }, `${what}: ${side} bound active`);
+    }))
+    : "none";
+  const planBounds = `intake ${num(bounds.energy_intake_kcal.min, 0)}–${num(bounds.energy_intake_kcal.max, 0)} kcal/day, ` +
+    `δ ${num(bounds.activity_delta.min, 1)}–${num(bounds.activity_delta.max, 1)}`;
+  fillDefinitions(dl, [
+    ["For", rec.date, "rec-date"],
+    ["Energy intake", `${num(rec.energy_intake_kcal, 0)} kcal/day`, "rec-intake"],
+    ["Activity δ", `${num(rec.activity_delta, 2)} kcal/kg/day (${num(rec.physical_activity_kcal, 0)} kcal/day)`, "rec-activity"],
+    [`Plan output (${OUTPUT_LABEL[state.subject.plan.output]})`, `${num(rec.output_kg, 2)} kg, reference ${num(rec.reference_kg, 2)} kg`],
+    ["Status", statusBadge(rec.status), "rec-status"],
+    ["Active bounds", active, "rec-bounds"],
+    ["Plan bounds", planBounds],
+    ["Issued", `${rec.issued_at.replace("T", " ").slice(0, 16)} UTC, version ${rec.version ?? 1} (${rec.controller})`],
+  ]);
+}
+
+function renderEstimate(page, state) {
+  const last = state.estimates[state.estimates.length - 1];
+  const dl = slot(page, "estimate");
+  if (!last) {
+    fillDefinitions(dl, [["Estimate", "none yet"]]);
+    return;
+  }
+  fillDefinitions(dl, [
+    ["Morning of", last.date, "est-date"],
+    ["Weight", `${num(last.weight_kg, 2)} kg` + (last.measured_weight_kg === null ? "" : ` (measured ${num(last.measured_weight_kg, 2)} kg)`), "est-weight"],
+    ["Fat mass", `${num(last.fat_mass_kg, 2)} kg`, "est-fat"],
+    ["Lean mass", `${num(last.lean_mass_kg, 2)} kg`, "est-lean"],
+    ["Extracellular fluid", `${num(last.ecf_kg, 2)} kg`, "est-ecf"],
+    ["Days since DXA", last.days_since_dxa === null ? "no DXA yet" : String(last.days_since_dxa)],
+    ["Inputs assumed", last.inputs_assumed ? "yes: some days' inputs were not logged" : "no"],
+  ]);
+}
+
+function chartOf(page, name, datasets, { yTitle, yOptions = {}, summary }) {
+  const figure = page.querySelector(`[data-chart="${name}"]`);
+  const chart = draw(figure.querySelector("canvas"), datasets, yTitle, yOptions);
+  figure.querySelector(".chart-summary").textContent = summary;
+  const details = figure.querySelector("details");
+  const table = () => renderTable(slot(figure, "table"), chart);
+  if (details.open) table();
+  details.ontoggle = () => { if (details.open) table(); };
+  return chart;
+}
+
+function renderCharts(page, state) {
+  const { subject, estimates, days, measurements } = state;
+  const output = subject.plan.output;
+  const ref = referencePoints(state);
+  const refLine = line("Plan reference", ref, COLORS.reference, { borderDash: [6, 4] });
+  const last = estimates[estimates.length - 1];
+  const lastRef = ref[ref.length - 1];
+
+  const weighed = days.filter((d) => d.weight_kg !== null);
+  const weightSets = [
+    line("Estimated weight", estimates.map((e) => point(e.date, e.weight_kg)), COLORS.estimated, { borderWidth: 2.5 }),
+    dots("Measured weight", weighed.map((d) => point(d.date, d.weight_kg)), COLORS.measured, { pointRadius: 2.5, backgroundColor: "rgba(0,0,0,0)" }),
+  ];
+  // the reference first, so it is drawn on top: its dashes stay visible on the estimate
+  if (output === "body_mass") weightSets.unshift(refLine);
+  const lastWeighed = weighed[weighed.length - 1];
+  chartOf(page, "weight", weightSets, {
+    yTitle: "kg",
+    summary: (lastWeighed ? `Measured ${num(lastWeighed.weight_kg, 2)} kg on ${lastWeighed.date}. ` : "") +
+      (last ? `Estimated ${num(last.weight_kg, 2)} kg on ${last.date}. ` : "") +
+      (output === "body_mass" && lastRef ? `Reference ${num(lastRef.y, 2)} kg.` : ""),
+  });
+
+  const withLean = measurements.filter((m) => m.lean_mass_kg !== null);
+  const compSets = [
+    line("Fat mass (estimated)", estimates.map((e) => point(e.date, e.fat_mass_kg)), COLORS.fat),
+    line("Lean mass (estimated)", estimates.map((e) => point(e.date, e.lean_mass_kg)), COLORS.lean, { borderDash: [8, 3] }),
+    line("ECF (estimated)", estimates.map((e) => point(e.date, e.ecf_kg)), COLORS.ecf, { borderDash: [2, 2] }),
+    dots("DXA fat mass", measurements.map((m) => point(m.date, m.fat_mass_kg)), COLORS.fat, { pointStyle: "rectRot", pointRadius: 7, borderColor: "#111827", borderWidth: 2 }),
+  ];
+  if (withLean.length) {
+    compSets.push(dots("DXA lean mass", withLean.map((m) => point(m.date, m.lean_mass_kg)), COLORS.lean, { pointStyle: "rect", pointRadius: 6, borderColor: "#111827", borderWidth: 2 }));
+  }
+  if (output === "fat_mass") compSets.unshift(refLine);
+  const lastDxa = measurements[measurements.length - 1];
+  chartOf(page, "composition", compSets, {
+    yTitle: "kg",
+    summary: (last ? `Latest estimate (${last.date}): fat ${num(last.fat_mass_kg, 2)} kg, lean ${num(last.lean_mass_kg, 2)} kg, ECF ${num(last.ecf_kg, 2)} kg. ` : "") +
+      (lastDxa ? `${measurements.length} DXA result(s), the latest ${num(lastDxa.fat_mass_kg, 2)} kg fat on ${lastDxa.date}.` : "No DXA result yet."),
+  });
+
+  const recs = issued(state);
+  const firstX = dayNumber(subject.baseline.date);
+  const lastX = Math.max(last ? dayNumber(last.date) : firstX, ...recs.map((r) => dayNumber(r.date)));
+  const bounds = subject.plan.bounds;
+  const intakeLogged = days.filter((d) => d.energy_intake_kcal !== null);
+  const lastIntake = intakeLogged[intakeLogged.length - 1];
+  const lastRec = recs[recs.length - 1];
+  chartOf(page, "intake", [
+    line("Logged intake", intakeLogged.map((d) => point(d.date, d.energy_intake_kcal)), COLORS.logged),
+    dots("Recommended intake", recs.map((r) => point(r.date, r.energy_intake_kcal)), COLORS.recommended, { pointStyle: "triangle", pointRadius: 6 }),
+    ...boundLines("Plan intake", bounds.energy_intake_kcal, firstX, lastX),
+  ], {
+    yTitle: "kcal/day",
+    summary: (lastIntake ? `Logged ${num(lastIntake.energy_intake_kcal, 0)} kcal on ${lastIntake.date}. ` : "") +
+      (lastRec ? `Recommended ${num(lastRec.energy_intake_kcal, 0)} kcal for ${lastRec.date} (${recs.length} issued dates).` : ""),
+  });
+
+  // a day logged in kcal is shown as δ with that morning's weight
+  const weightOn = new Map(estimates.map((e) => [e.date, e.measured_weight_kg ?? e.weight_kg]));
+  const activityLogged = days
+    .map((d) => {
+      if (d.activity_delta !== null) return point(d.date, d.activity_delta);
+      if (d.physical_activity_kcal !== null && weightOn.has(d.date)) return point(d.date, d.physical_activity_kcal / weightOn.get(d.date));
+      return null;
+    })
+    .filter(Boolean);
+  const lastActivity = activityLogged[activityLogged.length - 1];
+  chartOf(page, "activity", [
+    line("Logged activity δ", activityLogged, COLORS.logged),
+    dots("Recommended activity δ", recs.map((r) => point(r.date, r.activity_delta)), COLORS.recommended, { pointStyle: "triangle", pointRadius: 6 }),
+    ...boundLines("Plan δ", bounds.activity_delta, firstX, lastX),
+  ], {
+    yTitle: "kcal/kg/day",
+    yOptions: { min: 0 },
+    summary: (lastActivity ? `Logged δ ${num(lastActivity.y, 2)}. ` : "") +
+      (lastRec ? `Recommended δ ${num(lastRec.activity_delta, 2)} for ${lastRec.date}.` : ""),
+  });
+}
+
+function render(page, state) {
+  renderHeader(page, state);
+  renderRecommendation(page, state);
+  renderEstimate(page, state);
+  renderCharts(page, state);
+  const dayDate = page.querySelector("#day-date");
+  const today = todayIso();
+  const next = state.current?.date ?? today;
+  dayDate.value = next < today ? next : today;
+  dayDate.max = today;
+  dayDate.min = state.subject.baseline.date;
+}
+
+function wireDayForm(page, state) {
+  const form = page.querySelector("#day-form");
+  const fields = ["weight_kg", "energy_intake_kcal", "activity_delta", "note"];
+  form.addEventListener("submit", async (event) => {
+    event.preventDefault();
+    clearErrors(form);
+    const dateInput = form.elements.namedItem("date");
+    if (!dateInput.value) {
+      setFieldError(dateInput, "Choose a date.");
+      dateInput.focus();
+      return;
+    }
+    await busy(form, async () => {
+      let saved;
+      try {
+        saved = await api(`/v1/subjects/${state.id}/days/${dateInput.value}`, {
+          method: "PUT",
+          body: readFields(form, fields),
+        });
+      } catch (error) {
+        showProblem(form, error);
+        return;
+      }
+      for (const name of fields) form.elements.namedItem(name).value = "";
+      await refresh(page, state);
+      const est = saved.estimate;
+      const rec = saved.recommendation;
+      const message = `Saved ${saved.day.date}.` +
+        (est ? ` Estimate for ${est.date}: ${num(est.weight_kg, 2)} kg, fat ${num(est.fat_mass_kg, 2)} kg.` : "") +
+        (rec ? ` Next: ${num(rec.energy_intake_kcal, 0)} kcal/day, δ ${num(rec.activity_delta, 2)} for ${rec.date}.` : "");
+      form.querySelector(".form-ok").textContent = message;
+      announce(message);
+    });
+  });
+}
+
+function wireDxaForm(page, state) {
+  const form = page.querySelector("#dxa-form");
+  form.elements.namedItem("date").value = todayIso();
+  const fields = ["date", "fat_mass_kg", "lean_mass_kg"];
+  form.addEventListener("submit", async (event) => {
+    event.preventDefault();
+    clearErrors(form);
+    await busy(form, async () => {
+      let saved;
+      try {
+        saved = await api(`/v1/subjects/${state.id}/measurements`, {
+          method: "POST",
+          body: { method: "dxa", ...readFields(form, fields) },
+          headers: { "Idempotency-Key": idempotencyKey() },
+        });
+      } catch (error) {
+        showProblem(form, error);
+        return;
+      }
+      form.elements.namedItem("fat_mass_kg").value = "";
+      form.elements.namedItem("lean_mass_kg").value = "";
+      await refresh(page, state);
+      const message = `Saved the DXA result of ${saved.date}: fat ${num(saved.fat_mass_kg, 2)} kg. Estimates updated from that date.`;
+      form.querySelector(".form-ok").textContent = message;
+      announce(message);
+    });
+  });
+}
+
+async function refresh(page, state) {
+  const error = slot(page, "error");
+  try {
+    await load(state);
+    error.textContent = "";
+  } catch (err) {
+    error.textContent = `Could not load the subject: ${err.message}`;
+    throw err;
+  }
+  render(page, state);
+  page.dataset.loadedAt = String(Date.now());
+}
+
+export async function showSubject(main, id) {
+  main.replaceChildren(fromTemplate("tpl-subject"));
+  const page = main.querySelector("#subject-page");
+  const state = { id };
+  await refresh(page, state);
+  wireDayForm(page, state);
+  wireDxaForm(page, state);
+  setupWhatIf(page, state);
+}

@@ -1,0 +1,74 @@
+// The subject list: one row per subject, filled in as each subject's summary arrives.
+import { api, eachLimited, listAll } from "./api.js";
+import { el, fromTemplate, slot, statusBadge } from "./dom.js";
+import { addDays, num, plural, signed, todayIso } from "./format.js";
+import { OUTPUT_LABEL, summarize } from "./plan.js";
+
+const RECENT_DAYS = 60;
+
+async function loadSummary(subject, today) {
+  const base = `/v1/subjects/${subject.id}`;
+  const from = [addDays(today, -RECENT_DAYS), subject.baseline.date].sort()[1];
+  const [recommendation, recent, measurements] = await Promise.all([
+    api(`${base}/recommendation`),
+    api(`${base}/days?from=${from}`),
+    api(`${base}/measurements`),
+  ]);
+  // nothing logged lately: read the whole history to find the last log
+  const days = recent.length ? recent : await api(`${base}/days`);
+  return summarize({ subject, recommendation, days, measurements, today });
+}
+
+function fillRow(row, summary) {
+  const [weight, distance, dxa, status] = row.querySelectorAll("td");
+  const latest = summary.latestWeight;
+  weight.replaceChildren(
+    latest ? `${num(latest.weight_kg, 1)} kg` : "no weigh-in",
+    latest ? el("span", { className: "sub" }, ` on ${latest.date}`) : "",
+  );
+  distance.replaceChildren(
+    summary.distanceKg === null ? "—" : `${signed(summary.distanceKg, 2)} kg`,
+    el("span", { className: "sub" }, ` ${OUTPUT_LABEL[summary.output]}`),
+  );
+  dxa.textContent = summary.daysSinceDxa === null ? "never" : String(summary.daysSinceDxa);
+  status.replaceChildren();
+  if (summary.status) status.append(statusBadge(summary.status));
+  if (summary.missingDays > 0) {
+    status.append(
+      " ",
+      el("span", { className: "badge badge-warn", "data-missing": String(summary.missingDays) },
+        `missing logs for ${plural(summary.missingDays, "day")}`),
+    );
+  }
+  row.dataset.loaded = "true";
+}
+
+export async function showSubjects(main) {
+  main.replaceChildren(fromTemplate("tpl-list"));
+  const tbody = main.querySelector("#subject-table tbody");
+  const subjects = await listAll("/v1/subjects");
+  slot(main, "count").textContent = plural(subjects.length, "subject");
+  if (!subjects.length) {
+    tbody.append(el("tr", {}, el("td", { colSpan: 5 }, "No subjects yet: create one with POST /v1/subjects (see the API docs at /docs).")));
+    return;
+  }
+  const rows = subjects.map((subject) => {
+    const name = subject.external_id ?? `subject ${subject.id.slice(0, 8)}`;
+    const link = el("a", { href: `#/subjects/${subject.id}` }, name);
+    const cells = Array.from({ length: 4 }, () => el("td", {}, "…"));
+    const row = el("tr", { "data-subject": subject.id }, el("th", { scope: "row" }, link), ...cells);
+    tbody.append(row);
+    return row;
+  });
+  const today = todayIso();
+  await eachLimited(subjects, 4, async (subject, index) => {
+    try {
+      fillRow(rows[index], await loadSummary(subject, today));
+    } catch (error) {
+      const cells = rows[index].querySelectorAll("td");
+      cells.forEach((cell) => { cell.textContent = ""; });
+      cells[3].textContent = `unavailable: ${error.message}`;
+      rows[index].dataset.loaded = "error";
+    }
+  });
+}

@@ -1,0 +1,151 @@
+// What if: forecast from the latest estimate under the plan or under a typed schedule.
+import { api } from "./api.js";
+import { COLORS, draw, line, renderTable } from "./charts.js";
+import { announce, fromTemplate, slot } from "./dom.js";
+import { dayNumber, num, signed } from "./format.js";
+import { busy, clearErrors, fieldValue, showProblem } from "./forms.js";
+
+const PERIOD_FIELDS = [
+  ["from_day", "from day"],
+  ["energy_intake_kcal", "intake (kcal/day)"],
+  ["activity_delta", "activity δ"],
+];
+
+function renumber(tbody) {
+  [...tbody.rows].forEach((row, index) => {
+    for (const [name, label] of PERIOD_FIELDS) {
+      const input = row.querySelector(`[data-field="${name}"]`);
+      const error = input.nextElementSibling;
+      input.name = `schedule.${index}.${name}`;
+      input.id = `fc-${index}-${name}`;
+      error.id = `fc-${index}-${name}-error`;
+      input.setAttribute("aria-label", `Period ${index + 1}: ${label}`);
+      input.setAttribute("aria-describedby", error.id);
+    }
+    row.querySelector('[data-action="remove-period"]').setAttribute("aria-label", `Remove period ${index + 1}`);
+  });
+}
+
+function addPeriod(tbody, values) {
+  const fragment = fromTemplate("tpl-period");
+  const row = fragment.querySelector("tr");
+  for (const [name] of PERIOD_FIELDS) {
+    const input = row.querySelector(`[name="${name}"]`);
+    input.dataset.field = name;
+    input.value = values[name] ?? "";
+  }
+  tbody.append(row);
+  renumber(tbody);
+  return row;
+}
+
+function summarize(result, state) {
+  const n = result.day.length - 1;
+  const at = (series, i) => series[i];
+  const parts = [
+    `After ${n} days (${result.date[n]}):`,
+    `weight ${num(at(result.weight_kg, n), 1)} kg (${signed(result.weight_kg[n] - result.weight_kg[0], 1)}),`,
+    `fat ${num(result.fat_mass_kg[n], 1)} kg (${signed(result.fat_mass_kg[n] - result.fat_mass_kg[0], 1)}),`,
+    `lean ${num(result.lean_mass_kg[n], 1)} kg, ECF ${num(result.ecf_kg[n], 1)} kg.`,
+  ];
+  const ref = state.reference;
+  if (ref) parts.push(`The plan's reference then: ${num(ref.value(dayNumber(result.date[n]) - ref.baselineDay), 1)} kg.`);
+  if (result.energy_intake_kcal?.length) {
+    const mean = (xs) => xs.reduce((a, b) => a + b, 0) / xs.length;
+    parts.push(`Following the plan: mean intake ${num(mean(result.energy_intake_kcal), 0)} kcal/day, mean δ ${num(mean(result.activity_delta), 2)}.`);
+  }
+  return parts.join(" ");
+}
+
+function chartIn(section, name, datasets) {
+  const figure = section.querySelector(`[data-chart="${name}"]`);
+  const chart = draw(figure.querySelector("canvas"), datasets, "kg");
+  const details = figure.querySelector("details");
+  const table = () => renderTable(slot(figure, "table"), chart);
+  if (details.open) table();
+  details.ontoggle = () => { if (details.open) table(); };
+}
+
+function drawForecast(section, result, state) {
+  const xs = result.date.map(dayNumber);
+  const series = (values) => values.map((y, i) => ({ x: xs[i], y }));
+  const ref = state.reference;
+  const refLine = ref
+    ? line("Plan reference", xs.map((x) => ({ x, y: ref.value(x - ref.baselineDay) })), COLORS.reference, { borderDash: [6, 4] })
+    : null;
+  const onWeight = state.subject.plan.output === "body_mass";
+  chartIn(section, "forecast", [
+    ...(refLine && onWeight ? [refLine] : []),
+    line("Weight (forecast)", series(result.weight_kg), COLORS.estimated, { borderWidth: 2.5 }),
+  ]);
+  chartIn(section, "forecast-composition", [
+    ...(refLine && !onWeight ? [refLine] : []),
+    line("Fat mass (forecast)", series(result.fat_mass_kg), COLORS.fat),
+    line("Lean mass (forecast)", series(result.lean_mass_kg), COLORS.lean, { borderDash: [8, 3] }),
+    line("ECF (forecast)", series(result.ecf_kg), COLORS.ecf, { borderDash: [2, 2] }),
+  ]);
+  const how = result.mode === "plan" ? "following the plan's recommendations" : "under the schedule";
+  section.querySelector("#cap-forecast").textContent = `Forecast ${how}: body weight`;
+  section.querySelector("#cap-forecast-composition").textContent = `Forecast ${how}: fat, lean and extracellular fluid`;
+  const text = summarize(result, state);
+  section.querySelector("#sum-forecast").textContent = text;
+  section.dataset.forecastMode = result.mode;
+  announce(text);
+}
+
+export function setupWhatIf(page, state) {
+  const section = page.querySelector("#whatif");
+  const form = section.querySelector("#forecast-form");
+  const schedule = section.querySelector("#fc-schedule");
+  const tbody = schedule.querySelector("tbody");
+  const rec = state.current;
+  addPeriod(tbody, {
+    from_day: "0",
+    energy_intake_kcal: rec ? String(Math.round(rec.energy_intake_kcal)) : "",
+    activity_delta: rec ? String(Math.round(rec.activity_delta * 10) / 10) : "",
+  });
+  const mode = () => form.elements.namedItem("mode").value;
+  const syncMode = () => { schedule.disabled = mode() !== "schedule"; };
+  form.addEventListener("change", syncMode);
+  syncMode();
+  section.addEventListener("click", (event) => {
+    const action = event.target.closest("[data-action]")?.dataset.action;
+    if (action === "add-period") {
+      const lastRow = tbody.rows[tbody.rows.length - 1];
+      const from = lastRow ? fieldValue(lastRow.querySelector('[data-field="from_day"]')) : undefined;
+      const row = addPeriod(tbody, { from_day: typeof from === "number" ? String(from + 30) : "" });
+      row.querySelector("input").focus();
+    } else if (action === "remove-period") {
+      const row = event.target.closest("tr");
+      const focusTarget = row.previousElementSibling?.querySelector("input") ?? section.querySelector('[data-action="add-period"]');
+      row.remove();
+      renumber(tbody);
+      focusTarget.focus();
+    }
+  });
+  form.addEventListener("submit", async (event) => {
+    event.preventDefault();
+    clearErrors(form);
+    const body = {};
+    const days = fieldValue(form.elements.namedItem("days"));
+    if (days !== undefined) body.days = days;
+    if (mode() === "schedule") {
+      body.schedule = [...tbody.rows].map((row) => {
+        const period = {};
+        for (const [name] of PERIOD_FIELDS) {
+          const value = fieldValue(row.querySelector(`[data-field="${name}"]`));
+          if (value !== undefined) period[name] = value;
+        }
+        return period;
+      });
+    }
+    await busy(form, async () => {
+      try {
+        const result = await api(`/v1/subjects/${state.id}/forecast`, { method: "POST", body });
+        drawForecast(section, result, state);
+      } catch (error) {
+        showProblem(form, error);
+      }
+    });
+  });
+}

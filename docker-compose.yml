@@ -1,0 +1,58 @@
+# PostgreSQL, a one-shot migration, then the API. Configuration comes from .env beside this file:
+#   cp .env.example .env    # then set POSTGRES_PASSWORD (and anything else) in .env
+#   docker compose up -d --build
+# The guide, including the first token and upgrades: docs/deployment.md.
+name: bodycomp
+
+x-app: &app
+  build:
+    context: .
+  image: ${BODYCOMP_IMAGE:-bodycomp:latest}
+  env_file: .env
+  # The service writes nothing but temporary files.
+  read_only: true
+  tmpfs:
+    - /tmp
+  environment:
+    # The db service below, reached with the POSTGRES_* values of .env (this wins over a
+    # DATABASE_URL in .env, which is for running the image without compose).
+    DATABASE_URL: postgresql+psycopg://${POSTGRES_USER:-bodycomp}:${POSTGRES_PASSWORD:?set POSTGRES_PASSWORD in .env}@db:5432/${POSTGRES_DB:-bodycomp}
+
+services:
+  db:
+    image: ${POSTGRES_IMAGE:-postgres:16}
+    restart: unless-stopped
+    environment:
+      POSTGRES_USER: ${POSTGRES_USER:-bodycomp}
+      POSTGRES_PASSWORD: ${POSTGRES_PASSWORD:?set POSTGRES_PASSWORD in .env}
+      POSTGRES_DB: ${POSTGRES_DB:-bodycomp}
+    volumes:
+      - pgdata:/var/lib/postgresql/data
+    healthcheck:
+      test: ["CMD-SHELL", "pg_isready -U \"$${POSTGRES_USER}\" -d \"$${POSTGRES_DB}\""]
+      interval: 5s
+      timeout: 5s
+      retries: 12
+      start_period: 10s
+
+  migrate:
+    <<: *app
+    command: ["bodycomp", "migrate"]
+    restart: "no"
+    depends_on:
+      db:
+        condition: service_healthy
+
+  api:
+    <<: *app
+    restart: unless-stopped
+    depends_on:
+      db:
+        condition: service_healthy
+      migrate:
+        condition: service_completed_successfully
+    ports:
+      - "${BODYCOMP_BIND:-127.0.0.1}:${BODYCOMP_HTTP_PORT:-8000}:8000"
+
+volumes:
+  pgdata:

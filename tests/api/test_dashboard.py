@@ -1,0 +1,122 @@
+"""The dashboard's static files: served under /dashboard, safely, offline, and shipped in the
+wheel. The browser flow itself is tests/e2e (scripts/dashboard-e2e)."""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from pathlib import Path
+
+import pytest
+from fastapi.testclient import TestClient
+
+from app.api.routes.dashboard import ROOT, dashboard_asset
+from app.errors import NotFound
+from app.main import create_app
+from app.settings import Settings
+from tests.support import PROBLEM_JSON
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def static_client(tmp_path_factory: pytest.TempPathFactory) -> TestClient:
+    """Outside ``with``, so no lifespan: static routes need no database or allocator."""
+    url = f"sqlite:///{tmp_path_factory.mktemp('dashboard') / 'unused.db'}"
+    return TestClient(create_app(Settings(database_url=url)))
+
+
+def test_dashboard_redirects_to_the_trailing_slash(static_client: TestClient) -> None:
+    response = static_client.get("/dashboard", follow_redirects=False)
+    assert response.status_code == 308
+    assert response.headers["location"] == "dashboard/"
+
+
+def test_index_is_html_with_a_same_origin_policy(static_client: TestClient) -> None:
+    response = static_client.get("/dashboard/")
+    assert response.status_code == 200
+    assert response.headers["content-type"] == "text/html; charset=utf-8"
+    csp = response.headers["content-security-policy"]
+    assert "script-src 'self'" in csp
+    assert "connect-src 'self'" in csp
+    assert "unsafe-inline" not in csp
+    assert "<canvas" in response.text
+
+
+@pytest.mark.parametrize(
+    ("path", "media_type"),
+    [
+        ("static/app.js", "text/javascript; charset=utf-8"),
+        ("static/style.css", "text/css; charset=utf-8"),
+        ("static/vendor/chart.umd.js", "text/javascript; charset=utf-8"),
+        ("static/vendor/chart.js.LICENSE.md", "text/markdown; charset=utf-8"),
+    ],
+)
+def test_assets_are_served_with_their_type(
+    static_client: TestClient, path: str, media_type: str
+) -> None:
+    response = static_client.get(f"/dashboard/{path}")
+    assert response.status_code == 200
+    assert response.headers["content-type"] == media_type
+
+
+@pytest.mark.parametrize(
+    "path",
+    [
+        "static/missing.js",
+        "..%2Fapi%2Froutes%2Fdashboard.py",
+        "static/..%2F..%2Fmain.py",
+        "%2e%2e/%2e%2e/README.md",
+        "static/.hidden.js",
+        "static",
+    ],
+)
+def test_anything_else_is_a_problem_404(static_client: TestClient, path: str) -> None:
+    response = static_client.get(f"/dashboard/{path}")
+    assert response.status_code == 404
+    assert response.headers["content-type"] == PROBLEM_JSON
+    assert response.json()["type"] == "/problems/not-found"
+
+
+@pytest.mark.parametrize("asset", ["../../README.md", "../main.py", "/etc/hostname", "static/"])
+def test_paths_outside_the_folder_are_refused_even_unencoded(asset: str) -> None:
+    with pytest.raises(NotFound):
+        dashboard_asset(asset)
+
+
+def test_dashboard_is_not_in_the_openapi_schema(static_client: TestClient) -> None:
+    paths = static_client.get("/openapi.json").json()["paths"]
+    assert not [p for p in paths if p.startswith("/dashboard")]
+
+
+def test_pages_load_nothing_from_another_origin() -> None:
+    pattern = re.compile(r"""(?:src|href)\s*=\s*["']([^"']+)""")
+    for page in ROOT.rglob("*.html"):
+        for url in pattern.findall(page.read_text()):
+            assert not re.match(r"^(?:[a-z]+:)?//", url), f"{page.name} loads {url}"
+    for script in (ROOT / "static").glob("*.js"):
+        assert not re.search(r"https?://", script.read_text()), f"{script.name} names a URL"
+
+
+def test_every_module_import_resolves() -> None:
+    """The page is plain ES modules without a bundler: a typo in an import breaks it."""
+    static = ROOT / "static"
+    for script in static.glob("*.js"):
+        for target in re.findall(r"""from\s+["'](\./[^"']+)["']""", script.read_text()):
+            assert (static / target).is_file(), f"{script.name} imports missing {target}"
+
+
+def test_the_vendored_chart_library_keeps_its_licence() -> None:
+    bundle = (ROOT / "static/vendor/chart.umd.js").read_text()
+    assert bundle.startswith("/*!\n * Chart.js v4.")
+    assert "MIT License" in (ROOT / "static/vendor/chart.js.LICENSE.md").read_text()
+
+
+def test_every_dashboard_file_ships_in_the_wheel() -> None:
+    """pyproject's package-data globs (expanded like setuptools does) cover the folder."""
+    config = tomllib.loads((REPO / "pyproject.toml").read_text())
+    patterns = config["tool"]["setuptools"]["package-data"]["app"]
+    package = REPO / "app"
+    shipped = {path for pattern in patterns for path in package.glob(pattern) if path.is_file()}
+    files = {p for p in ROOT.rglob("*") if p.is_file() and "__pycache__" not in p.parts}
+    assert files - shipped == set()

@@ -1,0 +1,418 @@
+"""Drive the dashboard like a clinician: sign in, read the list, open the subject, check the
+charts, log a day and see the estimate move, get the API's errors next to the fields, run a
+what-if forecast; screenshot at the end (and on failure). Run by ``scripts/dashboard-e2e``.
+
+    python -m tests.e2e.dashboard [--out runs/e2e] [--figure docs/figures/dashboard.png]
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import shutil
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from datetime import date
+from pathlib import Path
+from typing import Any
+
+from selenium.common.exceptions import TimeoutException, WebDriverException
+from selenium.webdriver import Chrome
+from selenium.webdriver.common.action_chains import ActionChains
+from selenium.webdriver.common.by import By
+from selenium.webdriver.common.keys import Keys
+from selenium.webdriver.remote.webelement import WebElement
+from selenium.webdriver.support.ui import WebDriverWait
+
+from tests.e2e.browser import chromium
+from tests.e2e.service import Service, running_service
+
+log = logging.getLogger("dashboard-e2e")
+WAIT_S = 30.0
+FORECAST_WAIT_S = 120.0
+# the browser's reference (plan.js) against the core's reference_kg: float64 round-off only
+REFERENCE_ATOL_KG = 1e-6
+CHART_IDS = ("chart-weight", "chart-composition", "chart-intake", "chart-activity")
+
+CHART_STATE_JS = """
+const canvas = document.getElementById(arguments[0]);
+const chart = canvas && window.Chart ? Chart.getChart(canvas) : null;
+if (!chart) return null;
+const ctx = canvas.getContext('2d');
+const pixels = ctx.getImageData(0, 0, canvas.width, canvas.height).data;
+let inked = 0;
+for (let i = 3; i < pixels.length; i += 16) if (pixels[i] > 0) inked++;
+return {
+  width: canvas.width, height: canvas.height, inked: inked,
+  datasets: chart.data.datasets.map(d => ({label: d.label, n: d.data.length,
+                                            points: d.label === 'Plan reference' ? d.data : null}))
+};
+"""
+
+
+class CheckFailed(AssertionError):
+    pass
+
+
+def check(condition: bool, message: str) -> None:
+    if not condition:
+        raise CheckFailed(message)
+
+
+def console(driver: Chrome) -> list[dict[str, Any]]:
+    """The browser console since the last call (goog:loggingPrefs in browser.py)."""
+    entries: list[dict[str, Any]] = driver.get_log("browser")  # type: ignore[no-untyped-call]
+    return entries
+
+
+def epoch_day(iso: str) -> int:
+    return (date.fromisoformat(iso) - date(1970, 1, 1)).days
+
+
+@dataclass
+class Flow:
+    driver: Chrome
+    service: Service
+    out: Path
+    notes: dict[str, Any] = field(default_factory=dict)
+
+    # helpers
+
+    def wait(self, predicate: Callable[[Chrome], Any], what: str, timeout: float = WAIT_S) -> Any:
+        try:
+            return WebDriverWait(self.driver, timeout, poll_frequency=0.1).until(predicate)
+        except TimeoutException as exc:
+            raise CheckFailed(f"timed out after {timeout:.0f} s waiting for {what}") from exc
+
+    def find(self, css: str) -> WebElement:
+        return self.driver.find_element(By.CSS_SELECTOR, css)
+
+    def text(self, css: str) -> str:
+        return str(self.find(css).text).strip()
+
+    def wait_text(self, css: str, what: str, timeout: float = WAIT_S) -> str:
+        def ready(d: Chrome) -> str | bool:
+            found = d.find_elements(By.CSS_SELECTOR, css)
+            return found[0].text.strip() or False if found else False
+
+        return str(self.wait(ready, what, timeout))
+
+    def js(self, script: str, *args: Any) -> Any:
+        return self.driver.execute_script(script, *args)
+
+    def fill(self, css: str, value: str) -> None:
+        element = self.find(css)
+        element.clear()
+        element.send_keys(value)
+
+    def chart(self, canvas_id: str) -> dict[str, Any]:
+        state = self.js(CHART_STATE_JS, canvas_id)
+        check(state is not None, f"no Chart.js instance on #{canvas_id}")
+        result: dict[str, Any] = state
+        return result
+
+    def series(self, canvas_id: str) -> dict[str, int]:
+        return {d["label"]: d["n"] for d in self.chart(canvas_id)["datasets"]}
+
+    def browser_today(self) -> str:
+        return str(self.js("return (await import('./static/format.js')).todayIso();"))
+
+    def api(self, path: str) -> Any:
+        return self.service.get(f"/v1/subjects/{self.service.subject_id}{path}")
+
+    def screenshot(self, name: str, full_page: bool = True) -> Path:
+        path = self.out / name
+        size = self.driver.get_window_size()
+        if full_page:
+            self.js("window.scrollTo(0, 0)")
+            height = int(self.js("return document.documentElement.scrollHeight"))
+            self.driver.set_window_size(size["width"], min(max(height + 140, 800), 8000))
+            time.sleep(0.3)  # let Chart.js redraw after the resize
+        self.driver.save_screenshot(str(path))
+        if full_page:
+            self.driver.set_window_size(size["width"], size["height"])
+        return path
+
+    # steps, in order
+
+    def login_rejects_a_wrong_token(self) -> None:
+        self.driver.get(self.service.base_url + "/dashboard")
+        token = self.wait(lambda d: d.find_element(By.ID, "login-token"), "the login form")
+        check(self.js("return document.activeElement.id") == "login-token", "token not focused")
+        token.send_keys("bct_not-a-real-token", Keys.ENTER)
+        message = self.wait_text("#login-token-error", "the refused-token error")
+        check("refused" in message, f"unexpected login error: {message!r}")
+        check(token.get_attribute("aria-invalid") == "true", "token field not marked invalid")
+
+    def login_with_the_token(self) -> None:
+        self.fill("#login-token", self.service.token)
+        self.find("#login-token").send_keys(Keys.ENTER)
+        self.wait(
+            lambda d: d.find_elements(By.CSS_SELECTOR, "#subject-table tr[data-loaded]"),
+            "the subject list",
+        )
+        stored = self.js("return sessionStorage.getItem('bodycomp.token')")
+        check(stored == self.service.token, "the token is not kept in sessionStorage")
+
+    def subject_list_shows_the_summary(self) -> None:
+        rows = self.driver.find_elements(By.CSS_SELECTOR, "#subject-table tbody tr")
+        check(len(rows) == 1, f"expected the demo subject alone, got {len(rows)} rows")
+        row = rows[0]
+        check(row.get_attribute("data-loaded") == "true", "the row's summary failed to load")
+        check(row.get_attribute("data-subject") == self.service.subject_id, "wrong subject")
+        cells = [c.text.strip() for c in row.find_elements(By.CSS_SELECTOR, "td")]
+        days = self.api("/days")
+        rec = self.api("/recommendation")
+        dxa = self.api("/measurements")
+        today = self.browser_today()
+        weight = [d for d in days if d["weight_kg"] is not None][-1]
+        shown_weight = float(cells[0].split(" kg")[0])
+        check(abs(shown_weight - weight["weight_kg"]) <= 0.051, f"latest weight {cells[0]!r}")
+        check(cells[0].endswith(f"on {weight['date']}"), f"latest weigh-in date {cells[0]!r}")
+        distance = rec["output_kg"] - rec["reference_kg"]
+        shown = float(cells[1].split(" kg")[0].replace("−", "-").replace("+", ""))
+        check(abs(shown - distance) < 0.006, f"distance to plan {cells[1]!r} vs {distance:.3f}")
+        since = epoch_day(today) - epoch_day(dxa[-1]["date"])
+        check(cells[2] == str(since), f"days since DXA {cells[2]!r}, expected {since}")
+        status = row.find_element(By.CSS_SELECTOR, "[data-status]").get_attribute("data-status")
+        check(status == rec["status"], f"status {status!r}, API says {rec['status']!r}")
+        missing = max(0, epoch_day(today) - epoch_day(days[-1]["date"]) - 1)
+        badges = row.find_elements(By.CSS_SELECTOR, "[data-missing]")
+        shown_missing = int(badges[0].get_attribute("data-missing") or 0) if badges else 0
+        check(shown_missing == missing, f"missing logs {shown_missing}, expected {missing}")
+        self.notes["list"] = cells
+        self.screenshot("subjects.png", full_page=False)
+
+    def keyboard_opens_the_subject(self) -> None:
+        link = self.find("#subject-table tbody th a")
+        self.js("document.activeElement.blur(); window.scrollTo(0, 0)")
+        for _ in range(40):
+            ActionChains(self.driver).send_keys(Keys.TAB).perform()
+            if self.js("return document.activeElement") == link:
+                break
+        else:
+            raise CheckFailed("Tab never reached the subject's link")
+        ActionChains(self.driver).send_keys(Keys.ENTER).perform()
+        self.wait(
+            lambda d: d.find_elements(By.CSS_SELECTOR, "#subject-page[data-loaded-at]"),
+            "the subject page",
+        )
+        check(
+            self.js("return document.activeElement.id") == "subject-title",
+            "focus did not move to the subject's heading",
+        )
+
+    def charts_are_rendered(self) -> None:
+        estimates = self.api("/estimates")
+        days = self.api("/days")
+        dxa = self.api("/measurements")
+        recs = self.api("/recommendations")
+        for canvas_id in CHART_IDS:
+            state = self.chart(canvas_id)
+            check(state["width"] > 200 and state["height"] > 100, f"#{canvas_id} has no size")
+            check(state["inked"] > 500, f"#{canvas_id} looks blank")
+            empty = [d["label"] for d in state["datasets"] if d["n"] == 0]
+            check(not empty, f"#{canvas_id} has empty series {empty}")
+        weight = self.series("chart-weight")
+        check(weight["Estimated weight"] == len(estimates), f"estimated weight series {weight}")
+        weighed = sum(d["weight_kg"] is not None for d in days)
+        check(weight["Measured weight"] == weighed, f"measured weight series {weight}")
+        composition = self.series("chart-composition")
+        check(composition["DXA fat mass"] == len(dxa), f"DXA points {composition}")
+        check(composition["Fat mass (estimated)"] == len(estimates), f"fat series {composition}")
+        intake = self.series("chart-intake")
+        logged = sum(d["energy_intake_kcal"] is not None for d in days)
+        check(intake["Logged intake"] == logged, f"logged intake {intake}")
+        check(intake["Recommended intake"] >= 1, f"recommended intake {intake}")
+        reference = next(
+            d for d in self.chart("chart-weight")["datasets"] if d["label"] == "Plan reference"
+        )
+        by_day = {int(p["x"]): float(p["y"]) for p in reference["points"]}
+        for rec in recs:
+            x = epoch_day(rec["date"])
+            check(x in by_day, f"no reference point on {rec['date']}")
+            gap = abs(by_day[x] - rec["reference_kg"])
+            check(gap < REFERENCE_ATOL_KG, f"reference on {rec['date']} off by {gap:g} kg")
+        for card in ("#rec-intake", "#rec-activity", "#rec-status", "#rec-bounds", "#est-weight"):
+            check(self.text(card) != "", f"{card} is empty")
+
+    def logging_a_day_updates_the_estimate(self) -> None:
+        before = self.text("#est-date")
+        n_before = self.series("chart-weight")["Estimated weight"]
+        day = str(self.find("#day-date").get_attribute("value"))
+        check(day == self.api("/recommendation")["date"], f"default log date {day!r}")
+        last_weight = [d for d in self.api("/days") if d["weight_kg"] is not None][-1]
+        weight = f"{last_weight['weight_kg'] - 0.2:.2f}"
+        self.fill("#day-weight", weight)
+        self.fill("#day-intake", "3000")
+        self.fill("#day-activity", "2.5")
+        self.find("#day-form button[type=submit]").click()
+        self.wait_text("#day-form .form-ok", "the saved-day message")
+        self.wait(lambda d: self.text("#est-date") != before, "the latest estimate to move on")
+        after = self.text("#est-date")
+        check(epoch_day(after) == epoch_day(before) + 1, f"estimate date {before} -> {after}")
+        n_after = self.series("chart-weight")["Estimated weight"]
+        check(n_after == n_before + 1, f"estimated weight points {n_before} -> {n_after}")
+        stored = [d for d in self.api("/days") if d["date"] == day]
+        check(bool(stored) and f"{stored[0]['weight_kg']:.2f}" == weight, "the day was not stored")
+        self.notes["logged"] = {"date": day, "weight_kg": weight, "estimate": after}
+
+    def an_invalid_value_shows_its_error(self) -> None:
+        day = str(self.find("#day-date").get_attribute("value"))
+        stored_before = [d for d in self.api("/days") if d["date"] == day]
+        self.fill("#day-weight", "1000")
+        self.find("#day-form button[type=submit]").click()
+        message = self.wait_text("#day-weight-error", "the weight's error")
+        check("400" in message, f"unexpected weight error {message!r}")
+        field_box = self.js(
+            "const i = document.getElementById('day-weight');"
+            "const e = document.getElementById(i.getAttribute('aria-describedby'));"
+            "return [i.getAttribute('aria-invalid'), e.id, i.parentElement === e.parentElement,"
+            " document.activeElement === i];"
+        )
+        check(field_box[0] == "true", "the weight field is not marked invalid")
+        check(field_box[1] == "day-weight-error", "the error is not the field's description")
+        check(bool(field_box[2]), "the error is not next to its field")
+        check(bool(field_box[3]), "focus did not move to the invalid field")
+        check(self.text("#day-intake-error") == "", "an error landed on the wrong field")
+        stored_after = [d for d in self.api("/days") if d["date"] == day]
+        check(stored_after == stored_before, "the invalid day changed the stored day")
+        self.fill("#day-weight", "")
+
+    def a_dxa_result_is_recorded(self) -> None:
+        n_before = self.series("chart-composition")["DXA fat mass"]
+        self.fill("#dxa-fat", "500")
+        self.find("#dxa-form button[type=submit]").click()
+        message = self.wait_text("#dxa-fat-error", "the DXA fat error")
+        check("400" in message, f"unexpected DXA error {message!r}")
+        fat = self.api("/estimates")[-1]["fat_mass_kg"]
+        self.fill("#dxa-fat", f"{fat - 0.3:.2f}")
+        self.find("#dxa-form button[type=submit]").click()
+        self.wait_text("#dxa-form .form-ok", "the saved-DXA message")
+        self.wait(
+            lambda d: self.series("chart-composition")["DXA fat mass"] == n_before + 1,
+            "the new DXA point on the chart",
+        )
+        check(self.text("#dxa-fat-error") == "", "a stale DXA error stayed")
+
+    def what_if_forecasts(self) -> None:
+        self.find("#forecast-form input[name=mode][value=schedule]").click()
+        self.fill("#fc-days", "60")
+        self.fill("#fc-0-energy_intake_kcal", "-5")
+        self.find("#forecast-form button[type=submit]").click()
+        message = self.wait_text("#fc-0-energy_intake_kcal-error", "the schedule's error")
+        check("greater than or equal to 0" in message, f"unexpected schedule error {message!r}")
+        self.fill("#fc-0-energy_intake_kcal", "2900")
+        self.find("#forecast-form button[type=submit]").click()
+        self.wait(
+            lambda d: self.js("return !!Chart.getChart(document.getElementById('chart-forecast'))"),
+            "the schedule forecast",
+            FORECAST_WAIT_S,
+        )
+        forecast = self.series("chart-forecast")
+        check(forecast["Weight (forecast)"] == 61, f"schedule forecast series {forecast}")
+        self.find("#forecast-form input[name=mode][value=plan]").click()
+        self.fill("#fc-days", "45")
+        self.find("#forecast-form button[type=submit]").click()
+        self.wait(
+            lambda d: self.series("chart-forecast").get("Weight (forecast)") == 46,
+            "the plan forecast",
+            FORECAST_WAIT_S,
+        )
+        mode = self.find("#whatif").get_attribute("data-forecast-mode")
+        check(mode == "plan", f"forecast mode {mode!r}")
+        check(self.text("#sum-forecast").startswith("After 45 days"), "no forecast summary")
+
+    def everything_came_from_the_service(self) -> None:
+        urls = self.js("return performance.getEntriesByType('resource').map(e => e.name)")
+        foreign = [u for u in urls if not str(u).startswith(self.service.base_url)]
+        check(not foreign, f"requests outside the service: {foreign}")
+        errors = [
+            entry["message"]
+            for entry in console(self.driver)
+            if entry["level"] == "SEVERE" and "status of 4" not in entry["message"]
+        ]
+        check(not errors, f"browser console errors: {errors}")
+
+    def screenshot_of_the_subject_page(self) -> None:
+        self.js("document.activeElement.blur()")
+        path = self.screenshot("dashboard.png")
+        check(path.stat().st_size > 20_000, "the screenshot is suspiciously small")
+
+
+STEPS = (
+    Flow.login_rejects_a_wrong_token,
+    Flow.login_with_the_token,
+    Flow.subject_list_shows_the_summary,
+    Flow.keyboard_opens_the_subject,
+    Flow.charts_are_rendered,
+    Flow.logging_a_day_updates_the_estimate,
+    Flow.an_invalid_value_shows_its_error,
+    Flow.a_dxa_result_is_recorded,
+    Flow.what_if_forecasts,
+    Flow.everything_came_from_the_service,
+    Flow.screenshot_of_the_subject_page,
+)
+
+
+def run(out: Path) -> tuple[int, int, int]:
+    """Run the steps in order, stopping at the first failure; (passed, failed, skipped)."""
+    passed = 0
+    with (
+        tempfile.TemporaryDirectory(prefix="bodycomp-e2e-") as folder,
+        running_service(Path(folder)) as service,
+        chromium() as driver,
+    ):
+        flow = Flow(driver, service, out)
+        for index, step in enumerate(STEPS):
+            name = step.__name__.replace("_", " ")
+            started = time.monotonic()
+            try:
+                step(flow)
+            except (CheckFailed, WebDriverException, KeyError, StopIteration) as exc:
+                reason = exc.msg if isinstance(exc, WebDriverException) else exc
+                log.error("FAIL  %s: %s", name, reason)
+                _save_failure(flow)
+                shutil.copy(service.log_path, out / "serve.log")
+                return passed, 1, len(STEPS) - index - 1
+            passed += 1
+            log.info("ok    %s (%.1f s)", name, time.monotonic() - started)
+    return passed, 0, 0
+
+
+def _save_failure(flow: Flow) -> None:
+    try:
+        flow.screenshot("failure.png")
+        (flow.out / "failure.html").write_text(flow.driver.page_source)
+        lines = "\n".join(str(e) for e in console(flow.driver))
+        (flow.out / "console.log").write_text(lines)
+    except WebDriverException as exc:
+        log.error("could not save the failure artifacts: %s", exc)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("--out", type=Path, default=Path("runs/e2e"), help="artifact folder")
+    parser.add_argument("--figure", type=Path, help="also copy dashboard.png here (README)")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
+    args.out.mkdir(parents=True, exist_ok=True)
+    for stale in ("dashboard.png", "failure.png", "failure.html", "console.log", "serve.log"):
+        (args.out / stale).unlink(missing_ok=True)
+    passed, failed, skipped = run(args.out)
+    if not failed:
+        log.info("screenshots: %s, %s", args.out / "dashboard.png", args.out / "subjects.png")
+        if args.figure:
+            args.figure.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy(args.out / "dashboard.png", args.figure)
+    else:
+        log.error("artifacts in %s", args.out)
+    sys.stdout.write(f"dashboard-e2e: {passed} passed, {failed} failed, {skipped} skipped\n")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
