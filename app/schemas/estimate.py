@@ -80,3 +80,15 @@ class RecommendationRead(ReadModel):
     active_bounds: list[str]
     residual_slope_kg_per_day: float | None = None
     issued_at: datetime
+
+
+class ReferencePoint(ReadModel):
+    """The plan's reference value for the morning of ``date``."""
+
+    model_config = ConfigDict(
+        json_schema_extra={"examples": [{"date": "2026-05-02", "day": 120, "reference_kg": 92.27}]}
+    )
+
+    date: date
+    day: int
+    reference_kg: float

@@ -11,8 +11,8 @@ from app.core import advisor, model
 from app.core.allocation import Allocator
 from app.db import repository
 from app.db.models import Subject
-from app.errors import NotFound
-from app.schemas.estimate import EstimateRead, RecommendationRead
+from app.errors import NotFound, ValidationProblem
+from app.schemas.estimate import EstimateRead, RecommendationRead, ReferencePoint
 from app.schemas.forecast import SubjectForecastRequest, SubjectForecastResponse
 from app.services import estimation
 
@@ -27,6 +27,36 @@ def list_estimates(
 def list_recommendations(session: Session, subject: Subject) -> Sequence[RecommendationRead]:
     rows = repository.list_recommendations(session, subject.id)
     return [RecommendationRead.model_validate(estimation.recommendation_dict(r)) for r in rows]
+
+
+MAX_REFERENCE_DAYS = 3660
+
+
+def reference(
+    session: Session, subject: Subject, from_date: date | None, to_date: date | None
+) -> Sequence[ReferencePoint]:
+    """The current plan's reference per morning over [from, to] (default: the plan's start to
+    its target date); empty without a plan. 422 for a span over ten years."""
+    plan = repository.current_plan(session, subject.id)
+    if plan is None:
+        return []
+    history = estimation.load_history(session, subject)
+    rows = repository.list_estimates(session, subject.id)
+    estimates = [estimation.from_row(subject, r) for r in rows]
+    if not estimates or estimates[-1].day != history.last_day:
+        estimates = estimation.replay_all(subject, plan, history)
+    ref = estimation.plan_spec(subject, plan, estimates).reference
+    first = estimation.day_index(subject, from_date) if from_date else int(ref.start_day)
+    last = estimation.day_index(subject, to_date) if to_date else int(ref.start_day + ref.horizon)
+    first = max(first, 0)
+    if last - first > MAX_REFERENCE_DAYS:
+        raise ValidationProblem.single(
+            ["query", "to"], f"at most {MAX_REFERENCE_DAYS} days per request"
+        )
+    return [
+        ReferencePoint(date=estimation.date_of(subject, d), day=d, reference_kg=ref.value(d))
+        for d in range(first, last + 1)
+    ]
 
 
 def current(session: Session, subject: Subject, allocator: Allocator) -> RecommendationRead:

@@ -3,7 +3,7 @@
 Objects are relative to the first clinician: its subject ("own"), the second clinician's
 ("other") and an id that does not exist ("unknown"). Another owner's subject is always 404,
 never 403 and never data; a role's forbidden route is 403 whatever the object; no token or a
-revoked one is 401. 13 routes x 7 callers x 3 objects = 273 cells per engine.
+revoked one is 401. 14 routes x 7 callers x 3 objects = 294 cells per engine.
 """
 
 from __future__ import annotations
@@ -47,6 +47,7 @@ ROUTES: list[tuple[str, str, str, Any, int, bool]] = [
     ("estimates", "GET", "/estimates", None, 200, True),
     ("recommendation", "GET", "/recommendation", None, 200, True),
     ("recommendations", "GET", "/recommendations", None, 200, True),
+    ("reference", "GET", "/reference", None, 200, True),
     ("forecast", "POST", "/forecast", lambda b: {"days": 5}, 200, False),
 ]
 CALLERS = ["admin", "clinician", "other_clinician", "device", "other_device", "none", "revoked"]

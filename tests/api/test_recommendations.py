@@ -192,3 +192,26 @@ def test_subject_forecast_under_schedule_and_plan(
         422,
         "/problems/validation-error",
     )
+
+
+def test_reference_endpoint_matches_issued_recommendations(
+    client: TestClient, clinician_token: str, subject: dict[str, Any]
+) -> None:
+    _log(client, clinician_token, subject, 1)
+    rec = client.get(
+        f"/v1/subjects/{subject['id']}/recommendation", headers=bearer(clinician_token)
+    ).json()
+    url = f"/v1/subjects/{subject['id']}/reference"
+    points = client.get(url, headers=bearer(clinician_token)).json()
+    assert points[0]["date"] == subject["baseline"]["date"]
+    assert points[0]["reference_kg"] == pytest.approx(100.0)
+    assert points[-1]["date"] == subject["plan"]["target_date"]
+    assert points[-1]["reference_kg"] == pytest.approx(70.0)
+    by_date = {p["date"]: p["reference_kg"] for p in points}
+    assert by_date[rec["date"]] == pytest.approx(rec["reference_kg"], abs=1e-12)
+    later = client.get(
+        url + f"?from={subject['plan']['target_date']}&to=2099-01-01",
+        headers=bearer(clinician_token),
+    )
+    assert later.status_code == 422  # over ten years in one request
+    assert_problem(later, 422, "/problems/validation-error")

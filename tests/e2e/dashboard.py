@@ -33,7 +33,7 @@ from tests.e2e.service import Service, running_service
 log = logging.getLogger("dashboard-e2e")
 WAIT_S = 30.0
 FORECAST_WAIT_S = 120.0
-# the browser's reference (plan.js) against the core's reference_kg: float64 round-off only
+# the reference the browser draws (from GET /reference) against every issued reference_kg
 REFERENCE_ATOL_KG = 1e-6
 CHART_IDS = ("chart-weight", "chart-composition", "chart-intake", "chart-activity")
 

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Annotated
 
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter, Depends, Query
 
 from app.deps import AllocatorDep, SessionDep, SubjectDep, get_principal, writes
-from app.schemas.estimate import RecommendationRead
+from app.schemas.common import IsoDate
+from app.schemas.estimate import RecommendationRead, ReferencePoint
 from app.schemas.problem import AUTH, problems
 from app.services import recommending
 
@@ -42,3 +44,20 @@ def get_recommendation(
 def list_recommendations(subject: SubjectDep, session: SessionDep) -> Sequence[RecommendationRead]:
     """In date and version order."""
     return recommending.list_recommendations(session, subject)
+
+
+@router.get(
+    "/reference",
+    summary="The plan's reference trajectory per day",
+    response_model=list[ReferencePoint],
+    responses=problems(*AUTH, 404, 422),
+)
+def list_reference(
+    subject: SubjectDep,
+    session: SessionDep,
+    from_: Annotated[IsoDate | None, Query(alias="from", description="First date")] = None,
+    to: Annotated[IsoDate | None, Query(description="Last date")] = None,
+) -> Sequence[ReferencePoint]:
+    """The cubic reference of the current plan version (held at the target after its date),
+    by default from the plan's start to its target date; ``day`` counts from the baseline."""
+    return recommending.reference(session, subject, from_, to)

@@ -2,7 +2,7 @@
 import { api, idempotencyKey } from "./api.js";
 import { COLORS, dots, draw, line, renderTable } from "./charts.js";
 import { announce, el, fillDefinitions, fromTemplate, slot, statusBadge } from "./dom.js";
-import { dayNumber, num, todayIso } from "./format.js";
+import { addDays, dayNumber, num, todayIso } from "./format.js";
 import { busy, clearErrors, readFields, setFieldError, showProblem } from "./forms.js";
 import { OUTPUT_LABEL, planReference } from "./plan.js";
 import { setupWhatIf } from "./whatif.js";
@@ -28,10 +28,13 @@ async function load(state) {
   ]);
   // after the current one, so the list holds it
   const recommendations = await api(`${base}/recommendations`);
+  // the plan's reference up to the what-if panel's longest forecast (730 days) past the data
+  const lastDate = estimates.length ? estimates[estimates.length - 1].date : subject.baseline.date;
+  const points = await api(`${base}/reference?to=${addDays(lastDate, 731)}`);
   Object.assign(state, { subject, days, measurements, estimates, recommendations });
   state.current = current.error ? null : current;
   state.currentError = current.error ?? null;
-  state.reference = planReference(subject, estimates);
+  state.reference = planReference(subject, points);
 }
 
 const point = (date, y) => ({ x: dayNumber(date), y });
