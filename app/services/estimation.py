@@ -159,6 +159,17 @@ def replay_all(
     )  # fmt: skip
 
 
+def stored_estimates(
+    session: Session, subject: models.Subject, plan: models.Plan | None, history: History
+) -> list[observer.StateEstimate]:
+    """The stored estimates in core terms, or a fresh replay when none are stored up to the
+    advised day (a subject with no logs yet)."""
+    estimates = [from_row(subject, r) for r in repository.list_estimates(session, subject.id)]
+    if not estimates or estimates[-1].day != history.last_day:
+        estimates = replay_all(subject, plan, history)
+    return estimates
+
+
 def refresh(
     session: Session, subject: models.Subject, from_date: date, allocator: Allocator | None
 ) -> None:
@@ -231,10 +242,7 @@ def current_recommendation(
     if plan is None:
         raise LookupError("subject has no plan")
     history = load_history(session, subject)
-    rows = repository.list_estimates(session, subject.id)
-    estimates = [from_row(subject, r) for r in rows]
-    if not estimates or estimates[-1].day != history.last_day:
-        estimates = replay_all(subject, plan, history)
+    estimates = stored_estimates(session, subject, plan, history)
     applied = applied_inputs(history, subject)
     spec = plan_spec(subject, plan, estimates)
     fingerprint = _fingerprint(plan, estimates, applied)

@@ -41,10 +41,7 @@ def reference(
     if plan is None:
         return []
     history = estimation.load_history(session, subject)
-    rows = repository.list_estimates(session, subject.id)
-    estimates = [estimation.from_row(subject, r) for r in rows]
-    if not estimates or estimates[-1].day != history.last_day:
-        estimates = estimation.replay_all(subject, plan, history)
+    estimates = estimation.stored_estimates(session, subject, plan, history)
     ref = estimation.plan_spec(subject, plan, estimates).reference
     first = estimation.day_index(subject, from_date) if from_date else int(ref.start_day)
     last = estimation.day_index(subject, to_date) if to_date else int(ref.start_day + ref.horizon)
@@ -81,10 +78,7 @@ def forecast(
     """Forecast from the latest estimate, under a schedule or under the plan's controller."""
     plan = repository.current_plan(session, subject.id)
     history = estimation.load_history(session, subject)
-    rows = repository.list_estimates(session, subject.id)
-    estimates = [estimation.from_row(subject, r) for r in rows]
-    if not estimates or estimates[-1].day != history.last_day:
-        estimates = estimation.replay_all(subject, plan, history)
+    estimates = estimation.stored_estimates(session, subject, plan, history)
     start = estimates[-1]
     plant = model.Plant(estimation.PARAMS, estimation.baseline_of(subject))
     if request.schedule is not None:
