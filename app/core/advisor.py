@@ -94,6 +94,9 @@ class Advice:
     status: Status
     active_bounds: tuple[str, ...]
     residual_slope: float
+    limits: tuple[float, float, float, float]
+    """The bounds in force that day, (EI min, EI max, delta min, delta max): the plan's, the
+    time-varying intake floor and the daily-step rails combined."""
 
 
 def output_series(output: Output, estimates: Sequence[StateEstimate]) -> list[float]:
@@ -167,8 +170,9 @@ def advise(
         bounds = _active_delta(delta, delta_box) if clipped else ()
         status: Status = "saturated" if clipped else "ok"
         weight = estimates[-1].measured_weight or estimates[-1].weight
+        box = (base.EI, base.EI, delta_box.lower, delta_box.upper)
         return Advice(day, base.EI, delta, delta * weight, yd, y, plan.controller, status,
-                      bounds, 0.0)  # fmt: skip
+                      bounds, 0.0, box)  # fmt: skip
 
     if allocator is None:
         raise ParameterError("allocator", "the allocation controllers need an allocator")
@@ -197,6 +201,7 @@ def advise(
         status=res.status,
         active_bounds=res.active_bounds,
         residual_slope=res.residual,
+        limits=(ei_lo, ei_hi, delta_box.lower, delta_box.upper),
     )
 
 
@@ -215,7 +220,8 @@ def _held(
     status: Status,
 ) -> Advice:
     weight = est.measured_weight or est.weight
-    return Advice(day, ei, delta, delta * weight, yd, y, plan.controller, status, (), 0.0)
+    held = (ei, ei, delta, delta)
+    return Advice(day, ei, delta, delta * weight, yd, y, plan.controller, status, (), 0.0, held)
 
 
 def project(

@@ -41,6 +41,19 @@ class EstimateRead(ReadModel):
     inputs_assumed: bool
 
 
+class Interval(ReadModel):
+    min: float
+    max: float
+
+
+class BoundsInForce(ReadModel):
+    """The bounds the day's recommendation respected: the plan's, narrowed by the intake
+    floor's schedule and the daily-step rails."""
+
+    energy_intake_kcal: Interval
+    activity_delta: Interval
+
+
 class RecommendationRead(ReadModel):
     """An issued recommendation for ``date`` (the day after the latest log)."""
 
@@ -60,6 +73,10 @@ class RecommendationRead(ReadModel):
                     "controller": "allocation_fl",
                     "status": "ok",
                     "active_bounds": [],
+                    "bounds": {
+                        "energy_intake_kcal": {"min": 3000.0, "max": 3444.2},
+                        "activity_delta": {"min": 0.0, "max": 7.01},
+                    },
                     "residual_slope_kg_per_day": 0.0,
                     "issued_at": "2026-05-02T07:31:12Z",
                 }
@@ -78,6 +95,7 @@ class RecommendationRead(ReadModel):
     controller: str
     status: str
     active_bounds: list[str]
+    bounds: BoundsInForce | None = None
     residual_slope_kg_per_day: float | None = None
     issued_at: datetime
 

@@ -277,12 +277,20 @@ def current_recommendation(
             },
             "previous_inputs": list(applied.get(history.last_day - 1, ())),
             "reference_slope_kg_per_day": spec.reference.slope(history.last_day),
+            "bounds": _bounds_dict(advice.limits),
         },
         model_version=MODEL_VERSION,
     )
     session.add(rec)
     session.flush()
     return rec
+
+
+def _bounds_dict(limits: tuple[float, float, float, float]) -> dict[str, dict[str, float]]:
+    return {
+        "energy_intake_kcal": {"min": limits[0], "max": limits[1]},
+        "activity_delta": {"min": limits[2], "max": limits[3]},
+    }
 
 
 def _fingerprint(
@@ -327,6 +335,7 @@ def recommendation_dict(rec: models.Recommendation) -> dict[str, Any]:
         "controller": rec.controller,
         "status": rec.status,
         "active_bounds": list(rec.active_bounds),
+        "bounds": rec.inputs.get("bounds"),
         "residual_slope_kg_per_day": rec.residual_slope_kg_per_day,
         "model_version": rec.model_version,
         "issued_at": rec.issued_at.isoformat(),

@@ -215,3 +215,18 @@ def test_reference_endpoint_matches_issued_recommendations(
     )
     assert later.status_code == 422  # over ten years in one request
     assert_problem(later, 422, "/problems/validation-error")
+
+
+def test_recommendation_reports_the_bounds_in_force(
+    client: TestClient, clinician_token: str, subject: dict[str, Any]
+) -> None:
+    _log(client, clinician_token, subject, 1, energy_intake_kcal=3300.0, activity_delta=2.0)
+    rec = client.get(
+        f"/v1/subjects/{subject['id']}/recommendation", headers=bearer(clinician_token)
+    ).json()
+    ei, delta = rec["bounds"]["energy_intake_kcal"], rec["bounds"]["activity_delta"]
+    # the plan's 3000-3500 kcal and 0-20, narrowed by the 300 kcal and 5 daily-step rails
+    assert ei["max"] == pytest.approx(min(3500.0, 3300.0 + 300.0))
+    assert delta["max"] == pytest.approx(2.0 + 5.0)
+    assert ei["min"] <= rec["energy_intake_kcal"] <= ei["max"]
+    assert delta["min"] <= rec["activity_delta"] <= delta["max"]

@@ -8,10 +8,10 @@ import { OUTPUT_LABEL, planReference } from "./plan.js";
 import { setupWhatIf } from "./whatif.js";
 
 const BOUND_TEXT = {
-  ei_min: ["energy intake", "lower"],
-  ei_max: ["energy intake", "upper"],
-  delta_min: ["activity δ", "lower"],
-  delta_max: ["activity δ", "upper"],
+  ei_min: ["energy intake", "lower", "energy_intake_kcal", "min", 0, "kcal/day"],
+  ei_max: ["energy intake", "upper", "energy_intake_kcal", "max", 0, "kcal/day"],
+  delta_min: ["activity δ", "lower", "activity_delta", "min", 2, ""],
+  delta_max: ["activity δ", "upper", "activity_delta", "max", 2, ""],
 };
 
 async function load(state) {
@@ -90,8 +90,10 @@ function renderRecommendation(page, state) {
   // the bound in force may be tighter than the plan's: a day's change is capped as well
   const active = rec.active_bounds.length
     ? el("ul", { className: "plain" }, ...rec.active_bounds.map((name) => {
-      const [what, side] = BOUND_TEXT[name] ?? [name, ""];
-      return el("li", { "data-bound": name }, `${what}: ${side} bound active`);
+      const [what, side, key, end, digits, unit] = BOUND_TEXT[name] ?? [name, ""];
+      // the value in force that day (the plan's bound narrowed by the daily-step rails)
+      const value = rec.bounds && key ? ` at ${num(rec.bounds[key][end], digits)} ${unit}`.trimEnd() : "";
+      return el("li", { "data-bound": name }, `${what}: ${side} bound active${value}`);
     }))
     : "none";
   const planBounds = `intake ${num(bounds.energy_intake_kcal.min, 0)}–${num(bounds.energy_intake_kcal.max, 0)} kcal/day, ` +
