@@ -14,7 +14,7 @@ from app.core.scenarios import configure
 from app.core.simulation import run
 from app.db import repository
 from app.db.models import Principal, Subject
-from app.schemas.day import DayBatch, DayBatchItem
+from app.schemas.day import DayPut
 from app.schemas.measurement import MeasurementCreate
 from app.schemas.subject import SubjectCreate
 from app.services import auth, logs, subjects
@@ -65,19 +65,16 @@ def create_demo(session: Session, allocator: Allocator, days: int = DEMO_DAYS) -
     assert owner is not None
     view, _ = subjects.create_subject(session, owner, payload, None)
     subject_id = view.id
-    items = [
-        DayBatchItem(
-            date=base + timedelta(days=k),
+    # Day by day, as the phone app posts them: each write issues the next day's
+    # recommendation, so the demo has a daily record of them.
+    for k in range(days):
+        subject, owner = _load(session, subject_id, principal_id)
+        log = DayPut(
             weight_kg=round(float(sim.x[k].sum() + 0.1 * noise.random()), 2),
             energy_intake_kcal=round(float(sim.energy_intake[k])),
             activity_delta=round(float(sim.delta[k]), 2),
         )
-        for k in range(days)
-    ]
-    for chunk in range(0, len(items), 60):
-        subject, owner = _load(session, subject_id, principal_id)
-        logs.put_days(session, owner, subject, DayBatch(days=items[chunk : chunk + 60]),
-                      allocator, None)  # fmt: skip
+        logs.put_day(session, owner, subject, base + timedelta(days=k), log, allocator)
     for k in DEMO_DXA_DAYS:
         if k >= days:
             continue
