@@ -46,8 +46,9 @@ from __future__ import annotations
 import math
 import numbers
 import threading
+from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
-from typing import Final, Literal
+from typing import Any, Final, Literal
 
 import cvxpy as cp
 import numpy as np
@@ -253,8 +254,15 @@ class _Instance:
 
     def to_u(self, z: FloatArray) -> FloatArray:
         """Map scaled coordinates back to the input and clip onto the box (solver round-off)."""
-        u = self.u_bar + (self.scale / self.sqrt_w) * z
-        return np.clip(u, self.lower, self.upper)
+        (z0, z1), (b0, b1) = z.tolist(), self.u_bar.tolist()
+        (w0, w1), (l0, l1), (h0, h1) = (
+            self.sqrt_w.tolist(),
+            self.lower.tolist(),
+            self.upper.tolist(),
+        )
+        u0 = min(max(b0 + (self.scale / w0) * z0, l0), h0)
+        u1 = min(max(b1 + (self.scale / w1) * z1, l1), h1)
+        return np.array([u0, u1])
 
 
 def _as_pair(name: str, value: npt.ArrayLike, *, allow_row: bool) -> FloatArray:
@@ -263,7 +271,8 @@ def _as_pair(name: str, value: npt.ArrayLike, *, allow_row: bool) -> FloatArray:
         expected = "(2,) or (1, 2)" if allow_row else "(2,)"
         raise ShapeError(f"{name}: expected shape {expected}, got {arr.shape}")
     arr = arr.reshape(2).copy()
-    if not np.all(np.isfinite(arr)):
+    first, second = arr.tolist()
+    if not (math.isfinite(first) and math.isfinite(second)):
         raise ParameterError(name, f"must be finite, got {arr.tolist()!r}")
     return arr
 
@@ -289,39 +298,44 @@ def _prepare(
     if not math.isfinite(b_f):
         raise ParameterError("b", f"must be finite, got {b!r}")
     ubar = _as_pair("u_bar", u_bar, allow_row=False)
-    lower, upper = limits.lower, limits.upper
+    # Two-vectors in plain floats (numpy's per-call overhead would be most of the cost here);
+    # the operations and their order are numpy's elementwise ones, so the results are too.
+    a0, a1 = row_u.tolist()
+    u0, u1 = ubar.tolist()
+    w0, w1 = sqrt_w.tolist()
+    lo0, hi0 = float(limits.ei_min), float(limits.ei_max)
+    lo1, hi1 = float(limits.delta_min), float(limits.delta_max)
 
-    y_lower = sqrt_w * (lower - ubar)
-    y_upper = sqrt_w * (upper - ubar)
-    scale = max(_SCALE_FLOOR, float(np.max(np.abs(y_lower))), float(np.max(np.abs(y_upper))))
+    yl0, yl1 = w0 * (lo0 - u0), w1 * (lo1 - u1)
+    yu0, yu1 = w0 * (hi0 - u0), w1 * (hi1 - u1)
+    scale = max(_SCALE_FLOOR, abs(yl0), abs(yl1), abs(yu0), abs(yu1))
 
-    row_w = row_u / sqrt_w  # the row in whitened coordinates
-    row_norm = float(np.hypot(row_w[0], row_w[1]))
+    rw0, rw1 = a0 / w0, a1 / w1  # the row in whitened coordinates
+    row_norm = math.hypot(rw0, rw1)
     # row_norm * scale bounds the slope change any input in the box can make (up to sqrt 2).
     degenerate = not row_norm * scale > SLOPE_TOLERANCE
     if degenerate:
-        row = np.zeros(2)
-        rhs = 0.0
+        r0 = r1 = rhs = 0.0
     else:
-        row = row_w / row_norm
-        rhs = (b_f - float(row_u @ ubar)) / (row_norm * scale)
-    z_lower, z_upper = y_lower / scale, y_upper / scale
+        r0, r1 = rw0 / row_norm, rw1 / row_norm
+        rhs = (b_f - (a0 * u0 + a1 * u1)) / (row_norm * scale)
+    zl0, zl1, zu0, zu1 = yl0 / scale, yl1 / scale, yu0 / scale, yu1 / scale
     # a . z is linear, so its range over the box is reached at vertices.
-    reach_lo = float(np.sum(np.minimum(row * z_lower, row * z_upper)))
-    reach_hi = float(np.sum(np.maximum(row * z_lower, row * z_upper)))
+    reach_lo = min(r0 * zl0, r0 * zu0) + min(r1 * zl1, r1 * zu1)
+    reach_hi = max(r0 * zl0, r0 * zu0) + max(r1 * zl1, r1 * zu1)
     return _Instance(
         A=row_u,
         b=b_f,
         u_bar=ubar,
-        lower=lower,
-        upper=upper,
+        lower=np.array([lo0, lo1]),
+        upper=np.array([hi0, hi1]),
         sqrt_w=sqrt_w,
         scale=scale,
         degenerate=degenerate,
-        row=row,
+        row=np.array([r0, r1]),
         rhs=rhs,
-        z_lower=z_lower,
-        z_upper=z_upper,
+        z_lower=np.array([zl0, zl1]),
+        z_upper=np.array([zu0, zu1]),
         reach=(reach_lo, reach_hi),
         min_residual=max(0.0, reach_lo - rhs, rhs - reach_hi),
     )
@@ -333,10 +347,9 @@ def _reachable(inst: _Instance) -> bool:
 
 
 def _active_bounds(u: FloatArray, lower: FloatArray, upper: FloatArray) -> tuple[str, ...]:
-    tol = np.asarray(ACTIVE_TOLERANCE)
-    at_lower = u - lower <= tol
-    at_upper = upper - u <= tol
-    flags = (at_lower[0], at_upper[0], at_lower[1], at_upper[1])
+    (u0, u1), (l0, l1), (h0, h1) = u.tolist(), lower.tolist(), upper.tolist()
+    t0, t1 = ACTIVE_TOLERANCE
+    flags = (u0 - l0 <= t0, h0 - u0 <= t0, u1 - l1 <= t1, h1 - u1 <= t1)
     return tuple(name for name, flag in zip(BOUND_NAMES, flags, strict=True) if flag)
 
 
@@ -348,11 +361,12 @@ def _result(
     *,
     inaccurate: bool = False,
 ) -> AllocationResult:
+    (u0, u1), (a0, a1) = u.tolist(), inst.A.tolist()
     return AllocationResult(
-        energy_intake=float(u[0]),
-        delta=float(u[1]),
+        energy_intake=u0,
+        delta=u1,
         status=status,
-        residual=float(inst.A @ u - inst.b),
+        residual=a0 * u0 + a1 * u1 - inst.b,
         active_bounds=_active_bounds(u, inst.lower, inst.upper),
         solver_status=solver_status,
         inaccurate=inaccurate,
@@ -490,6 +504,96 @@ def solve_closed_form(
 # --------------------------------------------------------------------------------------------
 
 
+class _CompiledClarabel:
+    """Clarabel called directly on the data cvxpy compiled for one parametrised problem.
+
+    A cvxpy re-solve of a compiled DPP problem spends about 1 ms in Python per call: it applies
+    the parameter tensor to rebuild the solver's data and builds a new Clarabel solver, which
+    then solves in about 20 us. The map from the parameter values to that data is affine, so it
+    is read off once here by evaluating cvxpy's compiled program
+    (``ParamConeProg.apply_parameters``) at zero and at each unit parameter vector. A solve is
+    then one small matrix product, a ``DefaultSolver.update`` of the entries that depend on
+    parameters, and ``solve``, with the settings the cvxpy path would pass. The problem, its
+    compilation and its parameters stay cvxpy's: only the per-call glue is skipped.
+    :class:`Allocator` uses this only after checking that it agrees with ``problem.solve``.
+    """
+
+    def __init__(self, problem: cp.Problem, z: cp.Variable, solver_opts: dict[str, float]) -> None:
+        import clarabel
+        import scipy.sparse as sp
+        from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import dims_to_solver_cones
+        from cvxpy.reductions.solvers.conic_solvers.conic_solver import ConicSolver
+
+        data, chain, _ = problem.get_problem_data(
+            cp.CLARABEL, enforce_dpp=True, solver_opts=solver_opts
+        )
+        prog = data[cp.settings.PARAM_PROB]
+        self._params: list[cp.Parameter] = list(prog.parameters)
+        n_theta = sum(int(p.size) for p in self._params)
+        stops = np.cumsum([int(p.size) for p in self._params])
+        self._slices = [
+            (p.id, int(lo), int(hi))
+            for p, lo, hi in zip(self._params, (0, *stops[:-1]), stops, strict=True)
+        ]
+
+        def solver_data(theta: FloatArray) -> tuple[Any, FloatArray, Any, FloatArray]:
+            values, k = {}, 0
+            for param in self._params:
+                values[param.id] = theta[k : k + param.size].reshape(param.shape, order="F")
+                k += param.size
+            P, c, _, A, b = prog.apply_parameters(values, quad_obj=True, keep_zeros=True)
+            # cvxpy's program is A x + b in K, Clarabel's A' x + s = b with s in K: A' = -A
+            A = sp.csc_matrix(-A)
+            A.sort_indices()
+            P = sp.csc_matrix(sp.triu(P))
+            P.sort_indices()
+            return P, np.asarray(c, dtype=np.float64), A, np.asarray(b, dtype=np.float64)
+
+        P0, c0, A0, b0 = solver_data(np.zeros(n_theta))
+
+        def flat(theta: FloatArray) -> FloatArray:
+            P, c, A, b = solver_data(theta)
+            for got, want in ((A, A0), (P, P0)):
+                if not (np.array_equal(got.indices, want.indices)
+                        and np.array_equal(got.indptr, want.indptr)):  # fmt: skip
+                    raise RuntimeError("the compiled data changed its sparsity pattern")
+            return np.concatenate([P.data, c, A.data, b])
+
+        base = flat(np.zeros(n_theta))
+        jac = np.column_stack([flat(e) - base for e in np.eye(n_theta)])
+        ends = np.cumsum([P0.nnz, len(c0), A0.nnz, len(b0)])
+        self._blocks = [
+            (key, lo, hi)
+            for key, lo, hi in zip("PqAb", (0, *ends[:-1]), ends, strict=True)
+            if np.any(jac[lo:hi])  # only the blocks some parameter moves are updated
+        ]
+        self._base, self._jac = base, jac
+        self._theta = np.empty(n_theta)
+        self._status_map: dict[str, str] = chain.solver.STATUS_MAP
+        self._z_col = int(prog.var_id_to_col[z.id])
+        settings = chain.solver.parse_solver_opts(False, dict(solver_opts))
+        cones = dims_to_solver_cones(data[ConicSolver.DIMS])  # type: ignore[no-untyped-call]
+        self._solver = clarabel.DefaultSolver(P0, c0, A0, b0, cones, settings)
+        if not self._solver.is_data_update_allowed():
+            raise RuntimeError("Clarabel does not allow data updates with these settings")
+
+    def solve(self, values: Mapping[int, FloatArray | float]) -> tuple[str, FloatArray | None]:
+        """Solve with ``values`` (parameter id -> value; the parameters here are vectors or
+        scalars, so no reordering is needed); the status is cvxpy's name for it."""
+        theta = self._theta
+        for pid, lo, hi in self._slices:
+            theta[lo:hi] = values[pid]
+        v = self._base + self._jac @ theta
+        self._solver.update(**{key: v[lo:hi] for key, lo, hi in self._blocks})
+        solution = self._solver.solve()
+        status = self._status_map.get(str(solution.status), cp.SOLVER_ERROR)
+        if status == cp.SOLVER_ERROR:
+            raise SolverFailure(f"Clarabel failed on the allocation QP: {solution.status}")
+        if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE, cp.USER_LIMIT):
+            return status, None
+        return status, np.array(solution.x[self._z_col : self._z_col + 2], dtype=np.float64)
+
+
 class Allocator:
     """Parametrised allocation QP, compiled once and re-solved with Clarabel.
 
@@ -556,6 +660,9 @@ class Allocator:
             "tol_feas": self.tolerance,
         }
         self._lock = threading.Lock()
+        # Clarabel on cvxpy's compiled data, once both forms are compiled (see _compile_direct)
+        self._direct: dict[int, _CompiledClarabel] | None = None
+        self._values: dict[int, FloatArray | float] = {}  # parameter id -> value
 
         self._z = cp.Variable(2, name="z")  # scaled input
         self._v = cp.Variable(2, name="v")  # position in the box, in [-1, 1]^2
@@ -596,6 +703,26 @@ class Allocator:
         with self._lock:
             self._assign(inst)
             self._run(self._soft)  # compiles the soft form
+            self._direct = self._compile_direct()
+
+    def _compile_direct(self) -> dict[int, _CompiledClarabel] | None:
+        """Clarabel on cvxpy's compiled data for both forms, if it reproduces ``problem.solve``
+        on the nominal instance (else None, and every solve goes through cvxpy)."""
+        try:
+            direct = {
+                id(problem): _CompiledClarabel(problem, self._z, self._solver_opts)
+                for problem in (self._hard, self._soft)
+            }
+            for problem in (self._hard, self._soft):
+                want_status, want = self._run(problem)
+                got_status, got = direct[id(problem)].solve(self._values)
+                if got_status != want_status or got is None or want is None:
+                    return None
+                if not np.allclose(got, want, rtol=0.0, atol=1e-9):  # scaled units, |z| <= 1
+                    return None
+        except (AttributeError, ImportError, KeyError, RuntimeError, TypeError, ValueError):
+            return None  # cvxpy's compiled-program interface moved: keep the cvxpy path
+        return direct
 
     @property
     def is_dpp(self) -> bool:
@@ -604,7 +731,8 @@ class Allocator:
 
     @property
     def problems(self) -> tuple[cp.Problem, cp.Problem]:
-        """The ``(hard, soft)`` cvxpy problems, for inspection only: never solve them directly."""
+        """The ``(hard, soft)`` cvxpy problems, for inspection only: never solve them directly
+        (on the direct Clarabel path their parameters do not carry the latest values)."""
         return self._hard, self._soft
 
     def solve(
@@ -721,13 +849,13 @@ class Allocator:
         to its usual accuracy. ``t`` is clipped onto the slopes the box can reach.
         """
         reach_lo, reach_hi = inst.reach
-        self._rhs.value = min(max(float(inst.row @ z_soft), reach_lo), reach_hi)
+        self._set(self._rhs, min(max(float(inst.row @ z_soft), reach_lo), reach_hi))
         try:
             status, z = self._run(self._hard)
         except SolverFailure:
             return None
         finally:
-            self._rhs.value = inst.rhs
+            self._set(self._rhs, inst.rhs)
         if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or z is None:
             return None
         return _result(
@@ -735,13 +863,23 @@ class Allocator:
         )
 
     def _assign(self, inst: _Instance) -> None:
-        self._row.value = inst.row
-        self._rhs.value = inst.rhs
-        self._z_mid.value = 0.5 * (inst.z_lower + inst.z_upper)
-        self._z_half.value = np.maximum(0.5 * (inst.z_upper - inst.z_lower), 0.0)
-        self._soft_scale.value = 1.0 / (1.0 + self.penalty * inst.min_residual)
+        self._set(self._row, inst.row)
+        self._set(self._rhs, inst.rhs)
+        self._set(self._z_mid, 0.5 * (inst.z_lower + inst.z_upper))
+        self._set(self._z_half, np.maximum(0.5 * (inst.z_upper - inst.z_lower), 0.0))
+        self._set(self._soft_scale, 1.0 / (1.0 + self.penalty * inst.min_residual))
+
+    def _set(self, param: cp.Parameter, value: FloatArray | float) -> None:
+        """Give a parameter its value for the next solve. The direct path reads ``_values``;
+        cvxpy's validating ``Parameter.value`` setter (most of a direct solve's time) is used
+        only while the cvxpy path is, i.e. before the direct one is ready or without it."""
+        self._values[param.id] = value
+        if self._direct is None:
+            param.value = value
 
     def _run(self, problem: cp.Problem) -> tuple[str, FloatArray | None]:
+        if self._direct is not None:
+            return self._direct[id(problem)].solve(self._values)
         try:
             problem.solve(  # type: ignore[no-untyped-call]
                 solver=cp.CLARABEL, enforce_dpp=True, **self._solver_opts

@@ -19,6 +19,7 @@ import math
 from bisect import bisect_right
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from app.core.errors import ParameterError
 from app.core.model import ControlModel, State
@@ -97,6 +98,63 @@ class StateEstimate:
         return (self.F, self.L, self.ECF)
 
 
+class _Coefficients(NamedTuple):
+    """The per-subject constants of the observer's right-hand side, computed once per replay.
+
+    A named tuple so that the day integrator can unpack it into locals in one step.
+    """
+
+    a: float
+    b: float
+    K: float
+    beta1: float  # 1 - beta
+    gL: float
+    gF: float
+    irF: float  # 1 / rho_F
+    irL: float  # 1 / rho_L
+    kz: float  # ECF relaxation rate rho_w zeta_Na / Na (1/day)
+    ecf_k: float  # rho_w / Na
+    ecf_base: float  # zeta_Na ECF_init
+    zci: float
+    g1F: float
+    g1L: float
+    g1E: float
+    g2F: float
+    g2L: float
+    g2E: float
+    kq: float
+    n: int
+    h: float
+
+
+def _coefficients(model: ControlModel, gains: ObserverGains) -> _Coefficients:
+    p = model.params
+    n = gains.substeps
+    return _Coefficients(
+        a=model.a,
+        b=model.b,
+        K=model.K,
+        beta1=1.0 - p.beta,
+        gL=p.gamma_L,
+        gF=p.gamma_F,
+        irF=1.0 / p.rho_F,
+        irL=1.0 / p.rho_L,
+        kz=p.rho_w / p.Na * p.zeta_Na,
+        ecf_k=p.rho_w / p.Na,
+        ecf_base=p.zeta_Na * model.baseline.ECF,
+        zci=p.zeta_ci,
+        g1F=gains.G1[0],
+        g1L=gains.G1[1],
+        g1E=gains.G1[2],
+        g2F=gains.G2[0],
+        g2L=gains.G2[1],
+        g2E=gains.G2[2],
+        kq=gains.k_q,
+        n=n,
+        h=1.0 / n,
+    )
+
+
 def observer_day(
     model: ControlModel,
     gains: ObserverGains,
@@ -115,63 +173,188 @@ def observer_day(
     is on only when both are given. ``measurement`` is the latest composition measurement on or
     before ``day`` (None if there is none yet).
     """
-    p = model.params
-    a, b, K = model.a, model.b, model.K
-    beta1 = 1.0 - p.beta
-    gL, gF, rF, rL = p.gamma_L, p.gamma_F, p.rho_F, p.rho_L
-    ecf_k = p.rho_w / p.Na
-    zNa, zci, ecf0 = p.zeta_Na, p.zeta_ci, model.baseline.ECF
-    g1F, g1L, g1E = gains.G1
-    g2F, g2L, g2E = gains.G2
-    correct = w0 is not None and w1 is not None
-    if measurement is not None:
-        mF, mL, mE = measurement.F, measurement.L, measurement.ECF
-        t_j, kq = float(measurement.day), gains.k_q
-    n = gains.substeps
-    h = 1.0 / n
-    dECF_in = -zci * (1.0 - ci_ratio)
-    inflow = beta1 * EI - K
+    return _integrate_day(
+        _coefficients(model, gains), x, day, EI, delta, ci_ratio, w0, w1, measurement
+    )
 
-    def rhs(t: float, F: float, L: float, E: float) -> tuple[float, float, float]:
-        est = F + L + E
-        if correct:
-            assert w0 is not None
-            assert w1 is not None
-            y = w0 + (w1 - w0) * (t - day)
+
+def _integrate_day(
+    k: _Coefficients,
+    x: State,
+    day: int,
+    EI: float,
+    delta: float,
+    ci_ratio: float,
+    w0: float | None,
+    w1: float | None,
+    measurement: Measurement | None,
+) -> State:
+    """RK4 over one day with ``k.n`` sub-steps: the body of :func:`observer_day`.
+
+    The right-hand side is written out inline in every stage (no closure, no tuples): a year is
+    14,600 evaluations and each Python float operation costs about 13 ns, so operation count is
+    the cost. Per stage, with s the time since the morning and S = F + L + E:
+
+        c  = (1 - q) (y(s) - S)                    weight residual, weighed by 1 - q
+        N  = I(s) - gamma_L L - gamma_F F - dS S   net energy, I(s) = (1-beta) EI - K - delta y(s)
+        dF = (1 - r) N / rho_F + G1_F c + q G2_F (m_F - F),    r = clip(a + b F, 0, 1)
+        dL = r N / rho_L       + G1_L c + q G2_L (m_L - L)
+        dE = e - kz E          + G1_E c + q G2_E (m_E - E),    e = (rho_w/Na)(zeta_Na ECF_0 - ...)
+
+    Unmeasured compartments and a switched-off weight correction enter with zero gains. When
+    neither morning was weighed, the observer's own weight stands in for y (``dS = delta``).
+    The q-free loop (no measurement yet) drops the G2 terms. The arithmetic is the same as the
+    straightforward form up to rounding (about 1e-13 kg over ten years).
+    """
+    (a, b, K, beta1, gL, gF, irF, irL, kz, ecf_k, ecf_base, zci,
+     g1F, g1L, g1E, g2F, g2L, g2E, kq, n, h) = k  # fmt: skip
+    hh = 0.5 * h
+    h6 = h / 6.0
+    inflow = beta1 * EI - K
+    eE = ecf_k * (ecf_base - zci * (1.0 - ci_ratio))
+    dS = 0.0
+    if w0 is not None and w1 is not None:
+        y0, dw = w0, w1 - w0  # the straight line between the two weigh-ins
+    else:
+        g1F = g1L = g1E = 0.0  # prediction only
+        dw = 0.0
+        if w0 is not None or w1 is not None:
+            y0 = w0 if w0 is not None else w1  # type: ignore[assignment]
         else:
-            y = w0 if w0 is not None else (w1 if w1 is not None else est)
+            y0, dS = 0.0, delta  # the delta * y term uses the estimated weight
+    I0, dI = inflow - delta * y0, -delta * dw
+    F, L, E = x
+    s = 0.0
+    ys = y0
+    Is = I0
+    if measurement is None:
+        for _ in range(n):
+            ym = y0 + dw * (s + hh)
+            Im = I0 + dI * (s + hh)
+            s += h
+            ye = y0 + dw * s
+            Ie = I0 + dI * s
+            # k1 at s
+            S = F + L + E
+            c = ys - S
+            r = a + b * F
+            r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
+            N = Is - gL * L - gF * F - dS * S
+            rN = r * N
+            k1F = (N - rN) * irF + g1F * c
+            k1L = rN * irL + g1L * c
+            k1E = eE - kz * E + g1E * c
+            # k2 at s + h/2
+            F2 = F + hh * k1F
+            L2 = L + hh * k1L
+            E2 = E + hh * k1E
+            S = F2 + L2 + E2
+            c = ym - S
+            r = a + b * F2
+            r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
+            N = Im - gL * L2 - gF * F2 - dS * S
+            rN = r * N
+            k2F = (N - rN) * irF + g1F * c
+            k2L = rN * irL + g1L * c
+            k2E = eE - kz * E2 + g1E * c
+            # k3 at s + h/2
+            F2 = F + hh * k2F
+            L2 = L + hh * k2L
+            E2 = E + hh * k2E
+            S = F2 + L2 + E2
+            c = ym - S
+            r = a + b * F2
+            r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
+            N = Im - gL * L2 - gF * F2 - dS * S
+            rN = r * N
+            k3F = (N - rN) * irF + g1F * c
+            k3L = rN * irL + g1L * c
+            k3E = eE - kz * E2 + g1E * c
+            # k4 at s + h
+            F2 = F + h * k3F
+            L2 = L + h * k3L
+            E2 = E + h * k3E
+            S = F2 + L2 + E2
+            c = ye - S
+            r = a + b * F2
+            r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
+            N = Ie - gL * L2 - gF * F2 - dS * S
+            rN = r * N
+            F += h6 * (k1F + 2.0 * (k2F + k3F) + (N - rN) * irF + g1F * c)
+            L += h6 * (k1L + 2.0 * (k2L + k3L) + rN * irL + g1L * c)
+            E += h6 * (k1E + 2.0 * (k2E + k3E) + eE - kz * E2 + g1E * c)
+            ys, Is = ye, Ie
+        return (F, L, E)
+
+    mF = measurement.F
+    mL, mE = measurement.L, measurement.ECF
+    if mL is None:
+        mL = g2L = 0.0
+    if mE is None:
+        mE = g2E = 0.0
+    q = math.exp(-(day - measurement.day) / kq)  # q(s) = q(0) exp(-s / k_q)
+    decay = math.exp(-hh / kq)  # q over half a sub-step
+    for _ in range(n):
+        qm = q * decay
+        qe = qm * decay
+        ym = y0 + dw * (s + hh)
+        Im = I0 + dI * (s + hh)
+        s += h
+        ye = y0 + dw * s
+        Ie = I0 + dI * s
+        # k1 at s
+        S = F + L + E
+        c = (1.0 - q) * (ys - S)
         r = a + b * F
         r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
-        net = inflow - delta * y - gL * L - gF * F
-        dF = (1.0 - r) * net / rF
-        dL = r * net / rL
-        dE = ecf_k * (zNa * (ecf0 - E) + dECF_in)
-        q = 0.0
-        if measurement is not None:
-            q = math.exp(-(t - t_j) / kq)
-            dF += q * g2F * (mF - F)
-            if mL is not None:
-                dL += q * g2L * (mL - L)
-            if mE is not None:
-                dE += q * g2E * (mE - E)
-        if correct:
-            res = (1.0 - q) * (y - est)
-            dF += g1F * res
-            dL += g1L * res
-            dE += g1E * res
-        return dF, dL, dE
-
-    F, L, E = x
-    t = float(day)
-    for _ in range(n):
-        k1 = rhs(t, F, L, E)
-        k2 = rhs(t + 0.5 * h, F + 0.5 * h * k1[0], L + 0.5 * h * k1[1], E + 0.5 * h * k1[2])
-        k3 = rhs(t + 0.5 * h, F + 0.5 * h * k2[0], L + 0.5 * h * k2[1], E + 0.5 * h * k2[2])
-        k4 = rhs(t + h, F + h * k3[0], L + h * k3[1], E + h * k3[2])
-        F += h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
-        L += h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-        E += h / 6.0 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
-        t += h
+        N = Is - gL * L - gF * F - dS * S
+        rN = r * N
+        k1F = (N - rN) * irF + g1F * c + q * g2F * (mF - F)
+        k1L = rN * irL + g1L * c + q * g2L * (mL - L)
+        k1E = eE - kz * E + g1E * c + q * g2E * (mE - E)
+        # k2 at s + h/2
+        F2 = F + hh * k1F
+        L2 = L + hh * k1L
+        E2 = E + hh * k1E
+        S = F2 + L2 + E2
+        c = (1.0 - qm) * (ym - S)
+        r = a + b * F2
+        r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
+        N = Im - gL * L2 - gF * F2 - dS * S
+        rN = r * N
+        k2F = (N - rN) * irF + g1F * c + qm * g2F * (mF - F2)
+        k2L = rN * irL + g1L * c + qm * g2L * (mL - L2)
+        k2E = eE - kz * E2 + g1E * c + qm * g2E * (mE - E2)
+        # k3 at s + h/2
+        F2 = F + hh * k2F
+        L2 = L + hh * k2L
+        E2 = E + hh * k2E
+        S = F2 + L2 + E2
+        c = (1.0 - qm) * (ym - S)
+        r = a + b * F2
+        r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
+        N = Im - gL * L2 - gF * F2 - dS * S
+        rN = r * N
+        k3F = (N - rN) * irF + g1F * c + qm * g2F * (mF - F2)
+        k3L = rN * irL + g1L * c + qm * g2L * (mL - L2)
+        k3E = eE - kz * E2 + g1E * c + qm * g2E * (mE - E2)
+        # k4 at s + h
+        F2 = F + h * k3F
+        L2 = L + h * k3L
+        E2 = E + h * k3E
+        S = F2 + L2 + E2
+        c = (1.0 - qe) * (ye - S)
+        r = a + b * F2
+        r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
+        N = Ie - gL * L2 - gF * F2 - dS * S
+        rN = r * N
+        k4F = (N - rN) * irF + g1F * c + qe * g2F * (mF - F2)
+        k4L = rN * irL + g1L * c + qe * g2L * (mL - L2)
+        k4E = eE - kz * E2 + g1E * c + qe * g2E * (mE - E2)
+        F += h6 * (k1F + 2.0 * (k2F + k3F) + k4F)
+        L += h6 * (k1L + 2.0 * (k2L + k3L) + k4L)
+        E += h6 * (k1E + 2.0 * (k2E + k3E) + k4E)
+        q, ys, Is = qe, ye, Ie
     return (F, L, E)
 
 
@@ -224,51 +407,52 @@ def replay(
         raise ParameterError("measurements", "two measurements on one day")
     assumed = assumed or {}
     base = model.baseline
+    coeffs = _coefficients(model, gains)
+    kq = gains.k_q
+    weights = {d: log.weight for d, log in by_day.items() if log.weight is not None}
 
-    def latest_measurement(day: int) -> Measurement | None:
-        i = bisect_right(meas_days, day)
-        return meas[i - 1] if i else None
-
-    def weight(day: int) -> float | None:
-        log = by_day.get(day)
-        return None if log is None else log.weight
+    if start is None:
+        day0, x, assumed0 = 0, (base.F, base.L, base.ECF), False
+    else:
+        day0, x, assumed0 = start.day, start.x, start.inputs_assumed
+    # the latest measurement on or before the current morning, advanced as the days go by
+    i_next = bisect_right(meas_days, day0)
+    latest = meas[i_next - 1] if i_next else None
+    n_meas = len(meas)
 
     def estimate(day: int, x: State, assumed_in: bool) -> StateEstimate:
-        m = latest_measurement(day)
-        w = weight(day)
+        w = weights.get(day)
         return StateEstimate(
             day=day,
             F=x[0],
             L=x[1],
             ECF=x[2],
             measured_weight=w,
-            q=0.0 if m is None else math.exp(-(day - m.day) / gains.k_q),
-            days_since_measurement=None if m is None else day - m.day,
+            q=0.0 if latest is None else math.exp(-(day - latest.day) / kq),
+            days_since_measurement=None if latest is None else day - latest.day,
             inputs_assumed=assumed_in,
             weight_residual=None if w is None else w - (x[0] + x[1] + x[2]),
         )
 
-    if start is None:
-        first = estimate(0, (base.F, base.L, base.ECF), False)
-    else:
-        first = estimate(start.day, start.x, start.inputs_assumed)
-    out = [first]
-    x = first.x
-    for day in range(first.day, last_day):
+    out = [estimate(day0, x, assumed0)]
+    base_EI, base_delta = base.EI, base.delta
+    w1 = weights.get(day0)
+    for day in range(day0, last_day):
         today = by_day.get(day)
-        EI = today.EI if today is not None else None
-        delta = today.delta if today is not None else None
-        was_assumed = EI is None or delta is None
-        if was_assumed:
-            fallback = assumed.get(day, (base.EI, base.delta))
-            EI = fallback[0] if EI is None else EI
-            delta = fallback[1] if delta is None else delta
-        assert EI is not None
-        assert delta is not None
-        ci = today.ci_ratio if today is not None and today.ci_ratio is not None else EI / base.EI
-        x = observer_day(
-            model, gains, x, day, EI, delta, ci, weight(day), weight(day + 1),
-            latest_measurement(day),
-        )  # fmt: skip
+        logged_EI = None if today is None else today.EI
+        logged_delta = None if today is None else today.delta
+        if logged_EI is not None and logged_delta is not None:
+            EI, delta, was_assumed = logged_EI, logged_delta, False
+        else:
+            fallback = assumed.get(day, (base_EI, base_delta))
+            EI = fallback[0] if logged_EI is None else logged_EI
+            delta = fallback[1] if logged_delta is None else logged_delta
+            was_assumed = True
+        ci = today.ci_ratio if today is not None and today.ci_ratio is not None else EI / base_EI
+        w0, w1 = w1, weights.get(day + 1)
+        x = _integrate_day(coeffs, x, day, EI, delta, ci, w0, w1, latest)
+        while i_next < n_meas and meas_days[i_next] <= day + 1:
+            latest = meas[i_next]
+            i_next += 1
         out.append(estimate(day + 1, x, was_assumed))
     return out

@@ -1,0 +1,324 @@
+"""HTTP: the recommendation path (PUT a day, the response carries the next recommendation)
+against a plain write of the same row, loaded by wrk, on SQLite and PostgreSQL.
+
+    python bench/http_load.py [--duration 10] [--connections 16 64] [--engines sqlite postgres]
+                              [--workers 2] [--subjects 64] [--history-days 60] [--rounds 2]
+
+Needs ``wrk`` on the PATH (Debian: ``apt-get install -y wrk``; without it the bench says so and
+exits 0) and, for PostgreSQL, a server reachable as ``--postgres`` (default
+``postgresql+psycopg://postgres@127.0.0.1:5432/postgres``): the bench creates a fresh database
+there and drops it at the end; if the server is unreachable that engine is skipped with a
+message. It installs nothing.
+
+The server is the product app under uvicorn (``--workers`` processes, access log off) with one
+bench-only route mounted by :func:`create_bench_app` and nowhere else:
+``PUT /bench/subjects/{id}/days/{day}`` stores the day exactly as the product's ``PUT`` does
+(same auth, subject lock, validation, merge, jump check, audit row, one commit) but skips the
+re-estimation and the recommendation. Each wrk request picks one of ``--subjects`` subjects at
+random (each with ``--history-days`` logged days) and rewrites its latest day with a new random
+weight, so every recommendation-path request re-runs the observer and issues a new
+recommendation. The two endpoints run alternately, ``--rounds`` times, at each connection count;
+the ratio compares adjacent runs. Writes ``bench/results/http.json``.
+
+Named ``http_load`` rather than ``http``: a script's folder comes first on ``sys.path``, and a
+``bench/http.py`` would shadow the standard library's ``http`` package for every bench.
+Targets: recommendation throughput >= 0.8x plain write; p99 <= 100 ms at 16 connections; 0 errors.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from datetime import date, timedelta
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from common import RESULTS, table, write_json
+from fastapi import APIRouter, FastAPI
+
+from app.db import repository
+from app.deps import PrincipalDep, SessionDep, SubjectDep
+from app.main import create_app
+from app.schemas.common import IsoDate
+from app.schemas.day import DayPut, DayRead
+from app.services import logs
+
+BENCH = Path(__file__).resolve().parent
+TARGET_RATIO = 0.8
+TARGET_P99_MS = 100.0
+DEFAULT_POSTGRES = "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"
+
+plain = APIRouter(prefix="/bench/subjects/{subject_id}/days")
+
+
+@plain.put("/{day}", response_model=DayRead)
+def plain_write(
+    day: IsoDate, payload: DayPut, subject: SubjectDep, principal: PrincipalDep, session: SessionDep
+) -> DayRead:
+    """Bench only: the product's day upsert without re-estimation or recommendation."""
+    logs._lock(session, subject)
+    logs.check_date(subject, day, ["path", "date"])
+    window = repository.list_days(
+        session, subject.id, day - timedelta(days=1), day + timedelta(days=1)
+    )
+    rows = {row.date: row for row in window}
+    days = {d: logs._values(row) for d, row in rows.items()}
+    days[day] = logs._merge(days.get(day, logs._values(None)), payload)
+    logs._check_jumps(subject, days, {day: ["body"]})
+    row = logs._store(session, subject, rows, day, days[day])
+    session.flush()
+    repository.add_audit(session, principal.id, "day.put", subject.id, {"date": day.isoformat()})
+    result = DayRead.model_validate(row)
+    session.commit()
+    return result
+
+
+def create_bench_app() -> FastAPI:
+    """The product app plus the bench-only plain-write route (uvicorn factory)."""
+    app = create_app()
+    app.include_router(plain)
+    return app
+
+
+LUA = r"""
+local ids = {%(ids)s}
+local day = "%(day)s"
+local prefix = "%(prefix)s"
+local token = "%(token)s"
+local trend = %(trend)f
+wrk.method = "PUT"
+wrk.headers["Content-Type"] = "application/json"
+wrk.headers["Authorization"] = "Bearer " .. token
+request = function()
+  local id = ids[math.random(#ids)]
+  local w = trend + (math.random() - 0.5) * 0.4
+  local body = string.format('{"weight_kg": %%.3f, "energy_intake_kcal": 3000, "activity_delta": 5}', w)
+  return wrk.format(nil, prefix .. id .. "/days/" .. day, nil, body)
+end
+done = function(summary, latency, requests)
+  local e = summary.errors
+  io.write(string.format('JSON:{"requests": %%d, "duration_us": %%d, "connect": %%d, "read": %%d, ' ..
+    '"write": %%d, "status": %%d, "timeout": %%d, "p50_us": %%d, "p90_us": %%d, "p99_us": %%d, ' ..
+    '"max_us": %%d}\n', summary.requests, summary.duration, e.connect, e.read, e.write, e.status,
+    e.timeout, latency:percentile(50), latency:percentile(90), latency:percentile(99), latency.max))
+end
+"""
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def wait_port(port: int, timeout: float = 90.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise TimeoutError(f"the server did not open port {port}")
+
+
+def call(port: int, method: str, path: str, token: str, body: Any) -> Any:
+    import http.client
+
+    conn = http.client.HTTPConnection("127.0.0.1", port, timeout=60)
+    conn.request(method, path, json.dumps(body), {"Content-Type": "application/json",
+                                                   "Authorization": f"Bearer {token}"})  # fmt: skip
+    resp = conn.getresponse()
+    data = resp.read()
+    conn.close()
+    if resp.status >= 300:
+        raise RuntimeError(f"{method} {path}: {resp.status} {data[:300]!r}")
+    return json.loads(data)
+
+
+def subjects(port: int, token: str, n: int, history: int) -> tuple[list[str], str, float]:
+    base = date.today() - timedelta(days=history)
+    ids = []
+    for i in range(n):
+        payload = {
+            "external_id": f"bench-{uuid.uuid4().hex[:8]}", "sex": "male", "birth_date": "1980-03-14",
+            "height_cm": 180.0,
+            "baseline": {"date": base.isoformat(), "weight_kg": 100.0, "fat_mass_kg": 30.0,
+                         "lean_mass_kg": 45.0, "ecf_kg": 25.0, "energy_intake_kcal": 3500.0,
+                         "activity_delta": 0.0},
+            "plan": {"output": "body_mass", "controller": "allocation_fl", "target_kg": 70.0,
+                     "target_date": (base + timedelta(days=500)).isoformat()},
+        }  # fmt: skip
+        sid = call(port, "POST", "/v1/subjects", token, payload)["id"]
+        days = [{"date": (base + timedelta(days=k)).isoformat(), "weight_kg": 100.0 - 0.05 * k + 0.1 * ((i + k) % 3),
+                 "energy_intake_kcal": 3000.0, "activity_delta": 5.0} for k in range(history)]  # fmt: skip
+        call(port, "POST", f"/v1/subjects/{sid}/days", token, {"days": days})
+        ids.append(sid)
+    last = base + timedelta(days=history - 1)
+    return ids, last.isoformat(), 100.0 - 0.05 * (history - 1)
+
+
+def wrk(port: int, script: Path, connections: int, duration: int) -> dict[str, Any]:
+    out = subprocess.run(
+        ["wrk", "-t1", f"-c{connections}", f"-d{duration}s", "--timeout", "10s", "-s", str(script),
+         f"http://127.0.0.1:{port}"],
+        capture_output=True, text=True, check=True, timeout=duration + 60,
+    ).stdout  # fmt: skip
+    line = next(x for x in out.splitlines() if x.startswith("JSON:"))
+    doc: dict[str, Any] = json.loads(line[5:])
+    doc["rps"] = doc["requests"] / (doc["duration_us"] / 1e6)
+    doc["errors"] = sum(doc[k] for k in ("connect", "read", "write", "status", "timeout"))
+    return doc
+
+
+def postgres_database(admin_url: str) -> tuple[str, str] | None:
+    """Create a fresh database; returns (its SQLAlchemy URL, its name), or None if unreachable."""
+    import psycopg
+
+    plain_url = admin_url.replace("postgresql+psycopg://", "postgresql://")
+    name = f"bodycomp_bench_{uuid.uuid4().hex[:10]}"
+    try:
+        with psycopg.connect(plain_url, autocommit=True, connect_timeout=5) as conn:
+            conn.execute(f'CREATE DATABASE "{name}"')
+    except psycopg.OperationalError as exc:
+        print(f"PostgreSQL unreachable at {admin_url} ({exc}); skipping it")
+        return None
+    return admin_url.rsplit("/", 1)[0] + f"/{name}", name
+
+
+def drop_database(admin_url: str, name: str) -> None:
+    import psycopg
+
+    plain_url = admin_url.replace("postgresql+psycopg://", "postgresql://")
+    with psycopg.connect(plain_url, autocommit=True, connect_timeout=5) as conn:
+        conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+def run_engine(engine: str, url: str, args: argparse.Namespace, tmp: Path) -> list[dict[str, Any]]:
+    env = {**os.environ, "DATABASE_URL": url, "APP_LOG_LEVEL": "WARNING", "OMP_NUM_THREADS": "1",
+           "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}  # fmt: skip
+    bodycomp = Path(sys.executable).with_name("bodycomp")
+    token = subprocess.run([str(bodycomp), "create-token", "--role", "clinician"], env=env, cwd=tmp,
+                           check=True, capture_output=True, text=True).stdout.strip()  # fmt: skip
+    port = free_port()
+    server = subprocess.Popen(
+        [sys.executable, "-m", "uvicorn", "http_load:create_bench_app", "--factory", "--app-dir",
+         str(BENCH), "--host", "127.0.0.1", "--port", str(port), "--workers", str(args.workers),
+         "--no-access-log", "--log-level", "warning"],
+        env=env, cwd=tmp, stdout=subprocess.DEVNULL, stderr=open(tmp / f"{engine}.log", "w"),  # noqa: SIM115
+    )  # fmt: skip
+    results = []
+    try:
+        wait_port(port)
+        ids, day, trend = subjects(port, token, args.subjects, args.history_days)
+        scripts = {}
+        for name, prefix in (
+            ("plain_write", "/bench/subjects/"),
+            ("recommendation", "/v1/subjects/"),
+        ):
+            path = tmp / f"{engine}-{name}.lua"
+            path.write_text(LUA % {"ids": ", ".join(f'"{i}"' for i in ids), "day": day,
+                                   "prefix": prefix, "token": token, "trend": trend})  # fmt: skip
+            scripts[name] = path
+        for path in scripts.values():  # warm both workers and paths
+            wrk(port, path, 4, 2)
+        for conns in args.connections:
+            for rnd in range(args.rounds):
+                for name, path in scripts.items():
+                    r = wrk(port, path, conns, args.duration)
+                    r.update(engine=engine, endpoint=name, connections=conns, round=rnd)
+                    results.append(r)
+                    print(
+                        f"  {engine:8s} c={conns:<3d} {name:15s} {r['rps']:7.1f} req/s  "
+                        f"p99 {r['p99_us'] / 1e3:7.1f} ms  errors {r['errors']}",
+                        flush=True,
+                    )
+    finally:
+        server.terminate()
+        try:
+            server.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            server.wait()
+        log = tmp / f"{engine}.log"
+        if log.exists() and log.stat().st_size:  # the server's warnings and errors, if any
+            RESULTS.mkdir(parents=True, exist_ok=True)
+            shutil.copy(log, RESULTS / f"http-{engine}-server.log")
+    return results
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=int, default=10, help="seconds per wrk run")
+    ap.add_argument("--connections", type=int, nargs="+", default=[16, 64])
+    ap.add_argument("--engines", nargs="+", default=["sqlite", "postgres"],
+                    choices=["sqlite", "postgres"])  # fmt: skip
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--subjects", type=int, default=64)
+    ap.add_argument("--history-days", type=int, default=60)
+    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--postgres", default=os.environ.get("BENCH_POSTGRES_URL", DEFAULT_POSTGRES))
+    args = ap.parse_args()
+    if shutil.which("wrk") is None:
+        print("wrk is not installed (Debian: apt-get install -y wrk); skipping the HTTP bench")
+        return 0
+    results: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory(prefix="bodycomp-http-") as tmp_name:
+        tmp = Path(tmp_name)
+        for engine in args.engines:
+            if engine == "sqlite":
+                results += run_engine(engine, f"sqlite:///{tmp}/bench.db", args, tmp)
+                continue
+            created = postgres_database(args.postgres)
+            if created is None:
+                continue
+            url, name = created
+            try:
+                results += run_engine(engine, url, args, tmp)
+            finally:
+                drop_database(args.postgres, name)
+
+    rows, summary = [], []
+    for engine in args.engines:
+        for conns in args.connections:
+            runs = [r for r in results if r["engine"] == engine and r["connections"] == conns]
+            if not runs:
+                continue
+            ratios = []
+            for rnd in range(args.rounds):
+                pair = {r["endpoint"]: r for r in runs if r["round"] == rnd}
+                base = pair["plain_write"]["rps"]
+                ratios.append(pair["recommendation"]["rps"] / base if base else float("nan"))
+            rec = [r for r in runs if r["endpoint"] == "recommendation"]
+            pw = [r for r in runs if r["endpoint"] == "plain_write"]
+            ratio = sum(ratios) / len(ratios)
+            p99 = max(r["p99_us"] for r in rec) / 1e3
+            errors = sum(r["errors"] for r in runs)
+            ok = ratio >= TARGET_RATIO and errors == 0 and (conns != 16 or p99 <= TARGET_P99_MS)
+            rows.append((engine, conns, sum(r["rps"] for r in pw) / len(pw),
+                         sum(r["rps"] for r in rec) / len(rec), ratio,
+                         max(r["p99_us"] for r in pw) / 1e3, p99, errors, "yes" if ok else "NO"))  # fmt: skip
+            summary.append({"engine": engine, "connections": conns, "ratio": ratio,
+                            "ratios_by_round": ratios, "recommendation_p99_ms": p99,
+                            "errors": errors, "meets_targets": ok})  # fmt: skip
+    print(f"\n{args.workers} workers, wrk -t1, {args.duration} s a run, {args.rounds} rounds, "
+          f"{args.subjects} subjects x {args.history_days} days")  # fmt: skip
+    print(table(["engine", "conns", "plain req/s", "rec req/s", "rec/plain", "plain p99 ms",
+                 "rec p99 ms", "errors", "targets"], rows))  # fmt: skip
+    path = write_json("http", {"settings": vars(args), "summary": summary, "runs": results,
+                               "targets": {"ratio": TARGET_RATIO, "p99_ms_at_16": TARGET_P99_MS}})  # fmt: skip
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
