@@ -61,6 +61,13 @@ def token_by_hash(session: Session, token_hash: str) -> tuple[ApiToken, Principa
     return None if row is None else (row[0], row[1])
 
 
+def claim_token_row(session: Session, token_id: uuid.UUID) -> bool:
+    """Lock the token's row unless another transaction holds it (PostgreSQL ``FOR UPDATE
+    SKIP LOCKED``; on SQLite, where writers are serialised, always True)."""
+    query = select(ApiToken.id).where(ApiToken.id == token_id).with_for_update(skip_locked=True)
+    return session.scalar(query) is not None
+
+
 def get_token(session: Session, token_id: uuid.UUID) -> tuple[ApiToken, Principal] | None:
     query = (
         select(ApiToken, Principal)
@@ -254,3 +261,70 @@ def add_audit(
             principal_id=principal_id, action=action, subject_id=subject_id, detail=detail or {}
         )
     )
+
+
+# column reads for the observer's replay: plain rows, no ORM entities (a year of history loads
+# in a few milliseconds instead of tens)
+
+
+def day_input_rows(
+    session: Session, subject_id: uuid.UUID, from_date: date | None = None
+) -> Sequence[Any]:
+    """(date, weight_kg, energy_intake_kcal, activity_delta, physical_activity_kcal) per day."""
+    query = select(
+        DayLog.date,
+        DayLog.weight_kg,
+        DayLog.energy_intake_kcal,
+        DayLog.activity_delta,
+        DayLog.physical_activity_kcal,
+    ).where(DayLog.subject_id == subject_id)
+    if from_date is not None:
+        query = query.where(DayLog.date >= from_date)
+    return session.execute(query.order_by(DayLog.date)).all()
+
+
+def issued_input_rows(
+    session: Session, subject_id: uuid.UUID, from_date: date | None = None
+) -> Sequence[Any]:
+    """(date, energy_intake_kcal, activity_delta) of every issued version, oldest first."""
+    query = select(
+        Recommendation.date, Recommendation.energy_intake_kcal, Recommendation.activity_delta
+    ).where(Recommendation.subject_id == subject_id)
+    if from_date is not None:
+        query = query.where(Recommendation.date >= from_date)
+    return session.execute(query.order_by(Recommendation.date, Recommendation.version)).all()
+
+
+def estimate_rows(
+    session: Session,
+    subject_id: uuid.UUID,
+    from_date: date | None = None,
+    to_date: date | None = None,
+) -> Sequence[Any]:
+    """The stored estimates as rows of their columns, in date order."""
+    query = select(
+        Estimate.date,
+        Estimate.fat_mass_kg,
+        Estimate.lean_mass_kg,
+        Estimate.ecf_kg,
+        Estimate.measured_weight_kg,
+        Estimate.q,
+        Estimate.days_since_dxa,
+        Estimate.inputs_assumed,
+        Estimate.weight_residual_kg,
+    ).where(Estimate.subject_id == subject_id)
+    if from_date is not None:
+        query = query.where(Estimate.date >= from_date)
+    if to_date is not None:
+        query = query.where(Estimate.date <= to_date)
+    return session.execute(query.order_by(Estimate.date)).all()
+
+
+def last_logged_date(session: Session, subject_id: uuid.UUID) -> date | None:
+    """The latest date with a day log or a measurement."""
+    day = session.scalar(select(func.max(DayLog.date)).where(DayLog.subject_id == subject_id))
+    dxa = session.scalar(
+        select(func.max(Measurement.date)).where(Measurement.subject_id == subject_id)
+    )
+    found = [d for d in (day, dxa) if d is not None]
+    return max(found) if found else None

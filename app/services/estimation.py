@@ -7,12 +7,15 @@ case commits once). Days are counted from the subject's baseline date (day 0).
 from __future__ import annotations
 
 import hashlib
-import json
+import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import date, timedelta
+from functools import lru_cache
 from typing import Any
 
+import numpy as np
+from sqlalchemy import insert
 from sqlalchemy.orm import Session
 
 from app.core import advisor, observer
@@ -53,6 +56,12 @@ def control_model(subject: models.Subject, plan: models.Plan | None) -> ControlM
         )
     low = max(1.0, _FIT_MARGIN[0] * min(base.F, target_fat))
     high = _FIT_MARGIN[1] * max(base.F, target_fat)
+    return _fitted(base, low, high)
+
+
+@lru_cache(maxsize=4096)
+def _fitted(base: Baseline, low: float, high: float) -> ControlModel:
+    # the least-squares fit is the same for the same subject and plan: compute it once
     return ControlModel.fitted(PARAMS, base, low, high)
 
 
@@ -64,23 +73,27 @@ def date_of(subject: models.Subject, day: int) -> date:
     return subject.baseline_date + timedelta(days=day)
 
 
-def _delta_of(log: models.DayLog, weight: float | None) -> float | None:
-    if log.activity_delta is not None:
-        return log.activity_delta
-    if log.physical_activity_kcal is not None and weight:
-        return log.physical_activity_kcal / weight
-    return None
+def _delta_of(log: Any, weight: float | None) -> float | None:
+    delta: float | None = log.activity_delta
+    kcal: float | None = log.physical_activity_kcal
+    if delta is None and kcal is not None and weight:
+        delta = kcal / weight
+    return delta
 
 
-def day_inputs(subject: models.Subject, logs: Sequence[models.DayLog]) -> list[observer.DayInput]:
-    """Logged days as observer inputs; activity in kcal becomes delta over that day's weight."""
+def day_inputs(
+    subject: models.Subject, logs: Sequence[Any], weight: float | None = None
+) -> list[observer.DayInput]:
+    """Logged days (ORM rows or column rows) as observer inputs; activity in kcal becomes delta
+    over that day's weight, or the latest before it (``weight`` carries it into the first)."""
     out = []
-    weight = subject.baseline_weight_kg
+    base_date = subject.baseline_date
+    weight = subject.baseline_weight_kg if weight is None else weight
     for log in logs:
         weight = log.weight_kg if log.weight_kg is not None else weight
         out.append(
             observer.DayInput(
-                day=day_index(subject, log.date),
+                day=(log.date - base_date).days,
                 weight=log.weight_kg,
                 EI=log.energy_intake_kcal,
                 delta=_delta_of(log, weight),
@@ -98,9 +111,14 @@ def core_measurements(
     ]
 
 
-def from_row(subject: models.Subject, row: models.Estimate) -> observer.StateEstimate:
+def from_row(subject: models.Subject, row: Any) -> observer.StateEstimate:
+    """A stored estimate (ORM row or ``repository.estimate_rows`` row) in core terms."""
+    return _estimate(subject.baseline_date, row)
+
+
+def _estimate(base_date: date, row: Any) -> observer.StateEstimate:
     return observer.StateEstimate(
-        day=day_index(subject, row.date),
+        day=(row.date - base_date).days,
         F=row.fat_mass_kg,
         L=row.lean_mass_kg,
         ECF=row.ecf_kg,
@@ -112,20 +130,20 @@ def from_row(subject: models.Subject, row: models.Estimate) -> observer.StateEst
     )
 
 
-def _to_row(subject: models.Subject, est: observer.StateEstimate) -> models.Estimate:
-    return models.Estimate(
-        subject_id=subject.id,
-        date=date_of(subject, est.day),
-        fat_mass_kg=est.F,
-        lean_mass_kg=est.L,
-        ecf_kg=est.ECF,
-        weight_kg=est.weight,
-        measured_weight_kg=est.measured_weight,
-        days_since_dxa=est.days_since_measurement,
-        inputs_assumed=est.inputs_assumed,
-        q=est.q,
-        weight_residual_kg=est.weight_residual,
-    )
+def _to_row(subject_id: uuid.UUID, d: date, est: observer.StateEstimate) -> dict[str, Any]:
+    return {
+        "subject_id": subject_id,
+        "date": d,
+        "fat_mass_kg": est.F,
+        "lean_mass_kg": est.L,
+        "ecf_kg": est.ECF,
+        "weight_kg": est.weight,
+        "measured_weight_kg": est.measured_weight,
+        "days_since_dxa": est.days_since_measurement,
+        "inputs_assumed": est.inputs_assumed,
+        "q": est.q,
+        "weight_residual_kg": est.weight_residual,
+    }
 
 
 @dataclass(frozen=True, slots=True)
@@ -138,15 +156,29 @@ class History:
     last_day: int  # the advised day: the morning after the latest log
 
 
-def load_history(session: Session, subject: models.Subject) -> History:
-    logs = day_inputs(subject, repository.list_days(session, subject.id))
+def last_day(session: Session, subject: models.Subject) -> int:
+    """The advised day: the morning after the latest log or measurement (day 1 without any)."""
+    latest = repository.last_logged_date(session, subject.id)
+    return (0 if latest is None else day_index(subject, latest)) + 1
+
+
+def load_history(session: Session, subject: models.Subject, from_day: int = 0) -> History:
+    """The history from ``from_day`` on (all measurements: the latest before counts)."""
+    from_date = date_of(subject, from_day) if from_day > 0 else None
+    carry = None
+    if from_date is not None:
+        carry = repository.latest_weight_on_or_before(
+            session, subject.id, from_date - timedelta(days=1)
+        )
+    logs = day_inputs(subject, repository.day_input_rows(session, subject.id, from_date), carry)
     meas = core_measurements(subject, repository.list_measurements(session, subject.id))
-    assumed: dict[int, tuple[float, float]] = {}
-    for rec in repository.list_recommendations(session, subject.id):
-        # versions come in order, so the newest issued for a day wins
-        assumed[day_index(subject, rec.date)] = (rec.energy_intake_kcal, rec.activity_delta)
-    latest = max([log.day for log in logs] + [m.day for m in meas] + [0])
-    return History(logs, meas, assumed, latest + 1)
+    base_date = subject.baseline_date
+    # versions come oldest first, so the newest issued for a day wins
+    assumed = {
+        (row.date - base_date).days: (row.energy_intake_kcal, row.activity_delta)
+        for row in repository.issued_input_rows(session, subject.id, from_date)
+    }
+    return History(logs, meas, assumed, last_day(session, subject))
 
 
 def replay_all(
@@ -160,13 +192,18 @@ def replay_all(
 
 
 def stored_estimates(
-    session: Session, subject: models.Subject, plan: models.Plan | None, history: History
+    session: Session, subject: models.Subject, plan: models.Plan | None
 ) -> list[observer.StateEstimate]:
-    """The stored estimates in core terms, or a fresh replay when none are stored up to the
-    advised day (a subject with no logs yet)."""
-    estimates = [from_row(subject, r) for r in repository.list_estimates(session, subject.id)]
-    if not estimates or estimates[-1].day != history.last_day:
-        estimates = replay_all(subject, plan, history)
+    """The stored estimates in core terms, or a fresh replay when they do not reach the advised
+    day (a subject with no logs yet)."""
+    base_date = subject.baseline_date
+    # positional unpacking of the column rows: a year of them converts in under a millisecond
+    estimates = [
+        observer.StateEstimate((d - base_date).days, F, L, E, mw, q, ds, assumed, res)
+        for d, F, L, E, mw, q, ds, assumed, res in repository.estimate_rows(session, subject.id)
+    ]
+    if not estimates or estimates[-1].day != last_day(session, subject):
+        estimates = replay_all(subject, plan, load_history(session, subject))
     return estimates
 
 
@@ -176,18 +213,19 @@ def refresh(
     """Re-run the observer from ``from_date`` and replace the stored estimates from there on.
 
     The estimate of a morning depends on the day before (its inputs) and its own weight, so the
-    replay resumes from the stored estimate of the day before ``from_date``.
+    replay resumes from the stored estimate of the day before ``from_date``, reading only the
+    history from there on.
     """
     plan = repository.current_plan(session, subject.id)
-    history = load_history(session, subject)
     start_day = max(0, day_index(subject, from_date) - 1)
     start = None
     if start_day > 0:
-        rows = repository.list_estimates(session, subject.id, date_of(subject, start_day),
-                                         date_of(subject, start_day))  # fmt: skip
+        day = date_of(subject, start_day)
+        rows = repository.estimate_rows(session, subject.id, day, day)
         start = from_row(subject, rows[0]) if rows else None
     if start is None:
         start_day = 0
+    history = load_history(session, subject, start_day)
     estimates = observer.replay(
         control_model(subject, plan), GAINS, history.logs, history.measurements,
         history.last_day, history.assumed, start=start,
@@ -195,8 +233,11 @@ def refresh(
     # a resumed replay re-emits its starting morning unchanged; keep the stored row
     first_new = start_day + 1 if start is not None else 0
     repository.delete_estimates_from(session, subject.id, date_of(subject, first_new))
-    session.add_all(_to_row(subject, e) for e in estimates if e.day >= first_new)
-    session.flush()
+    rows_new = [
+        _to_row(subject.id, date_of(subject, e.day), e) for e in estimates if e.day >= first_new
+    ]
+    if rows_new:
+        session.execute(insert(models.Estimate), rows_new)
 
 
 def plan_spec(
@@ -220,17 +261,22 @@ def plan_spec(
     )
 
 
-def applied_inputs(history: History, subject: models.Subject) -> dict[int, tuple[float, float]]:
+def applied_on(session: Session, subject: models.Subject, day: int) -> tuple[float, float]:
+    """The inputs that drove ``day``: as logged, else the newest recommendation issued for it,
+    else the baseline intake and activity."""
     base = baseline_of(subject)
-    out: dict[int, tuple[float, float]] = {}
-    logged = {log.day: log for log in history.logs}
-    for day in range(history.last_day):
-        fallback = history.assumed.get(day, (base.EI, base.delta))
-        log = logged.get(day)
-        ei = log.EI if log is not None and log.EI is not None else fallback[0]
-        delta = log.delta if log is not None and log.delta is not None else fallback[1]
-        out[day] = (ei, delta)
-    return out
+    d = date_of(subject, day)
+    ei, delta = base.EI, base.delta
+    issued = repository.latest_recommendation(session, subject.id, d) if day >= 0 else None
+    if issued is not None:
+        ei, delta = issued.energy_intake_kcal, issued.activity_delta
+    log = repository.get_day(session, subject.id, d)
+    if log is not None:
+        weight = log.weight_kg or repository.latest_weight_on_or_before(session, subject.id, d)
+        logged_delta = _delta_of(log, weight or base.weight)
+        ei = log.energy_intake_kcal if log.energy_intake_kcal is not None else ei
+        delta = logged_delta if logged_delta is not None else delta
+    return ei, delta
 
 
 def current_recommendation(
@@ -241,12 +287,13 @@ def current_recommendation(
     plan = repository.current_plan(session, subject.id)
     if plan is None:
         raise LookupError("subject has no plan")
-    history = load_history(session, subject)
-    estimates = stored_estimates(session, subject, plan, history)
-    applied = applied_inputs(history, subject)
+    estimates = stored_estimates(session, subject, plan)
+    advised = estimates[-1].day
+    previous = applied_on(session, subject, advised - 1)
+    applied = {advised - 1: previous}
     spec = plan_spec(subject, plan, estimates)
-    fingerprint = _fingerprint(plan, estimates, applied)
-    day = date_of(subject, history.last_day)
+    fingerprint = _fingerprint(plan, estimates, previous)
+    day = date_of(subject, advised)
     latest = repository.latest_recommendation(session, subject.id, day)
     if latest is not None and latest.inputs_fingerprint == fingerprint:
         return latest
@@ -275,8 +322,8 @@ def current_recommendation(
                 "ecf_kg": last.ECF,
                 "measured_weight_kg": last.measured_weight,
             },
-            "previous_inputs": list(applied.get(history.last_day - 1, ())),
-            "reference_slope_kg_per_day": spec.reference.slope(history.last_day),
+            "previous_inputs": list(previous),
+            "reference_slope_kg_per_day": spec.reference.slope(advised),
             "bounds": _bounds_dict(advice.limits),
         },
         model_version=MODEL_VERSION,
@@ -296,15 +343,18 @@ def _bounds_dict(limits: tuple[float, float, float, float]) -> dict[str, dict[st
 def _fingerprint(
     plan: models.Plan,
     estimates: Sequence[observer.StateEstimate],
-    applied: dict[int, tuple[float, float]],
+    previous: tuple[float, float],
 ) -> str:
-    doc: dict[str, Any] = {
-        "plan": str(plan.id),
-        "model": MODEL_VERSION,
-        "estimates": [(e.day, e.F, e.L, e.ECF, e.measured_weight) for e in estimates],
-        "applied": sorted(applied.items()),
-    }
-    return hashlib.sha256(json.dumps(doc, default=str).encode()).hexdigest()
+    """A hash of everything the advice depends on: the plan version, the model, the estimated
+    history (controller memories come from it) and the inputs applied the day before."""
+    digest = hashlib.sha256(f"{plan.id}|{MODEL_VERSION}|{previous!r}".encode())
+    nan = float("nan")
+    table = [
+        (e.day, e.F, e.L, e.ECF, nan if e.measured_weight is None else e.measured_weight)
+        for e in estimates
+    ]
+    digest.update(np.asarray(table, dtype=np.float64).tobytes())
+    return digest.hexdigest()
 
 
 def estimate_dict(row: models.Estimate) -> dict[str, Any]:

@@ -40,8 +40,7 @@ def reference(
     plan = repository.current_plan(session, subject.id)
     if plan is None:
         return []
-    history = estimation.load_history(session, subject)
-    estimates = estimation.stored_estimates(session, subject, plan, history)
+    estimates = estimation.stored_estimates(session, subject, plan)
     ref = estimation.plan_spec(subject, plan, estimates).reference
     first = estimation.day_index(subject, from_date) if from_date else int(ref.start_day)
     last = estimation.day_index(subject, to_date) if to_date else int(ref.start_day + ref.horizon)
@@ -77,8 +76,7 @@ def forecast(
 ) -> SubjectForecastResponse:
     """Forecast from the latest estimate, under a schedule or under the plan's controller."""
     plan = repository.current_plan(session, subject.id)
-    history = estimation.load_history(session, subject)
-    estimates = estimation.stored_estimates(session, subject, plan, history)
+    estimates = estimation.stored_estimates(session, subject, plan)
     start = estimates[-1]
     plant = model.Plant(estimation.PARAMS, estimation.baseline_of(subject))
     if request.schedule is not None:
@@ -87,9 +85,9 @@ def forecast(
             for s in request.schedule
         ]
         if not schedule or schedule[0].from_day > 0:
-            last = estimation.applied_inputs(history, subject).get(start.day - 1)
-            if last is not None:
-                schedule.insert(0, model.ScheduleEntry(0, *last))
+            # until the schedule's first entry, the inputs of the latest day hold
+            last = estimation.applied_on(session, subject, start.day - 1)
+            schedule.insert(0, model.ScheduleEntry(0, *last))
         traj = model.forecast(plant, request.days, schedule, x0=start.x)
         days = [start.day + int(d) for d in traj.day]
         return SubjectForecastResponse(
@@ -106,7 +104,8 @@ def forecast(
     spec = estimation.plan_spec(subject, plan, estimates)
     states, advice = advisor.project(
         estimation.control_model(subject, plan), plant, spec, estimates,
-        estimation.applied_inputs(history, subject), request.days, allocator,
+        {start.day - 1: estimation.applied_on(session, subject, start.day - 1)},
+        request.days, allocator,
     )  # fmt: skip
     return SubjectForecastResponse(
         mode="plan",
