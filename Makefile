@@ -32,5 +32,13 @@ test: lint typecheck unit
 paper: $(STAMP)
 	$(BIN)/python bench/paper.py
 
+# each bench prints its table and writes bench/results/NAME.json (http_load needs wrk)
+bench: $(STAMP)
+	$(BIN)/python bench/replay.py
+	$(BIN)/python bench/cohort.py
+	$(BIN)/python bench/allocator.py
+	$(BIN)/python bench/startup.py
+	$(BIN)/python bench/http_load.py
+
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
