@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import copy
 import logging
 import sys
 from collections.abc import Sequence
@@ -22,6 +23,20 @@ def _serve(args: argparse.Namespace) -> int:
         migrations.upgrade_head(settings.database_url)
     # /readyz compares the database with the migrations; that check is not news
     logging.getLogger("alembic.runtime.migration").setLevel(logging.WARNING)
+    # The request log is configured through uvicorn's logging config, which every worker
+    # process applies (basicConfig above reaches the supervisor only).
+    log_config = copy.deepcopy(uvicorn.config.LOGGING_CONFIG)
+    log_config["formatters"]["plain"] = {"format": "%(message)s"}
+    log_config["handlers"]["plain"] = {
+        "class": "logging.StreamHandler",
+        "formatter": "plain",
+        "stream": "ext://sys.stderr",
+    }
+    log_config["loggers"]["bodycomp"] = {
+        "handlers": ["plain"],
+        "level": settings.log_level,
+        "propagate": False,
+    }
     uvicorn.run(
         "app.main:create_app",
         factory=True,
@@ -29,6 +44,7 @@ def _serve(args: argparse.Namespace) -> int:
         port=args.port,
         workers=args.workers,
         log_level=settings.log_level.lower(),
+        log_config=log_config,
     )
     return 0
 

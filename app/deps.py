@@ -3,18 +3,20 @@
 from __future__ import annotations
 
 import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import AsyncIterator, Callable
+from contextlib import nullcontext
 from typing import Annotated, Any, TypeVar
 
 from fastapi import Depends, Header, Path, Request
 from fastapi.responses import JSONResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
 
 from app.core.allocation import Allocator
 from app.db import repository
 from app.db.models import Principal, Subject
-from app.db.session import begin_write
+from app.db.session import begin_write, connection_slot, write_gate
 from app.errors import Forbidden, NotFound, Unauthorized
 from app.services import auth
 from app.services.idempotency import Replay
@@ -50,16 +52,23 @@ def is_write(request: Request) -> bool:
     return bool(getattr(endpoint, "opens_write_transaction", False))
 
 
-def get_session(request: Request) -> Iterator[Session]:
-    """One session per request; writes (see ``is_write``) open a write transaction at once.
+async def get_session(request: Request) -> AsyncIterator[Session]:
+    """One session per request. It first waits, in the event loop, for a connection slot,
+    and a write (see ``is_write``) before that for the write slot (SQLite); then a write
+    opens its write transaction at once.
 
     The use case commits; this only closes (rolling back anything uncommitted).
     """
-    factory = request.app.state.sessionmaker
-    with factory() as session:
-        if is_write(request):
-            begin_write(session)
-        yield session
+    session: Session = request.app.state.sessionmaker()
+    writing = is_write(request)
+    # the write slot first: a writer queued behind another holds no connection slot
+    async with write_gate(session) if writing else nullcontext(), connection_slot(session):
+        try:
+            if writing:
+                await run_in_threadpool(begin_write, session)
+            yield session
+        finally:
+            await run_in_threadpool(session.close)  # inside the gate: it ends the transaction
 
 
 def get_settings(request: Request) -> Settings:

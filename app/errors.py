@@ -7,6 +7,7 @@ the occurrence. Core errors know nothing about HTTP: ``CORE_PROBLEMS`` maps each
 from __future__ import annotations
 
 import logging
+import re
 from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar
 
@@ -14,9 +15,12 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from sqlalchemy.exc import IntegrityError, OperationalError
+from sqlalchemy.exc import TimeoutError as PoolTimeout
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app.core import errors as core_errors
+from app.db.session import DatabaseBusy
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
 REQUEST_ID_HEADER = "X-Request-ID"
@@ -147,7 +151,6 @@ CORE_PROBLEMS: dict[type[core_errors.CoreError], tuple[str, str, int]] = {
 }
 
 HTTP_PROBLEMS: dict[int, tuple[str, str]] = {
-    400: ("/problems/bad-request", "Bad request"),
     404: ("/problems/not-found", "Not found"),
     405: ("/problems/method-not-allowed", "Method not allowed"),
     406: ("/problems/not-acceptable", "Not acceptable"),
@@ -274,16 +277,38 @@ async def core_error_handler(request: Request, exc: Exception) -> JSONResponse:
 
 async def http_error_handler(request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, StarletteHTTPException)
+    if exc.status_code == 400:
+        # the framework's only 400: a body it could not read (not UTF-8, say); like
+        # malformed JSON, that is an invalid request body
+        items = [{"loc": ["body"], "msg": "the body could not be parsed as JSON"}]
+        return problem_response(
+            request,
+            type_=ValidationProblem.type,
+            title=ValidationProblem.title,
+            status=422,
+            detail=_summarise(items),
+            errors=items,
+        )
     type_, title = HTTP_PROBLEMS.get(exc.status_code, ("/problems/http-error", "HTTP error"))
     detail = exc.detail if isinstance(exc.detail, str) else title
+    headers = dict(exc.headers or {})
+    if exc.status_code == 405:
+        headers["Allow"] = ", ".join(_allowed_methods(request, headers.get("Allow")))
     return problem_response(
-        request,
-        type_=type_,
-        title=title,
-        status=exc.status_code,
-        detail=detail,
-        headers=exc.headers,
+        request, type_=type_, title=title, status=exc.status_code, detail=detail, headers=headers
     )
+
+
+def _allowed_methods(request: Request, given: str | None) -> list[str]:
+    """The methods served at this path: Starlette's ``Allow`` names only the first matching
+    route's, so add every documented operation whose path template matches."""
+    methods = {m.strip().upper() for m in (given or "").split(",") if m.strip()}
+    paths: dict[str, dict[str, Any]] = request.app.openapi().get("paths", {})
+    for template, operations in paths.items():
+        pattern = re.sub(r"\\{[^/]+?\\}", "[^/]+", re.escape(template))
+        if re.fullmatch(pattern, request.url.path):
+            methods |= {method.upper() for method in operations if method.isalpha()}
+    return sorted(methods)
 
 
 async def integrity_error_handler(request: Request, exc: Exception) -> JSONResponse:
@@ -299,7 +324,8 @@ async def integrity_error_handler(request: Request, exc: Exception) -> JSONRespo
 
 
 async def database_busy_handler(request: Request, exc: Exception) -> JSONResponse:
-    """The database is locked past its busy timeout or unreachable: retry later."""
+    """The database is locked past its busy timeout, unreachable, or every pooled connection
+    stayed busy past the pool timeout: retry later."""
     logger.error("database unavailable on %s", request.url.path, exc_info=exc)
     return problem_response(
         request,
@@ -323,12 +349,46 @@ async def unhandled_error_handler(request: Request, exc: Exception) -> JSONRespo
     )
 
 
+class LastResortMiddleware:
+    """Renders an unexpected exception as the generic 500 problem *inside* the middleware
+    stack. Starlette runs its ``Exception`` handler outside every middleware, so that 500
+    would lack the security and CORS headers (a dashboard could not even read it)."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        started = False
+
+        async def tracking_send(message: Message) -> None:
+            nonlocal started
+            started = started or message["type"] == "http.response.start"
+            await send(message)
+
+        try:
+            await self.app(scope, receive, tracking_send)
+        except Exception as exc:
+            if started:
+                raise  # too late for a problem document; the server closes the connection
+            response = await unhandled_error_handler(Request(scope), exc)
+            await response(scope, receive, send)
+
+
 def install_error_handlers(app: FastAPI) -> None:
-    """Register the problem handlers on ``app``."""
+    """Register the problem handlers on ``app``.
+
+    Call before adding other middleware: ``LastResortMiddleware`` must be the innermost.
+    """
     app.add_exception_handler(AppError, app_error_handler)
     app.add_exception_handler(RequestValidationError, validation_error_handler)
     app.add_exception_handler(core_errors.CoreError, core_error_handler)
     app.add_exception_handler(StarletteHTTPException, http_error_handler)
     app.add_exception_handler(IntegrityError, integrity_error_handler)
     app.add_exception_handler(OperationalError, database_busy_handler)
-    app.add_exception_handler(Exception, unhandled_error_handler)
+    app.add_exception_handler(PoolTimeout, database_busy_handler)
+    app.add_exception_handler(DatabaseBusy, database_busy_handler)
+    app.add_exception_handler(Exception, unhandled_error_handler)  # errors in middleware
+    app.add_middleware(LastResortMiddleware)

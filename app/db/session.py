@@ -6,17 +6,40 @@ handling is switched off on connect and SQLAlchemy emits BEGIN itself. A connect
 the execution option ``sqlite_immediate=True`` begins with ``BEGIN IMMEDIATE``: that takes the
 write lock up front, so concurrent writers queue on ``busy_timeout`` instead of failing when
 a read transaction later tries to write.
+
+Writers queue in the service, not in SQLite's busy handler: that handler sleeps in steps of up
+to 100 ms, so under many concurrent writers the lock sits idle between them and a request
+can starve past the timeout. ``write_gate`` (one writer per database at a time: a queue in
+the event loop and an ``flock`` across uvicorn workers) hands the lock over at once.
 """
 
 from __future__ import annotations
 
+import asyncio
+import fcntl
+import os
+import time
+import weakref
+from collections.abc import AsyncIterator
+from contextlib import AbstractAsyncContextManager, asynccontextmanager, nullcontext
+from pathlib import Path
 from typing import Any
 
 from sqlalchemy import Connection, Engine, create_engine, event
 from sqlalchemy.orm import Session, sessionmaker
 
 SQLITE_BUSY_TIMEOUT_MS = 30_000
+POSTGRES_LOCK_TIMEOUT_MS = 30_000
+POOL_SIZE = 10
+POOL_OVERFLOW = 5
+SLOT_TIMEOUT_S = 30.0
 IMMEDIATE = "sqlite_immediate"
+GATE_POLL_S = 0.001
+LOCK_FILE_SUFFIX = "-lock"  # beside the database file: bodycomp.db-lock
+
+
+class DatabaseBusy(Exception):
+    """No connection slot (or SQLite write slot) came free within the timeout."""
 
 
 def _on_sqlite_connect(dbapi_connection: Any, _record: Any) -> None:
@@ -26,7 +49,9 @@ def _on_sqlite_connect(dbapi_connection: Any, _record: Any) -> None:
         cursor.execute("PRAGMA foreign_keys=ON")
         cursor.execute(f"PRAGMA busy_timeout={SQLITE_BUSY_TIMEOUT_MS}")
         cursor.execute("PRAGMA journal_mode=WAL")
-        cursor.execute("PRAGMA synchronous=NORMAL")
+        # FULL: WAL with NORMAL survives a killed process but may lose the last commits on
+        # power loss; an acknowledged log must not vanish, and a phone never resends it
+        cursor.execute("PRAGMA synchronous=FULL")
     finally:
         cursor.close()
 
@@ -36,14 +61,31 @@ def _on_sqlite_begin(connection: Connection) -> None:
     connection.exec_driver_sql("BEGIN IMMEDIATE" if immediate else "BEGIN")
 
 
+def _on_postgres_connect(dbapi_connection: Any, _record: Any) -> None:
+    # a row lock waited for past the timeout fails (503, retry) instead of hanging forever
+    with dbapi_connection.cursor() as cursor:
+        cursor.execute(f"SET lock_timeout = {POSTGRES_LOCK_TIMEOUT_MS}")
+    dbapi_connection.commit()
+
+
 def build_engine(url: str, *, echo: bool = False) -> Engine:
-    """Create the engine for ``url``; on SQLite install the pragmas and the BEGIN recipe."""
+    """Create the engine for ``url``; on SQLite install the pragmas and the BEGIN recipe,
+    on PostgreSQL the lock timeout."""
+    # hide_parameters: a database error's message (logged with its traceback) never
+    # carries the statement's values, which are health data
+    options: dict[str, Any] = {"echo": echo, "hide_parameters": True}
+    options.update(pool_size=POOL_SIZE, max_overflow=POOL_OVERFLOW)
     if url.startswith("sqlite"):
-        engine = create_engine(url, echo=echo, connect_args={"check_same_thread": False})
+        if ":memory:" in url or "mode=memory" in url or url.rstrip("/") == "sqlite:":
+            del options["pool_size"], options["max_overflow"]  # SQLAlchemy picks the pool
+        engine = create_engine(url, connect_args={"check_same_thread": False}, **options)
         event.listen(engine, "connect", _on_sqlite_connect)
         event.listen(engine, "begin", _on_sqlite_begin)
         return engine
-    return create_engine(url, echo=echo, pool_pre_ping=True)
+    engine = create_engine(url, pool_pre_ping=True, **options)
+    if engine.dialect.name == "postgresql":
+        event.listen(engine, "connect", _on_postgres_connect)
+    return engine
 
 
 def build_sessionmaker(engine: Engine) -> sessionmaker[Session]:
@@ -58,3 +100,115 @@ def begin_write(session: Session) -> None:
     """
     if not session.in_transaction():
         session.connection(execution_options={IMMEDIATE: True})
+
+
+class WriteGate:
+    """One writer at a time on one SQLite database, across requests, event loops and workers.
+
+    Requests of an event loop queue, first come first served, on an ``asyncio.Lock``: a
+    waiting request holds neither a thread nor a pooled connection. The request at the head
+    then takes an exclusive ``flock`` on the lock file beside the database, which the other
+    uvicorn workers' heads poll every millisecond. Both waits end after ``timeout_s``.
+    """
+
+    def __init__(self, lock_path: Path | None, timeout_s: float) -> None:
+        self.lock_path = lock_path
+        self.timeout_s = timeout_s
+        self._queue = asyncio.Lock()
+        self._fd: int | None = None
+
+    def _file(self) -> int | None:
+        if self.lock_path is not None and self._fd is None:
+            self._fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o600)
+            weakref.finalize(self, os.close, self._fd)
+        return self._fd
+
+    @asynccontextmanager
+    async def hold(self) -> AsyncIterator[None]:
+        deadline = time.monotonic() + self.timeout_s
+        queued = self._queue.locked()
+        try:
+            await asyncio.wait_for(self._queue.acquire(), self.timeout_s)
+        except TimeoutError:
+            raise DatabaseBusy("no write slot within the busy timeout") from None
+        try:
+            fd = self._file()
+            if queued and fd is not None:
+                # fairness across workers: the other workers' heads poll once a millisecond,
+                # so a head that queued here lets one poll pass before trying, or this
+                # worker would keep the file lock as long as it has writers queued
+                await asyncio.sleep(GATE_POLL_S)
+            while fd is not None:
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                    break
+                except BlockingIOError:
+                    if time.monotonic() >= deadline:
+                        raise DatabaseBusy("no write slot within the busy timeout") from None
+                    await asyncio.sleep(GATE_POLL_S)
+            try:
+                yield
+            finally:
+                if fd is not None:
+                    fcntl.flock(fd, fcntl.LOCK_UN)
+        finally:
+            self._queue.release()
+
+
+# per event loop (an asyncio.Lock belongs to one), per database file
+_gates: weakref.WeakKeyDictionary[asyncio.AbstractEventLoop, dict[str, WriteGate]] = (
+    weakref.WeakKeyDictionary()
+)
+_slots: weakref.WeakKeyDictionary[asyncio.AbstractEventLoop, dict[int, asyncio.Semaphore]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
+def _gate_for(engine: Engine) -> WriteGate:
+    database = engine.url.database or ""
+    in_memory = database in ("", ":memory:") or "mode=memory" in database
+    key = f"memory:{id(engine)}" if in_memory else str(Path(database).resolve())
+    gates = _gates.setdefault(asyncio.get_running_loop(), {})
+    gate = gates.get(key)
+    if gate is None:
+        lock_path = None if in_memory else Path(key + LOCK_FILE_SUFFIX)
+        gate = gates[key] = WriteGate(lock_path, SQLITE_BUSY_TIMEOUT_MS / 1000)
+    return gate
+
+
+def write_gate(session: Session) -> AbstractAsyncContextManager[None]:
+    """Wait for the database's write slot (SQLite; a no-op elsewhere). Call from the event
+    loop, before the session's first statement, and leave when the session is done."""
+    engine = _engine_of(session)
+    if engine.dialect.name != "sqlite":
+        return nullcontext()
+    return _gate_for(engine).hold()
+
+
+def _engine_of(session: Session) -> Engine:
+    bind = session.get_bind()
+    return bind if isinstance(bind, Engine) else bind.engine
+
+
+@asynccontextmanager
+async def connection_slot(session: Session) -> AsyncIterator[None]:
+    """Wait in the event loop until the process has fewer sessions open than its pool has
+    connections.
+
+    Sync routes run in a thread pool of 40; a request that waited for a pooled connection
+    inside a thread would hold one, and under load every thread could end up waiting for a
+    connection whose holder needs a thread to finish: nothing moves until the pool times out.
+    """
+    engine = _engine_of(session)
+    slots = _slots.setdefault(asyncio.get_running_loop(), {})
+    semaphore = slots.get(id(engine))
+    if semaphore is None:
+        semaphore = slots[id(engine)] = asyncio.Semaphore(POOL_SIZE + POOL_OVERFLOW)
+    try:
+        await asyncio.wait_for(semaphore.acquire(), SLOT_TIMEOUT_S)
+    except TimeoutError:
+        raise DatabaseBusy("no database connection within the timeout") from None
+    try:
+        yield
+    finally:
+        semaphore.release()

@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+import re
 from datetime import date
 from typing import Annotated, Any, Generic, TypeVar
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, Strict
 
+_ISO_DATE = re.compile(r"\d{4}-\d{2}-\d{2}")
+
 
 def _iso_date_only(value: Any) -> Any:
-    # pydantic would read a number as Unix time (0 -> 1970-01-01): dates must be strings.
-    if isinstance(value, int | float):
+    # pydantic would read a number, or a string of digits, as Unix time (0 -> 1970-01-01):
+    # a date is a YYYY-MM-DD string (or a date, from Python callers).
+    if isinstance(value, date):
+        return value
+    if not isinstance(value, str) or not _ISO_DATE.fullmatch(value):
         raise ValueError("must be an ISO 8601 date string (YYYY-MM-DD)")
     return value
 

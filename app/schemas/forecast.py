@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from typing import Annotated, Self
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, Strict, model_validator
 
-Kg = Annotated[float, Field(gt=0, le=400)]
-Kcal = Annotated[float, Field(ge=0, le=15000)]
-Delta = Annotated[float, Field(ge=0, le=100)]
+# Strict: JSON numbers only (an int is a number); never strings or booleans
+Kg = Annotated[float, Strict(), Field(gt=0, le=400)]
+Kcal = Annotated[float, Strict(), Field(ge=0, le=15000)]
+Delta = Annotated[float, Strict(), Field(ge=0, le=100)]
 
 
 class _Strict(BaseModel):
@@ -18,11 +19,11 @@ class _Strict(BaseModel):
 class ForecastBaseline(_Strict):
     """The subject at steady state on day 0."""
 
-    weight_kg: Annotated[float, Field(ge=20, le=400)]
+    weight_kg: Annotated[float, Strict(), Field(ge=20, le=400)]
     fat_mass_kg: Kg
     lean_mass_kg: Kg | None = None
     ecf_kg: Kg | None = None
-    energy_intake_kcal: Annotated[float, Field(gt=0, le=15000)]
+    energy_intake_kcal: Annotated[float, Strict(), Field(gt=0, le=15000)]
     activity_delta: Delta = 0.0
 
     @model_validator(mode="after")
@@ -35,7 +36,7 @@ class ForecastBaseline(_Strict):
 class ScheduleItem(_Strict):
     """From ``from_day`` on (until the next item): intake and activity."""
 
-    from_day: Annotated[int, Field(ge=0, le=3650)]
+    from_day: Annotated[int, Strict(), Field(ge=0, le=3650)]
     energy_intake_kcal: Kcal
     activity_delta: Delta
 
@@ -44,7 +45,7 @@ class ForecastRequest(_Strict):
     """Simulate ``days`` days from the baseline under a piecewise-constant schedule."""
 
     baseline: ForecastBaseline
-    days: Annotated[int, Field(ge=1, le=3650)]
+    days: Annotated[int, Strict(), Field(ge=1, le=3650)]
     schedule: Annotated[list[ScheduleItem], Field(max_length=3650)] = []
 
     model_config = ConfigDict(
@@ -101,7 +102,7 @@ class SubjectForecastRequest(_Strict):
     every recommendation.
     """
 
-    days: Annotated[int, Field(ge=1, le=730)]
+    days: Annotated[int, Strict(), Field(ge=1, le=730)]
     schedule: Annotated[list[ScheduleItem], Field(max_length=730)] | None = None
 
     model_config = ConfigDict(

@@ -70,7 +70,9 @@ def authenticate(session: Session, secret: str, *, touch: bool) -> Principal:
     """The principal holding ``secret``; 401 when unknown, revoked or expired.
 
     ``touch`` records ``last_used_at`` (at most once a minute); only write requests touch,
-    so a read never has to take the database's write lock.
+    so a read never has to take the database's write lock. A request whose token row is
+    being touched by another skips it rather than wait: every write of a busy device would
+    otherwise queue behind that row lock.
     """
     found = repository.token_by_hash(session, hash_secret(secret))
     if found is None:
@@ -81,7 +83,8 @@ def authenticate(session: Session, secret: str, *, touch: bool) -> Principal:
         raise Unauthorized("The bearer token has been revoked.")
     if token.expires_at is not None and token.expires_at <= now:
         raise Unauthorized("The bearer token has expired.")
-    if touch and (token.last_used_at is None or now - token.last_used_at > LAST_USED_RESOLUTION):
+    stale = token.last_used_at is None or now - token.last_used_at > LAST_USED_RESOLUTION
+    if touch and stale and repository.claim_token_row(session, token.id):
         token.last_used_at = now
     return principal
 

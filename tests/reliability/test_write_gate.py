@@ -1,0 +1,164 @@
+"""The SQLite write gate and the connection slots (app/db/session.py): writers queue in the
+event loop, first come first served, exclude each other across loops and processes through
+the lock file, and give up with ``DatabaseBusy`` (a 503 problem) after the timeout."""
+
+from __future__ import annotations
+
+import asyncio
+import multiprocessing
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from fastapi.testclient import TestClient
+
+from app.db import session as db_session_module
+from app.db.session import DatabaseBusy, WriteGate
+from app.main import create_app
+from app.settings import Settings
+from tests.support import assert_problem
+
+
+def test_writers_of_one_loop_go_one_at_a_time_in_arrival_order(tmp_path: Path) -> None:
+    gate = WriteGate(tmp_path / "x.db-lock", timeout_s=5)
+    order: list[int] = []
+    inside = 0
+    most = 0
+
+    async def writer(n: int) -> None:
+        nonlocal inside, most
+        async with gate.hold():
+            inside += 1
+            most = max(most, inside)
+            order.append(n)
+            await asyncio.sleep(0.002)
+            inside -= 1
+
+    async def main() -> None:
+        tasks = []
+        for n in range(20):
+            tasks.append(asyncio.create_task(writer(n)))
+            await asyncio.sleep(0)  # arrive in order
+        await asyncio.gather(*tasks)
+
+    asyncio.run(main())
+    assert most == 1
+    assert order == list(range(20))
+
+
+def test_two_loops_exclude_each_other_through_the_lock_file(tmp_path: Path) -> None:
+    """Two event loops (as two uvicorn workers would be) with their own gates."""
+    lock = tmp_path / "x.db-lock"
+    inside = 0
+    most = 0
+    guard = threading.Lock()
+
+    def worker() -> None:
+        gate = WriteGate(lock, timeout_s=10)
+
+        async def main() -> None:
+            nonlocal inside, most
+            for _ in range(15):
+                async with gate.hold():
+                    with guard:
+                        inside += 1
+                        most = max(most, inside)
+                    await asyncio.sleep(0.002)
+                    with guard:
+                        inside -= 1
+
+        asyncio.run(main())
+
+    threads = [threading.Thread(target=worker) for _ in range(2)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=30)
+    assert most == 1
+
+
+def _hold_lock(path: str, ready: multiprocessing.synchronize.Event, seconds: float) -> None:
+    async def main() -> None:
+        async with WriteGate(Path(path), timeout_s=5).hold():
+            ready.set()
+            await asyncio.sleep(seconds)
+
+    asyncio.run(main())
+
+
+def test_a_writer_gives_up_after_the_timeout_while_another_process_writes(tmp_path: Path) -> None:
+    lock = tmp_path / "x.db-lock"
+    context = multiprocessing.get_context("spawn")
+    ready = context.Event()
+    holder = context.Process(target=_hold_lock, args=(str(lock), ready, 2.0))
+    holder.start()
+    try:
+        assert ready.wait(timeout=30)
+        started = time.monotonic()
+
+        async def main() -> None:
+            async with WriteGate(lock, timeout_s=0.3).hold():
+                pytest.fail("the gate let a second writer in")
+
+        with pytest.raises(DatabaseBusy):
+            asyncio.run(main())
+        assert 0.25 <= time.monotonic() - started < 1.5
+    finally:
+        holder.join(timeout=30)
+
+
+def test_a_busy_database_is_a_503_problem_with_retry_after(tmp_path: Path) -> None:
+    app = create_app(Settings(database_url=f"sqlite:///{tmp_path / 'x.db'}"))
+
+    @app.get("/busy")
+    def busy() -> None:
+        raise DatabaseBusy("no write slot")
+
+    with TestClient(app) as client:
+        response = client.get("/busy")
+    assert_problem(response, 503, "/problems/not-ready")
+    assert response.headers["retry-after"] == "1"
+
+
+def test_sessions_wait_for_a_connection_slot_in_the_event_loop(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """No more sessions at once than the pool holds connections; the rest wait, holding
+    neither a thread nor a connection."""
+    from sqlalchemy.orm import Session
+
+    from app.db.session import build_engine, connection_slot
+
+    monkeypatch.setattr(db_session_module, "POOL_SIZE", 2)
+    monkeypatch.setattr(db_session_module, "POOL_OVERFLOW", 1)
+    engine = build_engine(f"sqlite:///{tmp_path / 'x.db'}")
+    inside = 0
+    most = 0
+
+    async def request() -> None:
+        nonlocal inside, most
+        with Session(engine) as session:
+            async with connection_slot(session):
+                inside += 1
+                most = max(most, inside)
+                await asyncio.sleep(0.01)
+                inside -= 1
+
+    async def main() -> None:
+        await asyncio.gather(*(request() for _ in range(12)))
+
+    asyncio.run(main())
+    engine.dispose()
+    assert most == 3
+
+
+def test_sqlite_commits_are_durable_past_power_loss(tmp_path: Path) -> None:
+    """WAL with synchronous=FULL: an acknowledged write is on disk, not only in the OS cache."""
+    from app.db.session import build_engine
+
+    engine = build_engine(f"sqlite:///{tmp_path / 'x.db'}")
+    with engine.connect() as connection:
+        assert connection.exec_driver_sql("PRAGMA journal_mode").scalar() == "wal"
+        assert connection.exec_driver_sql("PRAGMA synchronous").scalar() == 2  # FULL
+    engine.dispose()
