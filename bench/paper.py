@@ -11,6 +11,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -126,12 +127,8 @@ def main() -> int:
         v > 0.5,
     )
 
-    from dataclasses import replace
-
-    from app.core.scenarios import run_seeds as rs
-
     cfg = replace(configure("tdc-body-mass", horizon_days=500), dxa_period_days=None)
-    res = rs(cfg, seeds)
+    res = run_seeds(cfg, seeds)
     f_final = max(abs(r.x_hat[-1, 0] - r.x[-1, 0]) for r in res)
     f_min = min(min(abs(r.x_hat[:, 0] - r.x[:, 0])) for r in res)
     check(

@@ -12,18 +12,20 @@ import os
 import uuid
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from datetime import timedelta
 from pathlib import Path
 from typing import Any
 
 import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
-from sqlalchemy import Engine, create_engine, text
+from sqlalchemy import Engine, create_engine, select, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
 
 from app.db.migrations import upgrade_head
+from app.db.models import ApiToken
 from app.db.session import build_engine
 from app.deps import get_session
 from app.main import create_app
@@ -214,3 +216,36 @@ def other_device_token(
 ) -> str:
     """A device token bound to ``other_subject``."""
     return mint_device_token(client, other_clinician_token, other_subject["id"])
+
+
+@pytest.fixture
+def callers(
+    db_session: Session,
+    admin_token: str,
+    clinician_token: str,
+    other_clinician_token: str,
+    device_token: str,
+    other_device_token: str,
+) -> dict[str, dict[str, str]]:
+    """Request headers for every kind of caller the authorization matrices use: each role, the
+    other owner's clinician and device, no token, a revoked token and an expired one."""
+    _, revoked = auth.create_token(db_session, "clinician", "dr-revoked")
+    row = db_session.scalars(
+        select(ApiToken).where(ApiToken.token_hash == auth.hash_secret(revoked))
+    ).one()
+    row.revoked_at = row.created_at
+    db_session.commit()
+    # the first clinician's own principal, with a token that has just expired
+    _, expired = auth.create_token(db_session, "clinician", "dr-one", timedelta(seconds=-1))
+    tokens = {
+        "admin": admin_token,
+        "clinician": clinician_token,
+        "other_clinician": other_clinician_token,
+        "device": device_token,
+        "other_device": other_device_token,
+        "revoked": revoked,
+        "expired": expired,
+    }
+    headers = {name: bearer(secret) for name, secret in tokens.items()}
+    headers["none"] = {}
+    return headers

@@ -13,12 +13,8 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
-from sqlalchemy import select
-from sqlalchemy.orm import Session
 
-from app.db.models import ApiToken
-from app.services import auth
-from tests.support import PROBLEM_JSON, bearer
+from tests.support import PROBLEM_JSON
 
 UNKNOWN = "00000000-0000-4000-8000-000000000000"
 
@@ -63,34 +59,6 @@ def expected(caller: str, obj: str, route: tuple[str, str, str, Any, int, bool])
     if caller.endswith("device") and not device_allowed:
         return 403
     return success if OWNER[caller] == obj else 404
-
-
-@pytest.fixture
-def callers(
-    db_session: Session,
-    admin_token: str,
-    clinician_token: str,
-    other_clinician_token: str,
-    device_token: str,
-    other_device_token: str,
-) -> dict[str, dict[str, str]]:
-    _, revoked = auth.create_token(db_session, "clinician", "dr-revoked")
-    token = db_session.scalars(
-        select(ApiToken).where(ApiToken.token_hash == auth.hash_secret(revoked))
-    ).one()
-    token.revoked_at = token.created_at
-    db_session.commit()
-    tokens = {
-        "admin": admin_token,
-        "clinician": clinician_token,
-        "other_clinician": other_clinician_token,
-        "device": device_token,
-        "other_device": other_device_token,
-        "revoked": revoked,
-    }
-    headers = {name: bearer(secret) for name, secret in tokens.items()}
-    headers["none"] = {}
-    return headers
 
 
 @pytest.mark.parametrize("caller", CALLERS)

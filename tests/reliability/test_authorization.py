@@ -36,37 +36,6 @@ CALLERS = [
 ]
 
 
-@pytest.fixture
-def callers(
-    db_session: Session,
-    admin_token: str,
-    clinician_token: str,
-    other_clinician_token: str,
-    device_token: str,
-    other_device_token: str,
-) -> dict[str, dict[str, str]]:
-    _, revoked = auth.create_token(db_session, "clinician", "dr-revoked")
-    row = db_session.scalars(
-        select(ApiToken).where(ApiToken.token_hash == auth.hash_secret(revoked))
-    ).one()
-    row.revoked_at = row.created_at
-    db_session.commit()
-    # the first clinician's own principal, with a token that has just expired
-    _, expired = auth.create_token(db_session, "clinician", "dr-one", timedelta(seconds=-1))
-    tokens = {
-        "admin": admin_token,
-        "clinician": clinician_token,
-        "other_clinician": other_clinician_token,
-        "device": device_token,
-        "other_device": other_device_token,
-        "revoked": revoked,
-        "expired": expired,
-    }
-    headers = {name: bearer(secret) for name, secret in tokens.items()}
-    headers["none"] = {}
-    return headers
-
-
 def _token_id(db_session: Session, secret_hash: str) -> str:
     row = db_session.scalars(select(ApiToken).where(ApiToken.token_hash == secret_hash)).one()
     return str(row.id)
