@@ -188,7 +188,7 @@ def run(
             ei_true = cfg.ei_bar * (1.0 + 0.02 * rand())
             delta_true = delta * (1.0 - 0.2 * rand())
             r_scale = 1.0
-        day_plant = plant if r_scale == 1.0 else replace_r(plant, r_scale)
+        day_plant = plant if r_scale == 1.0 else replace(plant, r_scale=r_scale)
         x = day_plant.step_day(x, ei_true, delta_true, ci_ratio=EI / cfg.ei_bar)
         u_prev = (EI, delta)
         y_prev, out_prev = y, out
@@ -206,11 +206,6 @@ def run(
         status=status,
         qp_error=qp_err,
     )
-
-
-def replace_r(plant: Plant, r_scale: float) -> Plant:
-    """The same plant with its Forbes ratio scaled (r capped at 1)."""
-    return Plant(plant.params, plant.baseline, r_scale=r_scale)
 
 
 def metrics(result: SimulationResult, settle_day: int = 30) -> dict[str, object]:

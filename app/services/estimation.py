@@ -398,6 +398,8 @@ def day_response_extras(
     """The stored estimate for ``day`` and the next recommendation, for a day write's response."""
     rows = repository.list_estimates(session, subject.id, day, day)
     estimate = estimate_dict(rows[0]) if rows else None
-    if repository.current_plan(session, subject.id) is None:
+    try:
+        recommendation = current_recommendation(session, subject, allocator)
+    except LookupError:  # no plan yet
         return estimate, None
-    return estimate, recommendation_dict(current_recommendation(session, subject, allocator))
+    return estimate, recommendation_dict(recommendation)
