@@ -106,6 +106,96 @@ def output_series(output: Output, estimates: Sequence[StateEstimate]) -> list[fl
     return [e.F for e in estimates]
 
 
+@dataclass(frozen=True, slots=True)
+class AdviceInputs:
+    """Everything the advice for one morning depends on besides the model and the plan.
+
+    The controllers' memories are folded into ``memory``: the running integral through the
+    morning before ``estimate.day`` (see :func:`memory_after`), so a caller that stores the
+    memory with each estimate can advise from the last two mornings alone.
+
+    Attributes
+    ----------
+    estimate : StateEstimate
+        The advised morning's estimate.
+    previous_output : float or None
+        The controlled output the morning before (None when there is none).
+    memory : float
+        The controller memory through the morning before.
+    last_weighed : int or None
+        The latest weighed morning on or before the advised one.
+    previous_inputs : tuple of float
+        (EI, delta) that drove the day before.
+    """
+
+    estimate: StateEstimate
+    previous_output: float | None
+    memory: float
+    last_weighed: int | None
+    previous_inputs: tuple[float, float]
+
+
+def output_of(output: Output, estimate: StateEstimate) -> float:
+    """The controlled output of one morning (see :func:`output_series`)."""
+    if output == "body_mass":
+        w = estimate.measured_weight
+        return w if w is not None else estimate.F + estimate.L + estimate.ECF
+    return estimate.F
+
+
+def memory_after(plan: PlanSpec, memory: float, day: int, y: float) -> float:
+    """The controller memory through morning ``day`` from the one through the morning before.
+
+    Switching: the INC/PI integral with conditional integration after morning ``day``'s step;
+    allocation: the sum of the output errors y_k - r(k) through ``day``; TDC keeps none. Zero
+    before the plan starts.
+    """
+    if day < plan.start_day or plan.controller == "tdc":
+        return 0.0
+    ref = plan.reference
+    if plan.controller == "switching":
+        return switching(
+            memory, ref.y0, y, y - ref.y1, plan.switching_gains, plan.delta_bounds
+        ).integral
+    return memory + (y - ref.value(day))
+
+
+def memories(
+    plan: PlanSpec, estimates: Sequence[StateEstimate], memory: float = 0.0
+) -> list[float]:
+    """The controller memory through each of consecutive mornings, starting from ``memory``
+    (the memory through the morning before the first; 0 from day 0)."""
+    out = []
+    for est in estimates:
+        memory = memory_after(plan, memory, est.day, output_of(plan.output, est))
+        out.append(memory)
+    return out
+
+
+def advice_inputs(
+    plan: PlanSpec,
+    estimates: Sequence[StateEstimate],
+    applied: Mapping[int, tuple[float, float]],
+    baseline_inputs: tuple[float, float],
+) -> AdviceInputs:
+    """The advice inputs for ``estimates[-1].day`` from consecutive mornings (from day 0, or at
+    least from the plan's start)."""
+    if not estimates:
+        raise ParameterError("estimates", "need at least one estimate")
+    day = estimates[-1].day
+    mem = memories(plan, estimates[:-1])
+    last_weighed = max(
+        (est.day for est in estimates if est.measured_weight is not None), default=None
+    )
+    return AdviceInputs(
+        estimate=estimates[-1],
+        previous_output=output_of(plan.output, estimates[-2]) if len(estimates) > 1 else None,
+        memory=mem[-1] if mem else 0.0,
+        last_weighed=last_weighed,
+        previous_inputs=applied.get(day - 1, baseline_inputs),
+    )
+
+
 def advise(
     model: ControlModel,
     plan: PlanSpec,
@@ -128,23 +218,27 @@ def advise(
     allocator : Allocator or None
         Needed for the allocation controllers.
     """
-    if not estimates:
-        raise ParameterError("estimates", "need at least one estimate")
-    day = estimates[-1].day
-    first = estimates[0].day
-    ys = output_series(plan.output, estimates)
     base = model.baseline
-    prev_ei, prev_delta = applied.get(day - 1, (base.EI, base.delta))
+    inputs = advice_inputs(plan, estimates, applied, (base.EI, base.delta))
+    return advise_from(model, plan, inputs, allocator)
+
+
+def advise_from(
+    model: ControlModel, plan: PlanSpec, inputs: AdviceInputs, allocator: Allocator | None
+) -> Advice:
+    """Advice for the morning of ``inputs.estimate`` from its :class:`AdviceInputs`."""
+    est = inputs.estimate
+    day = est.day
+    y = output_of(plan.output, est)
+    base = model.baseline
+    prev_ei, prev_delta = inputs.previous_inputs
     ref = plan.reference
-    y = ys[-1]
     yd = ref.value(day) if plan.controller != "switching" else ref.y1
     e = y - yd
-    last_weighed = max(
-        (est.day for est in estimates if est.measured_weight is not None), default=None
-    )
+    last_weighed = inputs.last_weighed
     stale = last_weighed is None or day - last_weighed > plan.rails.stale_weight_days
     if stale or day < plan.start_day:
-        return _held(day, prev_ei, prev_delta, estimates[-1], yd, y, plan, "insufficient_data")
+        return _held(day, prev_ei, prev_delta, est, yd, y, plan, "insufficient_data")
 
     delta_box = DeltaBounds(
         max(plan.delta_bounds.lower, prev_delta - plan.rails.max_delta_step),
@@ -156,29 +250,25 @@ def advise(
     t_plan = day - plan.start_day
     if plan.controller in ("tdc", "switching"):
         if plan.controller == "tdc":
-            slope_prev = ys[-1] - ys[-2] if len(ys) > 1 else 0.0
+            y_prev = inputs.previous_output
+            slope_prev = y - y_prev if y_prev is not None else 0.0
             raw = tdc(prev_delta, ref.slope(day), slope_prev, e, plan.tdc_gains)
         else:
-            integral = 0.0
-            for k in range(max(plan.start_day, first), day):
-                y_k = ys[k - first]
-                integral = switching(
-                    integral, ref.y0, y_k, y_k - ref.y1, plan.switching_gains, plan.delta_bounds
-                ).integral
-            raw = switching(integral, ref.y0, y, e, plan.switching_gains, plan.delta_bounds).delta
+            raw = switching(
+                inputs.memory, ref.y0, y, e, plan.switching_gains, plan.delta_bounds
+            ).delta
         delta, clipped = delta_box.clip(raw)
         bounds = _active_delta(delta, delta_box) if clipped else ()
         status: Status = "saturated" if clipped else "ok"
-        weight = estimates[-1].measured_weight or estimates[-1].weight
+        weight = est.measured_weight or est.weight
         box = (base.EI, base.EI, delta_box.lower, delta_box.upper)
         return Advice(day, base.EI, delta, delta * weight, yd, y, plan.controller, status,
                       bounds, 0.0, box)  # fmt: skip
 
     if allocator is None:
         raise ParameterError("allocator", "the allocation controllers need an allocator")
-    est = estimates[-1]
     y_bm = est.measured_weight if est.measured_weight is not None else est.weight
-    integral = sum(ys[k - first] - ref.value(k) for k in range(max(plan.start_day, first), day + 1))
+    integral = memory_after(plan, inputs.memory, day, y)
     mode: Literal["fl", "smc"] = "fl" if plan.controller == "allocation_fl" else "smc"
     A, b = allocation_demand(model, plan.output, est.x, y_bm, ref.slope(day), e, mode,
                              plan.allocation_gains, integral)  # fmt: skip

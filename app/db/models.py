@@ -235,6 +235,9 @@ class Estimate(Base):
     inputs_assumed: Mapped[bool]
     q: Mapped[float] = mapped_column(Double)
     weight_residual_kg: Mapped[float | None] = mapped_column(Double)
+    # the current plan controller's running integral through this morning (NULL: not known
+    # yet, e.g. a row from before migration 0002; the next write replays from the baseline)
+    controller_memory: Mapped[float | None] = mapped_column(Double)
 
 
 class Recommendation(Base):

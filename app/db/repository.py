@@ -320,6 +320,33 @@ def estimate_rows(
     return session.execute(query.order_by(Estimate.date)).all()
 
 
+def estimate_memory_rows(
+    session: Session, subject_id: uuid.UUID, days: Sequence[date]
+) -> Sequence[Any]:
+    """The stored estimates on the given dates, with the controller memory, as column rows."""
+    query = select(
+        Estimate.date,
+        Estimate.fat_mass_kg,
+        Estimate.lean_mass_kg,
+        Estimate.ecf_kg,
+        Estimate.measured_weight_kg,
+        Estimate.q,
+        Estimate.days_since_dxa,
+        Estimate.inputs_assumed,
+        Estimate.weight_residual_kg,
+        Estimate.controller_memory,
+    ).where(Estimate.subject_id == subject_id, Estimate.date.in_(days))
+    return session.execute(query.order_by(Estimate.date)).all()
+
+
+def last_weighed_date(session: Session, subject_id: uuid.UUID, day: date) -> date | None:
+    """The latest date on or before ``day`` with a logged weight."""
+    query = select(func.max(DayLog.date)).where(
+        DayLog.subject_id == subject_id, DayLog.date <= day, DayLog.weight_kg.is_not(None)
+    )
+    return session.scalar(query)
+
+
 def last_logged_date(session: Session, subject_id: uuid.UUID) -> date | None:
     """The latest date with a day log or a measurement."""
     day = session.scalar(select(func.max(DayLog.date)).where(DayLog.subject_id == subject_id))

@@ -12,9 +12,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import date, timedelta
 from functools import lru_cache
-from typing import Any
+from typing import Any, cast
 
-import numpy as np
 from sqlalchemy import insert
 from sqlalchemy.orm import Session
 
@@ -130,7 +129,9 @@ def _estimate(base_date: date, row: Any) -> observer.StateEstimate:
     )
 
 
-def _to_row(subject_id: uuid.UUID, d: date, est: observer.StateEstimate) -> dict[str, Any]:
+def _to_row(
+    subject_id: uuid.UUID, d: date, est: observer.StateEstimate, memory: float | None
+) -> dict[str, Any]:
     return {
         "subject_id": subject_id,
         "date": d,
@@ -143,6 +144,7 @@ def _to_row(subject_id: uuid.UUID, d: date, est: observer.StateEstimate) -> dict
         "inputs_assumed": est.inputs_assumed,
         "q": est.q,
         "weight_residual_kg": est.weight_residual,
+        "controller_memory": memory,
     }
 
 
@@ -207,58 +209,209 @@ def stored_estimates(
     return estimates
 
 
+@dataclass(slots=True)
+class Window:
+    """What a write's replay computed, kept for the advice that follows in the same request.
+
+    ``estimates`` are consecutive mornings through the advised day, from the replay's first
+    morning; ``memories`` the plan controller's memory through each of them.
+    """
+
+    plan: models.Plan | None
+    model: ControlModel
+    spec: advisor.PlanSpec | None
+    estimates: list[observer.StateEstimate]
+    memories: list[float]
+    previous_inputs: tuple[float, float]  # what drove the day before the advised one
+    last_weighed: int | None  # the latest weighed morning on or before the advised one
+
+    @property
+    def advised_day(self) -> int:
+        return self.estimates[-1].day
+
+    def estimate_on(self, day: int) -> observer.StateEstimate | None:
+        i = day - self.estimates[0].day
+        return self.estimates[i] if 0 <= i < len(self.estimates) else None
+
+
 def refresh(
-    session: Session, subject: models.Subject, from_date: date, allocator: Allocator | None
-) -> None:
+    session: Session, subject: models.Subject, from_date: date, allocator: Allocator | None = None
+) -> Window:
     """Re-run the observer from ``from_date`` and replace the stored estimates from there on.
 
     The estimate of a morning depends on the day before (its inputs) and its own weight, so the
-    replay resumes from the stored estimate of the day before ``from_date``, reading only the
-    history from there on.
+    replay resumes from the stored estimate (and controller memory) of the day before
+    ``from_date``, reading only the history from there on; a stored row without a memory (from
+    before it was kept) means a replay from the baseline. Returns what the replay computed, for
+    :func:`current_recommendation` in the same transaction.
     """
     plan = repository.current_plan(session, subject.id)
+    model = control_model(subject, plan)
+    base = model.baseline
     start_day = max(0, day_index(subject, from_date) - 1)
-    start = None
+    plan_day = None if plan is None else plan_start_day(subject, plan, 10**9)
+    start: observer.StateEstimate | None = None
+    start_memory = 0.0
+    y0_row = None
     if start_day > 0:
-        day = date_of(subject, start_day)
-        rows = repository.estimate_rows(session, subject.id, day, day)
-        start = from_row(subject, rows[0]) if rows else None
+        wanted = [date_of(subject, start_day)]
+        if plan_day is not None and plan_day < start_day:
+            wanted.append(date_of(subject, plan_day))
+        found = repository.estimate_memory_rows(session, subject.id, wanted)
+        rows = {row.date: row for row in found}
+        row = rows.get(wanted[0])
+        if row is not None and row.controller_memory is not None and len(rows) == len(wanted):
+            start = _estimate(subject.baseline_date, row)
+            start_memory = row.controller_memory
+            y0_row = rows.get(wanted[-1]) if len(wanted) > 1 else None
     if start is None:
         start_day = 0
-    history = load_history(session, subject, start_day)
-    estimates = observer.replay(
-        control_model(subject, plan), GAINS, history.logs, history.measurements,
-        history.last_day, history.assumed, start=start,
-    )  # fmt: skip
-    # a resumed replay re-emits its starting morning unchanged; keep the stored row
-    first_new = start_day + 1 if start is not None else 0
-    repository.delete_estimates_from(session, subject.id, date_of(subject, first_new))
-    rows_new = [
-        _to_row(subject.id, date_of(subject, e.day), e) for e in estimates if e.day >= first_new
-    ]
-    if rows_new:
-        session.execute(insert(models.Estimate), rows_new)
+    from_day_date = date_of(subject, start_day) if start_day > 0 else None
+    log_rows = repository.day_input_rows(session, subject.id, from_day_date)
+    measurements = core_measurements(subject, repository.list_measurements(session, subject.id))
+    carry = None
+    if from_day_date is not None and _needs_carry(log_rows):
+        carry = repository.latest_weight_on_or_before(
+            session, subject.id, from_day_date - timedelta(days=1)
+        )
+    logs = day_inputs(subject, log_rows, carry)
+    latest = max([log.day for log in logs[-1:]] + [m.day for m in measurements], default=None)
+    if not logs and start_day > 0:  # nothing logged from the window on: ask the store
+        latest_date = repository.last_logged_date(session, subject.id)
+        latest = None if latest_date is None else day_index(subject, latest_date)
+    advised = (0 if latest is None else latest) + 1
+    by_day = {log.day: log for log in logs}
+    assumed: dict[int, tuple[float, float]] = {}
+    if any(_incomplete(by_day.get(d)) for d in range(start_day, advised)):
+        # versions come oldest first, so the newest issued for a day wins
+        base_date = subject.baseline_date
+        assumed = {
+            (r.date - base_date).days: (r.energy_intake_kcal, r.activity_delta)
+            for r in repository.issued_input_rows(session, subject.id, from_day_date)
+        }
+    estimates = observer.replay(model, GAINS, logs, measurements, advised, assumed, start=start)
+
+    spec = None
+    memories = [0.0] * len(estimates)
+    if plan is not None:
+        ps = plan_start_day(subject, plan, advised)
+        if ps >= start_day:
+            y0 = _output_of(plan, estimates[ps - start_day])
+        else:
+            assert y0_row is not None
+            y0 = _output_of(plan, _estimate(subject.baseline_date, y0_row))
+        spec = spec_of(subject, plan, ps, y0)
+        first = estimates[0]
+        if start is None or start_day <= spec.start_day:
+            # the memory is zero before the reference starts; at its start it is recomputed
+            start_memory = advisor.memory_after(
+                spec, 0.0, start_day, advisor.output_of(spec.output, first)
+            )
+        memories = [start_memory, *advisor.memories(spec, estimates[1:], start_memory)]
+
+    repository.delete_estimates_from(session, subject.id, date_of(subject, start_day))
+    session.execute(
+        insert(models.Estimate),
+        [
+            _to_row(subject.id, date_of(subject, e.day), e, m)
+            for e, m in zip(estimates, memories, strict=True)
+        ],
+    )
+    today = by_day.get(advised - 1)
+    fallback = assumed.get(advised - 1, (base.EI, base.delta))
+    previous = (
+        today.EI if today is not None and today.EI is not None else fallback[0],
+        today.delta if today is not None and today.delta is not None else fallback[1],
+    )
+    weighed = [e.day for e in estimates if e.measured_weight is not None]
+    last_weighed = weighed[-1] if weighed else _last_weighed(session, subject, advised)
+    return Window(plan, model, spec, estimates, memories, previous, last_weighed)
+
+
+def _needs_carry(rows: Sequence[Any]) -> bool:
+    """Whether the window's first logs need the weight from before it (activity in kcal)."""
+    for row in rows:
+        if row.weight_kg is not None:
+            return False
+        if row.activity_delta is None and row.physical_activity_kcal is not None:
+            return True
+    return False
+
+
+def _incomplete(log: observer.DayInput | None) -> bool:
+    return log is None or log.EI is None or log.delta is None
+
+
+def _last_weighed(session: Session, subject: models.Subject, day: int) -> int | None:
+    found = repository.last_weighed_date(session, subject.id, date_of(subject, day))
+    return None if found is None else day_index(subject, found)
+
+
+def _window_from_store(session: Session, subject: models.Subject) -> Window:
+    """The advised day's window from the stored estimates (a read that follows no write): the
+    last two mornings with their memories, or a replay from the baseline when the store does not
+    reach the advised day or holds no memory."""
+    plan = repository.current_plan(session, subject.id)
+    advised = last_day(session, subject)
+    if plan is None:
+        raise LookupError("subject has no plan")
+    ps = plan_start_day(subject, plan, advised)
+    wanted = sorted({max(0, advised - 1), advised, ps})
+    rows = repository.estimate_memory_rows(
+        session, subject.id, [date_of(subject, d) for d in wanted]
+    )
+    by_day = {day_index(subject, row.date): row for row in rows}
+    if len(by_day) != len(wanted) or any(r.controller_memory is None for r in rows):
+        return refresh(session, subject, subject.baseline_date)
+    base_date = subject.baseline_date
+    model = control_model(subject, plan)
+    spec = spec_of(subject, plan, ps, _output_of(plan, _estimate(base_date, by_day[ps])))
+    days = sorted({max(0, advised - 1), advised})
+    estimates = [_estimate(base_date, by_day[d]) for d in days]
+    memories = [float(by_day[d].controller_memory) for d in days]
+    previous = applied_on(session, subject, advised - 1)
+    weighed = [e.day for e in estimates if e.measured_weight is not None]
+    last_weighed = weighed[-1] if weighed else _last_weighed(session, subject, advised)
+    return Window(plan, model, spec, estimates, memories, previous, last_weighed)
+
+
+def plan_start_day(subject: models.Subject, plan: models.Plan, last: int) -> int:
+    """The day the plan's reference starts: version 1 on the baseline day, later versions on
+    their creation day, but not after the advised day ``last`` (a plan made ahead of the data
+    starts from the latest morning)."""
+    start_date = subject.baseline_date if plan.version == 1 else plan.created_at.date()
+    return max(0, min(day_index(subject, start_date), last))
+
+
+def _output_of(plan: models.Plan, est: observer.StateEstimate) -> float:
+    return advisor.output_of(cast(advisor.Output, plan.output), est)
+
+
+def spec_of(
+    subject: models.Subject, plan: models.Plan, start_day: int, y0: float
+) -> advisor.PlanSpec:
+    """The stored plan in core terms, its reference starting on ``start_day`` from ``y0``."""
+    horizon = max(1, day_index(subject, plan.target_date) - start_day)
+    reference = CubicReference(y0, plan.initial_slope_kg_per_day, plan.target_kg, 0.0,
+                               float(horizon), float(start_day))  # fmt: skip
+    return advisor.PlanSpec(
+        output=cast(advisor.Output, plan.output),
+        controller=cast(advisor.Controller, plan.controller),
+        reference=reference,
+        ei_min=plan.ei_min,
+        ei_max=plan.ei_max,
+        delta_bounds=DeltaBounds(plan.delta_min, plan.delta_max),
+    )
 
 
 def plan_spec(
     subject: models.Subject, plan: models.Plan, estimates: Sequence[observer.StateEstimate]
 ) -> advisor.PlanSpec:
     """The stored plan in core terms; it starts on its creation day from the output then."""
-    start_date = subject.baseline_date if plan.version == 1 else plan.created_at.date()
-    start_day = max(0, min(day_index(subject, start_date), estimates[-1].day))
-    ys = advisor.output_series(plan.output, estimates)  # type: ignore[arg-type]
-    y0 = ys[start_day - estimates[0].day] if start_day >= estimates[0].day else ys[0]
-    horizon = max(1, day_index(subject, plan.target_date) - start_day)
-    reference = CubicReference(y0, plan.initial_slope_kg_per_day, plan.target_kg, 0.0,
-                               float(horizon), float(start_day))  # fmt: skip
-    return advisor.PlanSpec(
-        output=plan.output,  # type: ignore[arg-type]
-        controller=plan.controller,  # type: ignore[arg-type]
-        reference=reference,
-        ei_min=plan.ei_min,
-        ei_max=plan.ei_max,
-        delta_bounds=DeltaBounds(plan.delta_min, plan.delta_max),
-    )
+    start_day = plan_start_day(subject, plan, estimates[-1].day)
+    first = estimates[0].day
+    est = estimates[start_day - first] if start_day >= first else estimates[0]
+    return spec_of(subject, plan, start_day, _output_of(plan, est))
 
 
 def applied_on(session: Session, subject: models.Subject, day: int) -> tuple[float, float]:
@@ -280,25 +433,36 @@ def applied_on(session: Session, subject: models.Subject, day: int) -> tuple[flo
 
 
 def current_recommendation(
-    session: Session, subject: models.Subject, allocator: Allocator | None
+    session: Session,
+    subject: models.Subject,
+    allocator: Allocator | None,
+    window: Window | None = None,
 ) -> models.Recommendation:
     """The recommendation for the day after the latest log: the stored record if its inputs are
-    unchanged, else a newly issued version. Callers hold the subject's write lock and commit."""
-    plan = repository.current_plan(session, subject.id)
-    if plan is None:
+    unchanged, else a newly issued version. ``window`` is what this request's write replayed
+    (None: read it from the store). Callers hold the subject's write lock and commit."""
+    if window is None:
+        window = _window_from_store(session, subject)
+    plan, spec = window.plan, window.spec
+    if plan is None or spec is None:
         raise LookupError("subject has no plan")
-    estimates = stored_estimates(session, subject, plan)
-    advised = estimates[-1].day
-    previous = applied_on(session, subject, advised - 1)
-    applied = {advised - 1: previous}
-    spec = plan_spec(subject, plan, estimates)
-    fingerprint = _fingerprint(plan, estimates, previous)
+    last = window.estimates[-1]
+    advised = last.day
+    prior = window.estimates[-2] if len(window.estimates) > 1 else None
+    inputs = advisor.AdviceInputs(
+        estimate=last,
+        previous_output=None if prior is None else advisor.output_of(spec.output, prior),
+        memory=window.memories[-2] if prior is not None else 0.0,
+        last_weighed=window.last_weighed,
+        previous_inputs=window.previous_inputs,
+    )
+    fingerprint = _fingerprint(plan, spec, inputs)
     day = date_of(subject, advised)
     latest = repository.latest_recommendation(session, subject.id, day)
     if latest is not None and latest.inputs_fingerprint == fingerprint:
         return latest
-    advice = advisor.advise(control_model(subject, plan), spec, estimates, applied, allocator)
-    last = estimates[-1]
+    advice = advisor.advise_from(window.model, spec, inputs, allocator)
+    previous = inputs.previous_inputs
     rec = models.Recommendation(
         subject_id=subject.id,
         date=day,
@@ -323,6 +487,7 @@ def current_recommendation(
                 "measured_weight_kg": last.measured_weight,
             },
             "previous_inputs": list(previous),
+            "controller_memory": inputs.memory,
             "reference_slope_kg_per_day": spec.reference.slope(advised),
             "bounds": _bounds_dict(advice.limits),
         },
@@ -340,35 +505,30 @@ def _bounds_dict(limits: tuple[float, float, float, float]) -> dict[str, dict[st
     }
 
 
-def _fingerprint(
-    plan: models.Plan,
-    estimates: Sequence[observer.StateEstimate],
-    previous: tuple[float, float],
-) -> str:
-    """A hash of everything the advice depends on: the plan version, the model, the estimated
-    history (controller memories come from it) and the inputs applied the day before."""
-    digest = hashlib.sha256(f"{plan.id}|{MODEL_VERSION}|{previous!r}".encode())
-    nan = float("nan")
-    table = [
-        (e.day, e.F, e.L, e.ECF, nan if e.measured_weight is None else e.measured_weight)
-        for e in estimates
-    ]
-    digest.update(np.asarray(table, dtype=np.float64).tobytes())
-    return digest.hexdigest()
+def _fingerprint(plan: models.Plan, spec: advisor.PlanSpec, inputs: advisor.AdviceInputs) -> str:
+    """A hash of everything the advice depends on: the plan version and its reference, the
+    model, and the advice inputs (the advised morning, the one before, the controller memory,
+    the latest weigh-in and the inputs applied the day before)."""
+    e = inputs.estimate
+    ref = spec.reference
+    key = (
+        str(plan.id), plan.version, MODEL_VERSION, ref.y0, ref.start_day,
+        e.day, e.F, e.L, e.ECF, e.measured_weight,
+        inputs.previous_output, inputs.memory, inputs.last_weighed, inputs.previous_inputs,
+    )  # fmt: skip
+    return hashlib.sha256(repr(key).encode()).hexdigest()
 
 
 def estimate_dict(row: models.Estimate) -> dict[str, Any]:
     """The public shape of a stored estimate."""
-    return {
-        "date": row.date.isoformat(),
-        "fat_mass_kg": row.fat_mass_kg,
-        "lean_mass_kg": row.lean_mass_kg,
-        "ecf_kg": row.ecf_kg,
-        "weight_kg": row.weight_kg,
-        "measured_weight_kg": row.measured_weight_kg,
-        "days_since_dxa": row.days_since_dxa,
-        "inputs_assumed": row.inputs_assumed,
-    }
+    return _estimate_view(row.date, from_row_date(row))
+
+
+def from_row_date(row: Any) -> observer.StateEstimate:
+    """A stored row's values as an estimate (its day left at 0: the caller has the date)."""
+    return observer.StateEstimate(0, row.fat_mass_kg, row.lean_mass_kg, row.ecf_kg,
+                                  row.measured_weight_kg, row.q, row.days_since_dxa,
+                                  row.inputs_assumed, row.weight_residual_kg)  # fmt: skip
 
 
 def recommendation_dict(rec: models.Recommendation) -> dict[str, Any]:
@@ -393,13 +553,35 @@ def recommendation_dict(rec: models.Recommendation) -> dict[str, Any]:
 
 
 def day_response_extras(
-    session: Session, subject: models.Subject, day: date, allocator: Allocator | None
+    session: Session,
+    subject: models.Subject,
+    day: date,
+    allocator: Allocator | None,
+    window: Window | None = None,
 ) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
-    """The stored estimate for ``day`` and the next recommendation, for a day write's response."""
-    rows = repository.list_estimates(session, subject.id, day, day)
-    estimate = estimate_dict(rows[0]) if rows else None
+    """The stored estimate for ``day`` and the next recommendation, for a day write's response
+    (``window``: what the write's replay computed)."""
+    est = None if window is None else window.estimate_on(day_index(subject, day))
+    if est is not None:
+        estimate: dict[str, Any] | None = _estimate_view(day, est)
+    else:
+        rows = repository.list_estimates(session, subject.id, day, day)
+        estimate = estimate_dict(rows[0]) if rows else None
     try:
-        recommendation = current_recommendation(session, subject, allocator)
+        recommendation = current_recommendation(session, subject, allocator, window)
     except LookupError:  # no plan yet
         return estimate, None
     return estimate, recommendation_dict(recommendation)
+
+
+def _estimate_view(day: date, est: observer.StateEstimate) -> dict[str, Any]:
+    return {
+        "date": day.isoformat(),
+        "fat_mass_kg": est.F,
+        "lean_mass_kg": est.L,
+        "ecf_kg": est.ECF,
+        "weight_kg": est.weight,
+        "measured_weight_kg": est.measured_weight,
+        "days_since_dxa": est.days_since_measurement,
+        "inputs_assumed": est.inputs_assumed,
+    }

@@ -122,9 +122,15 @@ def _store(
 
 
 def _extras(
-    session: Session, subject: Subject, day: date, allocator: Allocator | None
+    session: Session,
+    subject: Subject,
+    day: date,
+    allocator: Allocator | None,
+    replayed: estimation.Window,
 ) -> tuple[EstimateRead | None, RecommendationRead | None]:
-    estimate, recommendation = estimation.day_response_extras(session, subject, day, allocator)
+    estimate, recommendation = estimation.day_response_extras(
+        session, subject, day, allocator, replayed
+    )
     return (
         None if estimate is None else EstimateRead.model_validate(estimate),
         None if recommendation is None else RecommendationRead.model_validate(recommendation),
@@ -152,8 +158,8 @@ def put_day(
     row = _store(session, subject, rows, day, days[day])
     session.flush()
     repository.add_audit(session, principal.id, "day.put", subject.id, {"date": day.isoformat()})
-    estimation.refresh(session, subject, day, allocator)
-    estimate, recommendation = _extras(session, subject, day, allocator)
+    replayed = estimation.refresh(session, subject, day, allocator)
+    estimate, recommendation = _extras(session, subject, day, allocator, replayed)
     result = DayWriteResponse(
         day=DayRead.model_validate(row), estimate=estimate, recommendation=recommendation
     )
@@ -193,8 +199,8 @@ def put_days(
         session, principal.id, "days.put", subject.id,
         {"dates": [d.isoformat() for d in sorted(changed)]},
     )  # fmt: skip
-    estimation.refresh(session, subject, first, allocator)
-    estimate, recommendation = _extras(session, subject, last, allocator)
+    replayed = estimation.refresh(session, subject, first, allocator)
+    estimate, recommendation = _extras(session, subject, last, allocator, replayed)
     result = DayBatchResponse(
         days=[DayRead.model_validate(row) for row in stored],
         estimate=estimate,

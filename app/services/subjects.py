@@ -27,7 +27,7 @@ from app.schemas.subject import (
     SubjectRead,
     SubjectUpdate,
 )
-from app.services import idempotency
+from app.services import estimation, idempotency
 
 # the paper's values where a plan leaves them out
 DEFAULT_SLOPE_KG_PER_DAY = {"body_mass": 0.05, "fat_mass": 0.02}
@@ -259,6 +259,9 @@ def update_subject(
         detail["plan_version"] = plan.version
     subject.updated_at = utcnow()
     session.flush()
+    if payload.plan is not None:
+        # the estimates and the controller memories they carry depend on the plan: rebuild them
+        estimation.refresh(session, subject, subject.baseline_date)
     repository.add_audit(session, principal.id, "subject.update", subject.id, detail)
     session.commit()
     return view(subject, plan), etag(subject, plan)
