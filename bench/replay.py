@@ -1,85 +1,188 @@
-"""Observer replay of one subject: 1 year and 10 years of logs, against the pre-speed-up code.
+"""Observer replay of one subject: 1 year and 10 years of logs, compiled against pure Python.
 
-    python bench/replay.py [--rounds 7] [--profile]
+    python bench/replay.py [--rounds 7] [--first-call-runs 3] [--profile]
 
-Times ``app.core.observer.replay`` and the verbatim pre-speed-up copy (``bench/observer_before.py``)
-interleaved on the same histories, checks that they agree, and tabulates how far RK4 with fewer
-or more sub-steps lands from the production 10 (the data behind keeping 10). Writes
-``bench/results/replay.json``. Target: <= 1 ms per simulated year. ``--profile`` prints a
-pyinstrument profile of the production replay (needs the dev extra).
+Times ``app.core.observer.replay`` (the numba kernel plus the ``StateEstimate`` objects),
+``replay_arrays`` (the same, as columns) and the pure-Python reference
+(``app.core._replay_reference.replay_python``) interleaved on the same histories, checks that
+they agree, times the kernel alone on the arrays ``replay_arrays`` hands it, and measures the
+first call in a fresh process with an empty and with a filled numba cache (``NUMBA_CACHE_DIR``
+in a temporary directory). Also tabulates how far RK4 with fewer or more sub-steps lands from
+the production 10 (the data behind keeping 10). Writes ``bench/results/replay.json``. Target:
+<= 1 ms per simulated year. ``--profile`` prints a pyinstrument profile of ``replay`` (needs
+the dev extra).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import statistics
+import subprocess
 import sys
+import tempfile
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np
-import observer_before
-from common import MODEL, History, interleaved, synthetic_history, table, write_json
+from common import MODEL, ROOT, History, interleaved, synthetic_history, table, write_json
 
-from app.core.observer import replay
+from app.core import _replay_kernel
+from app.core._replay_reference import replay_python
+from app.core.observer import StateEstimate, replay, replay_arrays
 from app.core.parameters import ObserverGains
 
 TARGET_MS_PER_YEAR = 1.0
+GAINS = ObserverGains()
+
+# one fresh interpreter: import, warm_up() (compile or load the kernel), then a one-year replay
+FIRST_CALL = """
+import json, sys, time
+sys.path[:0] = [{root!r}, {bench!r}]
+t0 = time.perf_counter()
+from app.core import observer
+t1 = time.perf_counter()
+observer.warm_up()
+t2 = time.perf_counter()
+from common import MODEL, synthetic_history
+from app.core.parameters import ObserverGains
+h = synthetic_history(365, seed=1)
+t3 = time.perf_counter()
+observer.replay(MODEL, ObserverGains(), h.logs, h.measurements, h.last_day, h.assumed)
+t4 = time.perf_counter()
+print(json.dumps({{"import_s": t1 - t0, "warm_up_s": t2 - t1, "next_replay_1y_s": t4 - t3}}))
+"""
 
 
-def run(h: History, fn=replay, gains: ObserverGains | None = None) -> np.ndarray:  # type: ignore[no-untyped-def]
-    est = fn(MODEL, gains or ObserverGains(), h.logs, h.measurements, h.last_day, h.assumed)
+def args_of(h: History) -> tuple[Any, ...]:
+    return (MODEL, GAINS, h.logs, h.measurements, h.last_day, h.assumed)
+
+
+def states(est: list[StateEstimate]) -> np.ndarray:
     return np.array([e.x for e in est])
+
+
+def kernel_call(h: History) -> tuple[Any, ...]:
+    """The arguments ``replay_arrays`` passes to the kernel for this history."""
+    seen: list[tuple[Any, ...]] = []
+    run = _replay_kernel.run_days
+
+    def record(*a: Any) -> Any:
+        seen.append(a)
+        return run(*a)
+
+    _replay_kernel.run_days = record
+    try:
+        replay_arrays(*args_of(h))
+    finally:
+        _replay_kernel.run_days = run
+    return seen[0]
+
+
+def first_calls(runs: int) -> dict[str, Any]:
+    """Median first-call figures over ``runs`` fresh processes, cold cache and warm cache."""
+    code = FIRST_CALL.format(root=str(ROOT), bench=str(ROOT / "bench"))
+    out: dict[str, Any] = {"cold": [], "warm": []}
+    for _ in range(runs):
+        with tempfile.TemporaryDirectory(prefix="numba-cache-") as cache:
+            env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+            for kind in ("cold", "warm"):  # the warm run finds what the cold one wrote
+                res = subprocess.run(
+                    [sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                    check=True,
+                )  # fmt: skip
+                out[kind].append(json.loads(res.stdout))
+    return {
+        kind: {key: statistics.median(r[key] for r in rows) for key in rows[0]} | {"runs": rows}
+        for kind, rows in out.items()
+    }
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=7)
+    ap.add_argument("--first-call-runs", type=int, default=3)
     ap.add_argument("--profile", action="store_true")
     args = ap.parse_args()
 
     rows, doc = [], {"target_ms_per_year": TARGET_MS_PER_YEAR, "cases": {}}
     for years in (1, 10):
         h = synthetic_history(365 * years, seed=years)
-        diff = float(np.abs(run(h) - run(h, observer_before.replay)).max())
+        a = args_of(h)
+        ref = replay_python(*a)
+        est = replay(*a)
+        cols = replay_arrays(*a)
+        diff = float(np.abs(states(est) - states(ref)).max())
+        diff_arrays = float(np.abs(np.column_stack(cols[1:4]) - states(ref)).max())
+        identical = est == ref
+        kcall = kernel_call(h)
         t = interleaved(
             {
-                "production": lambda h=h: run(h),
-                "before": lambda h=h: run(h, observer_before.replay),
+                "replay": lambda a=a: replay(*a),
+                "replay_arrays": lambda a=a: replay_arrays(*a),
+                "kernel": lambda k=kcall: _replay_kernel.run_days(*k),
+                "python": lambda a=a: replay_python(*a),
             },
             rounds=args.rounds,
-            number=max(1, 3 // years),
+            number=max(1, 20 // years),
         )
-        prod, before = t["production"], t["before"]
-        ratio = prod.best / before.best
-        cpu_ratio = prod.cpu_best / before.cpu_best
-        per_year = prod.best * 1e3 / years
-        rows.append(
-            (f"{years} y", per_year, prod.cpu_best * 1e3 / years, before.best * 1e3 / years,
-             ratio, cpu_ratio, diff, "yes" if per_year <= TARGET_MS_PER_YEAR else "NO")
-        )  # fmt: skip
-        doc["cases"][f"{years}y"] = {
+        py = t["python"]
+        case: dict[str, Any] = {
             "days": h.last_day,
-            "production": prod.as_dict(),
-            "before": before.as_dict(),
-            "ratio_production_over_before": ratio,
-            "cpu_ratio_production_over_before": cpu_ratio,
-            "ms_per_year": per_year,
-            "us_per_day": prod.best * 1e6 / h.last_day,
             "max_abs_diff_kg": diff,
-            "meets_target": per_year <= TARGET_MS_PER_YEAR,
+            "max_abs_diff_arrays_kg": diff_arrays,
+            "estimates_identical": identical,
         }
+        for name in ("replay", "replay_arrays", "kernel", "python"):
+            v = t[name]
+            per_year = v.best * 1e3 / years
+            case[name] = v.as_dict() | {
+                "ms_per_year": per_year,
+                "cpu_ms_per_year": v.cpu_best * 1e3 / years,
+                "ratio_over_python": v.best / py.best,
+                "cpu_ratio_over_python": v.cpu_best / py.cpu_best,
+            }
+            if name != "python":
+                met = "yes" if per_year <= TARGET_MS_PER_YEAR else "NO"
+                rows.append(
+                    (f"{years} y", name, per_year, v.cpu_best * 1e3 / years,
+                     py.best * 1e3 / years, v.best / py.best,
+                     diff if name == "replay" else diff_arrays if name == "replay_arrays" else "",
+                     met if name != "kernel" else "")
+                )  # fmt: skip
+        case["meets_target"] = case["replay"]["ms_per_year"] <= TARGET_MS_PER_YEAR
+        doc["cases"][f"{years}y"] = case
     print(
         table(
-            ["history", "ms/year", "cpu ms/year", "before ms/year", "ratio", "cpu ratio",
+            ["history", "variant", "ms/year", "cpu ms/year", "python ms/year", "ratio",
              "max |diff| kg", "<= 1 ms/year"],
             rows,
+        )
+    )  # fmt: skip
+    print("identical to the pure-Python estimates:",
+          {k: c["estimates_identical"] for k, c in doc["cases"].items()})  # fmt: skip
+
+    fc = first_calls(args.first_call_runs)
+    doc["first_call"] = fc
+    print(f"\nFirst call in a fresh process (median of {args.first_call_runs}):")
+    print(
+        table(
+            ["numba cache", "import observer s", "warm_up() s", "next 1-year replay ms"],
+            [(k, fc[k]["import_s"], fc[k]["warm_up_s"], fc[k]["next_replay_1y_s"] * 1e3)
+             for k in ("cold", "warm")],
         )
     )  # fmt: skip
 
     # accuracy of RK4 against the sub-step count: why fewer than 10 is not an exact speed-up
     h = synthetic_history(365, seed=1)
-    ref = {n: run(h, gains=ObserverGains(substeps=n)) for n in (4, 5, 6, 8, 10, 20, 200)}
+    ref = {
+        n: states(replay(MODEL, ObserverGains(substeps=n), h.logs, h.measurements, h.last_day,
+                         h.assumed))
+        for n in (4, 5, 6, 8, 10, 20, 200)
+    }  # fmt: skip
     acc_rows = [
         (n, float(np.abs(ref[n] - ref[10]).max()), float(np.abs(ref[n] - ref[200]).max()))
         for n in (4, 5, 6, 8, 10, 20)
@@ -96,10 +199,10 @@ def main() -> int:
         from pyinstrument import Profiler
 
         h = synthetic_history(3650, seed=10)
-        prof = Profiler(interval=0.0002)
+        prof = Profiler(interval=0.0001)
         with prof:
-            for _ in range(5):
-                run(h)
+            for _ in range(50):
+                replay(*args_of(h))
         print(prof.output_text(unicode=False, color=False))
     return 0
 

@@ -57,11 +57,15 @@ class Coef(IntEnum):
 
 
 def _compile(fn: Callable[..., Any]) -> Any:
-    """``njit(cache=True)``, or plain ``njit`` where numba finds no writable cache directory."""
+    """``njit(cache=True)``, or no cache where numba finds no writable cache directory.
+
+    ``nogil``: the kernel touches no Python object, so other threads of the web app's pool run
+    while it does. No ``fastmath``: it would let LLVM reorder the arithmetic.
+    """
     try:
-        return njit(cache=True)(fn)
-    except RuntimeError:  # "cannot cache function ...: no locator available"
-        return njit(fn)
+        return njit(cache=True, nogil=True)(fn)
+    except RuntimeError:  # "cannot cache function ...: no locator available for file ..."
+        return njit(nogil=True)(fn)
 
 
 @_compile

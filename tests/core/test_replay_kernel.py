@@ -240,12 +240,12 @@ def test_without_a_writable_cache_the_kernel_compiles_per_process(
 ) -> None:
     calls: list[dict[str, bool]] = []
 
-    def njit(*args: object, **kwargs: bool) -> object:
+    def njit(**kwargs: bool) -> object:
         calls.append(kwargs)
         if kwargs.get("cache"):
             raise RuntimeError("cannot cache function 'f': no locator available for file 'f.py'")
-        return ("compiled", args[0])
+        return lambda fn: ("compiled", fn)
 
     monkeypatch.setattr(_replay_kernel, "njit", njit)
     assert _replay_kernel._compile(len) == ("compiled", len)
-    assert calls == [{"cache": True}, {}]
+    assert calls == [{"cache": True, "nogil": True}, {"nogil": True}]
