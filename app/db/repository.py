@@ -7,7 +7,9 @@ from collections.abc import Sequence
 from datetime import date
 from typing import Any
 
-from sqlalchemy import delete, func, select
+from sqlalchemy import BindParameter, Table, bindparam, delete, func, insert, select, union
+from sqlalchemy.dialects.postgresql import insert as pg_insert
+from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
 
 from app.db.models import (
@@ -108,12 +110,6 @@ def list_subjects(
         select(Subject).where(*where).order_by(Subject.created_at, Subject.id).limit(limit)
     ).offset(offset)
     return session.scalars(query).all(), total
-
-
-def current_plan(session: Session, subject_id: uuid.UUID) -> Plan | None:
-    """The highest plan version of a subject."""
-    query = select(Plan).where(Plan.subject_id == subject_id).order_by(Plan.version.desc()).limit(1)
-    return session.scalars(query).first()
 
 
 def current_plans(session: Session, subject_ids: Sequence[uuid.UUID]) -> dict[uuid.UUID, Plan]:
@@ -320,31 +316,13 @@ def estimate_rows(
     return session.execute(query.order_by(Estimate.date)).all()
 
 
-def estimate_memory_rows(
-    session: Session, subject_id: uuid.UUID, days: Sequence[date]
-) -> Sequence[Any]:
-    """The stored estimates on the given dates, with the controller memory, as column rows."""
-    query = select(
-        Estimate.date,
-        Estimate.fat_mass_kg,
-        Estimate.lean_mass_kg,
-        Estimate.ecf_kg,
-        Estimate.measured_weight_kg,
-        Estimate.q,
-        Estimate.days_since_dxa,
-        Estimate.inputs_assumed,
-        Estimate.weight_residual_kg,
-        Estimate.controller_memory,
-    ).where(Estimate.subject_id == subject_id, Estimate.date.in_(days))
-    return session.execute(query.order_by(Estimate.date)).all()
+def last_estimate_date(session: Session, subject_id: uuid.UUID) -> date | None:
+    """The latest stored estimate's date (the advised day of the last write)."""
+    return session.scalar(select(func.max(Estimate.date)).where(Estimate.subject_id == subject_id))
 
 
-def last_weighed_date(session: Session, subject_id: uuid.UUID, day: date) -> date | None:
-    """The latest date on or before ``day`` with a logged weight."""
-    query = select(func.max(DayLog.date)).where(
-        DayLog.subject_id == subject_id, DayLog.date <= day, DayLog.weight_kg.is_not(None)
-    )
-    return session.scalar(query)
+def delete_estimates_after(session: Session, subject_id: uuid.UUID, day: date) -> None:
+    session.execute(delete(Estimate).where(Estimate.subject_id == subject_id, Estimate.date > day))
 
 
 def last_logged_date(session: Session, subject_id: uuid.UUID) -> date | None:
@@ -355,3 +333,106 @@ def last_logged_date(session: Session, subject_id: uuid.UUID) -> date | None:
     )
     found = [d for d in (day, dxa) if d is not None]
     return max(found) if found else None
+
+
+# The write path's statements, built once with bound parameters: building a select in Python
+# and computing its cache key cost more than running it (about 0.2 ms against 0.05 ms on SQLite).
+
+_SID: BindParameter[uuid.UUID] = bindparam("sid")
+_CURRENT_PLAN = select(Plan).where(Plan.subject_id == _SID).order_by(Plan.version.desc()).limit(1)
+_ESTIMATE_COLUMNS = select(
+    Estimate.date,
+    Estimate.fat_mass_kg,
+    Estimate.lean_mass_kg,
+    Estimate.ecf_kg,
+    Estimate.measured_weight_kg,
+    Estimate.q,
+    Estimate.days_since_dxa,
+    Estimate.inputs_assumed,
+    Estimate.weight_residual_kg,
+    Estimate.controller_memory,
+).where(Estimate.subject_id == _SID)
+_ESTIMATES_ON = _ESTIMATE_COLUMNS.where(Estimate.date.in_(bindparam("days", expanding=True)))
+_ESTIMATES_ON_SORTED = _ESTIMATES_ON.order_by(Estimate.date)
+_LAST_ESTIMATE_DATE = (
+    select(func.max(Estimate.date)).where(Estimate.subject_id == _SID).scalar_subquery()
+)
+# two index lookups in one statement (an OR of the two would scan the subject's rows)
+_ESTIMATES_ON_AND_LAST = union(
+    _ESTIMATES_ON, _ESTIMATE_COLUMNS.where(Estimate.date == _LAST_ESTIMATE_DATE)
+).subquery()
+_ESTIMATES_ON_AND_LAST_SORTED = select(_ESTIMATES_ON_AND_LAST).order_by(
+    _ESTIMATES_ON_AND_LAST.c.date
+)
+_MEASUREMENT_ROWS = (
+    select(Measurement.date, Measurement.fat_mass_kg, Measurement.lean_mass_kg)
+    .where(Measurement.subject_id == _SID)
+    .order_by(Measurement.date, Measurement.created_at)
+)
+_LATEST_VERSION = (
+    select(Recommendation.id, Recommendation.version, Recommendation.inputs_fingerprint)
+    .where(Recommendation.subject_id == _SID, Recommendation.date == bindparam("day"))
+    .order_by(Recommendation.version.desc())
+    .limit(1)
+)
+_LAST_WEIGHED = select(func.max(DayLog.date)).where(
+    DayLog.subject_id == _SID, DayLog.date <= bindparam("day"), DayLog.weight_kg.is_not(None)
+)
+_INSERT_RECOMMENDATION = insert(Recommendation)
+
+
+def _upsert(dialect: str) -> Any:
+    table = Estimate.__table__
+    assert isinstance(table, Table)
+    stmt: Any = (pg_insert if dialect == "postgresql" else sqlite_insert)(table)
+    keys = {"subject_id", "date"}
+    return stmt.on_conflict_do_update(
+        index_elements=[table.c.subject_id, table.c.date],
+        set_={c.name: stmt.excluded[c.name] for c in table.columns if c.name not in keys},
+    )
+
+
+_UPSERT_ESTIMATES = {name: _upsert(name) for name in ("postgresql", "sqlite")}
+
+
+def current_plan(session: Session, subject_id: uuid.UUID) -> Plan | None:
+    """The highest plan version of a subject."""
+    return session.scalars(_CURRENT_PLAN, {"sid": subject_id}).first()
+
+
+def estimate_memory_rows(
+    session: Session, subject_id: uuid.UUID, days: Sequence[date], with_last: bool = False
+) -> Sequence[Any]:
+    """The stored estimates on the given dates (and the latest one, ``with_last``), with the
+    controller memory, as column rows in date order."""
+    stmt = _ESTIMATES_ON_AND_LAST_SORTED if with_last else _ESTIMATES_ON_SORTED
+    return session.connection().execute(stmt, {"sid": subject_id, "days": list(days)}).all()
+
+
+def upsert_estimates(session: Session, rows: Sequence[dict[str, Any]]) -> None:
+    """Insert estimate rows, replacing stored ones of the same subject and date (``INSERT ...
+    ON CONFLICT DO UPDATE`` on both engines, the rows sent as one batch)."""
+    if rows:
+        stmt = _UPSERT_ESTIMATES[session.get_bind().dialect.name]
+        session.connection().execute(stmt, list(rows))
+
+
+def measurement_rows(session: Session, subject_id: uuid.UUID) -> Sequence[Any]:
+    """(date, fat_mass_kg, lean_mass_kg) of every measurement, as column rows in date order."""
+    return session.connection().execute(_MEASUREMENT_ROWS, {"sid": subject_id}).all()
+
+
+def latest_version_row(session: Session, subject_id: uuid.UUID, day: date) -> Any | None:
+    """(id, version, inputs_fingerprint) of the newest recommendation issued for ``day``."""
+    return session.connection().execute(_LATEST_VERSION, {"sid": subject_id, "day": day}).first()
+
+
+def insert_recommendation(session: Session, values: dict[str, Any]) -> None:
+    """Store an issued recommendation (a plain insert: records are never updated)."""
+    session.connection().execute(_INSERT_RECOMMENDATION, values)
+
+
+def last_weighed_date(session: Session, subject_id: uuid.UUID, day: date) -> date | None:
+    """The latest date on or before ``day`` with a logged weight."""
+    found: date | None = session.scalar(_LAST_WEIGHED, {"sid": subject_id, "day": day})
+    return found

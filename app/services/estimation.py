@@ -24,6 +24,7 @@ from app.core.model import ControlModel
 from app.core.parameters import Baseline, ModelParameters, ObserverGains
 from app.core.trajectory import CubicReference
 from app.db import models, repository
+from app.db.base import utcnow
 
 MODEL_VERSION = "bodycomp-core/1"
 PARAMS = ModelParameters()
@@ -101,9 +102,8 @@ def day_inputs(
     return out
 
 
-def core_measurements(
-    subject: models.Subject, rows: Sequence[models.Measurement]
-) -> list[observer.Measurement]:
+def core_measurements(subject: models.Subject, rows: Sequence[Any]) -> list[observer.Measurement]:
+    """Measurements (ORM rows or ``repository.measurement_rows``) as observer inputs."""
     return [
         observer.Measurement(day=day_index(subject, m.date), F=m.fat_mass_kg, L=m.lean_mass_kg)
         for m in rows
@@ -173,7 +173,7 @@ def load_history(session: Session, subject: models.Subject, from_day: int = 0) -
             session, subject.id, from_date - timedelta(days=1)
         )
     logs = day_inputs(subject, repository.day_input_rows(session, subject.id, from_date), carry)
-    meas = core_measurements(subject, repository.list_measurements(session, subject.id))
+    meas = core_measurements(subject, repository.measurement_rows(session, subject.id))
     base_date = subject.baseline_date
     # versions come oldest first, so the newest issued for a day wins
     assumed = {
@@ -235,14 +235,20 @@ class Window:
 
 
 def refresh(
-    session: Session, subject: models.Subject, from_date: date, allocator: Allocator | None = None
+    session: Session,
+    subject: models.Subject,
+    from_date: date,
+    allocator: Allocator | None = None,
+    known_logs: tuple[date, date, Sequence[models.DayLog]] | None = None,
 ) -> Window:
     """Re-run the observer from ``from_date`` and replace the stored estimates from there on.
 
     The estimate of a morning depends on the day before (its inputs) and its own weight, so the
     replay resumes from the stored estimate (and controller memory) of the day before
     ``from_date``, reading only the history from there on; a stored row without a memory (from
-    before it was kept) means a replay from the baseline. Returns what the replay computed, for
+    before it was kept) means a replay from the baseline. ``known_logs`` = (first, last, rows):
+    the caller's flushed day logs of [first, last], which spare reading them again when they are
+    all the logs from the replay's first day on. Returns what the replay computed, for
     :func:`current_recommendation` in the same transaction.
     """
     plan = repository.current_plan(session, subject.id)
@@ -253,22 +259,36 @@ def refresh(
     start: observer.StateEstimate | None = None
     start_memory = 0.0
     y0_row = None
+    stored_last: date | None = None  # the advised day of the previous write
     if start_day > 0:
         wanted = [date_of(subject, start_day)]
         if plan_day is not None and plan_day < start_day:
             wanted.append(date_of(subject, plan_day))
-        found = repository.estimate_memory_rows(session, subject.id, wanted)
+        found = repository.estimate_memory_rows(session, subject.id, wanted, with_last=True)
         rows = {row.date: row for row in found}
+        stored_last = found[-1].date if found else None
         row = rows.get(wanted[0])
-        if row is not None and row.controller_memory is not None and len(rows) == len(wanted):
+        if row is not None and row.controller_memory is not None and set(wanted) <= set(rows):
             start = _estimate(subject.baseline_date, row)
             start_memory = row.controller_memory
             y0_row = rows.get(wanted[-1]) if len(wanted) > 1 else None
     if start is None:
-        start_day = 0
+        start_day, stored_last = 0, None
     from_day_date = date_of(subject, start_day) if start_day > 0 else None
-    log_rows = repository.day_input_rows(session, subject.id, from_day_date)
-    measurements = core_measurements(subject, repository.list_measurements(session, subject.id))
+    log_rows: Sequence[Any]
+    if (
+        known_logs is not None
+        and from_day_date is not None
+        and stored_last is not None
+        and known_logs[0] <= from_day_date
+        and stored_last - timedelta(days=1) <= known_logs[1]
+    ):
+        # nothing was logged after the known span: the previous write advised the day after
+        # its latest log, and that day is within the span
+        log_rows = [r for r in known_logs[2] if r.date >= from_day_date]
+    else:
+        log_rows = repository.day_input_rows(session, subject.id, from_day_date)
+    measurements = core_measurements(subject, repository.measurement_rows(session, subject.id))
     carry = None
     if from_day_date is not None and _needs_carry(log_rows):
         carry = repository.latest_weight_on_or_before(
@@ -309,14 +329,18 @@ def refresh(
             )
         memories = [start_memory, *advisor.memories(spec, estimates[1:], start_memory)]
 
-    repository.delete_estimates_from(session, subject.id, date_of(subject, start_day))
-    session.execute(
-        insert(models.Estimate),
-        [
-            _to_row(subject.id, date_of(subject, e.day), e, m)
-            for e, m in zip(estimates, memories, strict=True)
-        ],
-    )
+    rows_new = [
+        _to_row(subject.id, date_of(subject, e.day), e, m)
+        for e, m in zip(estimates, memories, strict=True)
+    ]
+    if start is None:
+        repository.delete_estimates_from(session, subject.id, subject.baseline_date)
+        session.execute(insert(models.Estimate), rows_new)
+    else:
+        if stored_last is not None and stored_last > date_of(subject, advised):
+            # logs are never deleted, so this is not expected; stay consistent if it happens
+            repository.delete_estimates_after(session, subject.id, date_of(subject, advised))
+        repository.upsert_estimates(session, rows_new)
     today = by_day.get(advised - 1)
     fallback = assumed.get(advised - 1, (base.EI, base.delta))
     previous = (
@@ -458,26 +482,29 @@ def current_recommendation(
     )
     fingerprint = _fingerprint(plan, spec, inputs)
     day = date_of(subject, advised)
-    latest = repository.latest_recommendation(session, subject.id, day)
+    latest = repository.latest_version_row(session, subject.id, day)
     if latest is not None and latest.inputs_fingerprint == fingerprint:
-        return latest
+        issued = session.get(models.Recommendation, latest.id)
+        assert issued is not None
+        return issued
     advice = advisor.advise_from(window.model, spec, inputs, allocator)
     previous = inputs.previous_inputs
-    rec = models.Recommendation(
-        subject_id=subject.id,
-        date=day,
-        version=1 if latest is None else latest.version + 1,
-        energy_intake_kcal=advice.energy_intake,
-        activity_delta=advice.delta,
-        physical_activity_kcal=advice.physical_activity,
-        reference_kg=advice.reference,
-        output_kg=advice.output,
-        controller=advice.controller,
-        status=advice.status,
-        active_bounds=list(advice.active_bounds),
-        residual_slope_kg_per_day=advice.residual_slope,
-        inputs_fingerprint=fingerprint,
-        inputs={
+    values: dict[str, Any] = {
+        "id": uuid.uuid4(),
+        "subject_id": subject.id,
+        "date": day,
+        "version": 1 if latest is None else latest.version + 1,
+        "energy_intake_kcal": advice.energy_intake,
+        "activity_delta": advice.delta,
+        "physical_activity_kcal": advice.physical_activity,
+        "reference_kg": advice.reference,
+        "output_kg": advice.output,
+        "controller": advice.controller,
+        "status": advice.status,
+        "active_bounds": list(advice.active_bounds),
+        "residual_slope_kg_per_day": advice.residual_slope,
+        "inputs_fingerprint": fingerprint,
+        "inputs": {
             "plan_id": str(plan.id),
             "plan_version": plan.version,
             "estimate": {
@@ -491,11 +518,11 @@ def current_recommendation(
             "reference_slope_kg_per_day": spec.reference.slope(advised),
             "bounds": _bounds_dict(advice.limits),
         },
-        model_version=MODEL_VERSION,
-    )
-    session.add(rec)
-    session.flush()
-    return rec
+        "model_version": MODEL_VERSION,
+        "issued_at": utcnow(),
+    }
+    repository.insert_recommendation(session, values)
+    return models.Recommendation(**values)
 
 
 def _bounds_dict(limits: tuple[float, float, float, float]) -> dict[str, dict[str, float]]:

@@ -113,12 +113,16 @@ def _store(
 ) -> DayLog:
     row = rows.get(day)
     if row is None:
-        row = DayLog(subject_id=subject.id, date=day)
+        row = rows[day] = DayLog(subject_id=subject.id, date=day)
         session.add(row)
     for name, value in v.items():
         setattr(row, name, value)
     row.updated_at = utcnow()
     return row
+
+
+def _date(row: DayLog) -> date:
+    return row.date
 
 
 def _extras(
@@ -158,7 +162,8 @@ def put_day(
     row = _store(session, subject, rows, day, days[day])
     session.flush()
     repository.add_audit(session, principal.id, "day.put", subject.id, {"date": day.isoformat()})
-    replayed = estimation.refresh(session, subject, day, allocator)
+    known = (day - timedelta(days=1), day + timedelta(days=1), sorted(rows.values(), key=_date))
+    replayed = estimation.refresh(session, subject, day, allocator, known)
     estimate, recommendation = _extras(session, subject, day, allocator, replayed)
     result = DayWriteResponse(
         day=DayRead.model_validate(row), estimate=estimate, recommendation=recommendation
@@ -199,7 +204,10 @@ def put_days(
         session, principal.id, "days.put", subject.id,
         {"dates": [d.isoformat() for d in sorted(changed)]},
     )  # fmt: skip
-    replayed = estimation.refresh(session, subject, first, allocator)
+    span = (first - timedelta(days=1), last + timedelta(days=1))
+    replayed = estimation.refresh(
+        session, subject, first, allocator, (*span, sorted(rows.values(), key=_date))
+    )
     estimate, recommendation = _extras(session, subject, last, allocator, replayed)
     result = DayBatchResponse(
         days=[DayRead.model_validate(row) for row in stored],
