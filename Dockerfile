@@ -24,6 +24,8 @@ RUN /opt/build/bin/pip wheel --quiet --no-deps . -w /wheels
 
 FROM ${BASE_IMAGE} AS runtime
 # One BLAS/OpenMP thread per process: scale with uvicorn workers (WEB_CONCURRENCY) or replicas.
+# The observer's compiled kernel is cached under /tmp (writable even with a read-only root, as
+# compose runs it): the first worker of a container compiles it (~1.3 s), later ones load it.
 ENV PATH=/opt/venv/bin:$PATH \
     PYTHONUNBUFFERED=1 \
     PYTHONDONTWRITEBYTECODE=1 \
@@ -32,6 +34,7 @@ ENV PATH=/opt/venv/bin:$PATH \
     OPENBLAS_NUM_THREADS=1 \
     MKL_NUM_THREADS=1 \
     MPLCONFIGDIR=/tmp/matplotlib \
+    NUMBA_CACHE_DIR=/tmp/numba-cache \
     PORT=8000 \
     WEB_CONCURRENCY=1
 RUN --mount=type=bind,from=builder,source=/wheels,target=/wheels \

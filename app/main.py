@@ -23,6 +23,7 @@ from app.api.routes import (
     subjects,
     tokens,
 )
+from app.core import observer
 from app.core.allocation import Allocator
 from app.db import migrations
 from app.db.session import build_engine, build_sessionmaker
@@ -47,13 +48,15 @@ def build_allocator() -> Allocator:
 
 @asynccontextmanager
 async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-    """Engine, sessionmaker and allocator are built once here and disposed of at shutdown."""
+    """Engine, sessionmaker and allocator are built once here and disposed of at shutdown; the
+    observer's compiled kernel is loaded here too."""
     settings: Settings = app.state.settings
     engine = build_engine(settings.database_url, echo=settings.database_echo)
     app.state.engine = engine
     app.state.sessionmaker = build_sessionmaker(engine)
     app.state.migration_heads = migrations.head_revisions()
     app.state.allocator = build_allocator()
+    observer.warm_up()  # the replay kernel compiled or loaded from its cache before any request
     try:
         yield
     finally:
