@@ -7,10 +7,10 @@ from collections.abc import Sequence
 from datetime import date
 from typing import Any
 
-from sqlalchemy import BindParameter, Table, bindparam, delete, func, insert, select, union
+from sqlalchemy import BindParameter, Table, bindparam, cast, delete, func, insert, select, union
 from sqlalchemy.dialects.postgresql import insert as pg_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, aliased
 
 from app.db.models import (
     ApiToken,
@@ -24,6 +24,19 @@ from app.db.models import (
     Recommendation,
     Subject,
 )
+
+
+def lock_subject_with_plan(session: Session, subject: Subject) -> Plan | None:
+    """Take the subject's write lock (as :func:`lock_subject`), re-read its row into ``subject``
+    and read its current plan, in one statement. Returns the plan (None without one); raises
+    LookupError if the row is gone."""
+    row = session.execute(
+        _LOCK_WITH_PLAN, {"sid": subject.id}, execution_options={"populate_existing": True}
+    ).first()
+    if row is None:
+        raise LookupError("no such subject")
+    plan: Plan | None = row[1]
+    return plan
 
 
 def lock_subject(session: Session, subject_id: uuid.UUID) -> None:
@@ -378,7 +391,51 @@ _LATEST_VERSION = (
 _LAST_WEIGHED = select(func.max(DayLog.date)).where(
     DayLog.subject_id == _SID, DayLog.date <= bindparam("day"), DayLog.weight_kg.is_not(None)
 )
-_INSERT_RECOMMENDATION = insert(Recommendation)
+_OTHER_PLAN = aliased(Plan)
+_LATEST_PLAN_VERSION = (
+    select(func.max(_OTHER_PLAN.version))
+    .where(_OTHER_PLAN.subject_id == Subject.id)
+    .correlate(Subject)
+    .scalar_subquery()
+)
+_LOCK_WITH_PLAN = (
+    select(Subject, Plan)
+    .outerjoin(Plan, (Plan.subject_id == Subject.id) & (Plan.version == _LATEST_PLAN_VERSION))
+    .where(Subject.id == _SID)
+    .with_for_update(of=Subject)
+)
+_NEWEST_VERSION = (
+    select(func.max(Recommendation.version))
+    .where(Recommendation.subject_id == _SID, Recommendation.date == bindparam("day"))
+    .scalar_subquery()
+)
+
+
+def _issue(dialect: str) -> Any:
+    """INSERT the next version SELECTed from the parameters unless the newest version carries
+    the same fingerprint, RETURNING the version (PostgreSQL needs the parameters' types)."""
+    table = Recommendation.__table__
+    assert isinstance(table, Table)
+    values = []
+    for c in table.columns:
+        if c.name == "version":
+            values.append(func.coalesce(_NEWEST_VERSION, 0) + 1)
+        else:
+            param = bindparam(c.name, type_=c.type)
+            values.append(cast(param, c.type) if dialect == "postgresql" else param)
+    same = select(Recommendation.id).where(
+        Recommendation.subject_id == _SID,
+        Recommendation.date == bindparam("day"),
+        Recommendation.version == _NEWEST_VERSION,
+        Recommendation.inputs_fingerprint == bindparam("inputs_fingerprint"),
+    )
+    rows = select(*values).where(~same.exists())
+    return (
+        insert(table).from_select([c.name for c in table.columns], rows).returning(table.c.version)
+    )
+
+
+_ISSUE = {name: _issue(name) for name in ("postgresql", "sqlite")}
 
 
 def _upsert(dialect: str) -> Any:
@@ -422,14 +479,15 @@ def measurement_rows(session: Session, subject_id: uuid.UUID) -> Sequence[Any]:
     return session.connection().execute(_MEASUREMENT_ROWS, {"sid": subject_id}).all()
 
 
-def latest_version_row(session: Session, subject_id: uuid.UUID, day: date) -> Any | None:
-    """(id, version, inputs_fingerprint) of the newest recommendation issued for ``day``."""
-    return session.connection().execute(_LATEST_VERSION, {"sid": subject_id, "day": day}).first()
-
-
-def insert_recommendation(session: Session, values: dict[str, Any]) -> None:
-    """Store an issued recommendation (a plain insert: records are never updated)."""
-    session.connection().execute(_INSERT_RECOMMENDATION, values)
+def issue_recommendation(session: Session, values: dict[str, Any]) -> int | None:
+    """Store a recommendation as the next version for its subject and date, unless the newest
+    version has the same ``inputs_fingerprint``. Returns the new version, or None when the
+    newest record already stands for these inputs. One statement (``INSERT ... SELECT ...
+    RETURNING``); records are never updated."""
+    stmt = _ISSUE[session.get_bind().dialect.name]
+    params = {**values, "sid": values["subject_id"], "day": values["date"], "version": None}
+    version: int | None = session.connection().execute(stmt, params).scalar()
+    return version
 
 
 def last_weighed_date(session: Session, subject_id: uuid.UUID, day: date) -> date | None:

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import date, timedelta
 from functools import lru_cache
-from typing import Any, cast
+from typing import Any, Literal, cast
 
 from sqlalchemy import insert
 from sqlalchemy.orm import Session
@@ -240,6 +240,7 @@ def refresh(
     from_date: date,
     allocator: Allocator | None = None,
     known_logs: tuple[date, date, Sequence[models.DayLog]] | None = None,
+    plan: models.Plan | Literal["load"] | None = "load",
 ) -> Window:
     """Re-run the observer from ``from_date`` and replace the stored estimates from there on.
 
@@ -248,10 +249,12 @@ def refresh(
     ``from_date``, reading only the history from there on; a stored row without a memory (from
     before it was kept) means a replay from the baseline. ``known_logs`` = (first, last, rows):
     the caller's flushed day logs of [first, last], which spare reading them again when they are
-    all the logs from the replay's first day on. Returns what the replay computed, for
+    all the logs from the replay's first day on; ``plan``, the current plan when the caller has
+    just read it under the subject's lock. Returns what the replay computed, for
     :func:`current_recommendation` in the same transaction.
     """
-    plan = repository.current_plan(session, subject.id)
+    if plan == "load":
+        plan = repository.current_plan(session, subject.id)
     model = control_model(subject, plan)
     base = model.baseline
     start_day = max(0, day_index(subject, from_date) - 1)
@@ -482,18 +485,12 @@ def current_recommendation(
     )
     fingerprint = _fingerprint(plan, spec, inputs)
     day = date_of(subject, advised)
-    latest = repository.latest_version_row(session, subject.id, day)
-    if latest is not None and latest.inputs_fingerprint == fingerprint:
-        issued = session.get(models.Recommendation, latest.id)
-        assert issued is not None
-        return issued
     advice = advisor.advise_from(window.model, spec, inputs, allocator)
     previous = inputs.previous_inputs
     values: dict[str, Any] = {
         "id": uuid.uuid4(),
         "subject_id": subject.id,
         "date": day,
-        "version": 1 if latest is None else latest.version + 1,
         "energy_intake_kcal": advice.energy_intake,
         "activity_delta": advice.delta,
         "physical_activity_kcal": advice.physical_activity,
@@ -521,8 +518,12 @@ def current_recommendation(
         "model_version": MODEL_VERSION,
         "issued_at": utcnow(),
     }
-    repository.insert_recommendation(session, values)
-    return models.Recommendation(**values)
+    version = repository.issue_recommendation(session, values)
+    if version is None:  # the newest record already stands for these inputs
+        issued = repository.latest_recommendation(session, subject.id, day)
+        assert issued is not None
+        return issued
+    return models.Recommendation(**values, version=version)
 
 
 def _bounds_dict(limits: tuple[float, float, float, float]) -> dict[str, dict[str, float]]:

@@ -15,7 +15,7 @@ from sqlalchemy.orm import Session
 from app.core.allocation import Allocator
 from app.db import repository
 from app.db.base import utcnow
-from app.db.models import DayLog, Measurement, Principal, Subject
+from app.db.models import DayLog, Measurement, Plan, Principal, Subject
 from app.errors import Conflict, NotFound, ValidationProblem
 from app.schemas.day import (
     DAY_FIELDS,
@@ -36,12 +36,16 @@ Loc = list[str | int]
 Values = dict[str, Any]
 
 
-def _lock(session: Session, subject: Subject) -> None:
-    """Take the subject's write lock and re-read it: it may have been deleted meanwhile."""
-    repository.lock_subject(session, subject.id)
-    session.refresh(subject)
+def _lock(session: Session, subject: Subject) -> Plan | None:
+    """Take the subject's write lock and re-read it (it may have been deleted meanwhile) with its
+    current plan, in one statement; returns the plan."""
+    try:
+        plan = repository.lock_subject_with_plan(session, subject)
+    except LookupError as exc:
+        raise NotFound("No such subject.") from exc
     if subject.deleted_at is not None:
         raise NotFound("No such subject.")
+    return plan
 
 
 def today_utc() -> date:
@@ -150,7 +154,7 @@ def put_day(
     allocator: Allocator | None,
 ) -> DayWriteResponse:
     """Upsert one day's log, re-estimate from that day, commit."""
-    _lock(session, subject)
+    plan = _lock(session, subject)
     check_date(subject, day, ["path", "date"])
     window = repository.list_days(
         session, subject.id, day - timedelta(days=1), day + timedelta(days=1)
@@ -163,7 +167,7 @@ def put_day(
     session.flush()
     repository.add_audit(session, principal.id, "day.put", subject.id, {"date": day.isoformat()})
     known = (day - timedelta(days=1), day + timedelta(days=1), sorted(rows.values(), key=_date))
-    replayed = estimation.refresh(session, subject, day, allocator, known)
+    replayed = estimation.refresh(session, subject, day, allocator, known, plan)
     estimate, recommendation = _extras(session, subject, day, allocator, replayed)
     result = DayWriteResponse(
         day=DayRead.model_validate(row), estimate=estimate, recommendation=recommendation
@@ -181,7 +185,7 @@ def put_days(
     claim: idempotency.Claim | None,
 ) -> DayBatchResponse:
     """Upsert many days, all or nothing; re-estimate from the earliest, commit."""
-    _lock(session, subject)
+    plan = _lock(session, subject)
     changed: dict[date, Loc] = {}
     for i, item in enumerate(payload.days):
         loc: Loc = ["body", "days", i]
@@ -206,7 +210,7 @@ def put_days(
     )  # fmt: skip
     span = (first - timedelta(days=1), last + timedelta(days=1))
     replayed = estimation.refresh(
-        session, subject, first, allocator, (*span, sorted(rows.values(), key=_date))
+        session, subject, first, allocator, (*span, sorted(rows.values(), key=_date)), plan
     )
     estimate, recommendation = _extras(session, subject, last, allocator, replayed)
     result = DayBatchResponse(
@@ -235,7 +239,7 @@ def add_measurement(
     claim: idempotency.Claim | None,
 ) -> MeasurementRead:
     """Store a DXA result (one per date), re-estimate from its date, commit."""
-    _lock(session, subject)
+    plan = _lock(session, subject)
     check_date(subject, payload.date, ["body", "date"])
     if repository.get_measurement_on(session, subject.id, payload.date, payload.method):
         raise Conflict(f"A {payload.method} result for {payload.date.isoformat()} already exists.")
@@ -260,7 +264,7 @@ def add_measurement(
         session, principal.id, "measurement.create", subject.id,
         {"id": str(row.id), "date": payload.date.isoformat()},
     )  # fmt: skip
-    estimation.refresh(session, subject, payload.date, allocator)
+    estimation.refresh(session, subject, payload.date, allocator, plan=plan)
     result = MeasurementRead.model_validate(row)
     idempotency.record(session, claim, 201, result)
     session.commit()
