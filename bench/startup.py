@@ -8,7 +8,10 @@ and a subject with 30 logged days (untimed); then, ``--runs`` times, starts ``bo
 and to the response of a ``PUT`` of a day (a new weight, so the response carries a freshly
 computed recommendation), then a second ``PUT`` (nothing heavy may happen per request). In the
 same run it times ``python -c pass``, ``import cvxpy`` and ``import app.main`` + the lifespan's
-work in fresh interpreters, for the ratios. Writes ``bench/results/startup.json``.
+work in fresh interpreters, for the ratios. The runs load the observer's compiled kernel from a
+numba cache the set-up run filled (``NUMBA_CACHE_DIR`` in the temporary directory); one more run
+starts with an empty cache, as the first start after an install does (the kernel compiles).
+Writes ``bench/results/startup.json``.
 """
 
 from __future__ import annotations
@@ -45,8 +48,11 @@ app = create_app()
 t3 = time.perf_counter()
 build_allocator()
 t4 = time.perf_counter()
+from app.core import observer
+observer.warm_up()
+t5 = time.perf_counter()
 print(json.dumps({"import_cvxpy": t1 - t0, "import_app_main": t2 - t1, "create_app": t3 - t2,
-                  "allocator": t4 - t3}))
+                  "allocator": t4 - t3, "replay_kernel_warm_up": t5 - t4}))
 """
 
 
@@ -107,7 +113,8 @@ def main() -> int:
         return 1
     with tempfile.TemporaryDirectory(prefix="bodycomp-startup-") as tmp:
         env = {**os.environ, "DATABASE_URL": f"sqlite:///{tmp}/bench.db", "APP_LOG_LEVEL": "WARNING",
-               "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}  # fmt: skip
+               "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+               "NUMBA_CACHE_DIR": f"{tmp}/numba-cache"}  # fmt: skip
         token = subprocess.run(
             [str(BODYCOMP), "create-token", "--role", "clinician"],
             env=env, check=True, capture_output=True, text=True, cwd=tmp,
@@ -140,9 +147,11 @@ def main() -> int:
 
         put_path = f"/v1/subjects/{sid}/days/{(base_day + timedelta(days=29)).isoformat()}"
         runs = []
-        for i in range(args.runs):
+        for i in range(args.runs + 1):
+            cold = i == args.runs  # the last run: an empty kernel cache
+            run_env = {**env, "NUMBA_CACHE_DIR": f"{tmp}/numba-cold"} if cold else env
             t0 = time.perf_counter()
-            proc = serve(args.port, env)
+            proc = serve(args.port, run_env)
             try:
                 wait_port(args.port, t0 + 60)
                 t_port = time.perf_counter() - t0
@@ -166,14 +175,17 @@ def main() -> int:
             finally:
                 stop(proc)
             runs.append({"port_open_s": t_port, "healthz_s": t_health, "first_recommendation_s": t_rec,
-                         "first_request_s": t_rec - t_health, "second_request_s": second})  # fmt: skip
+                         "first_request_s": t_rec - t_health, "second_request_s": second,
+                         "kernel_cache": "empty" if cold else "filled"})  # fmt: skip
 
         bare = min(fresh_python("pass", env) for _ in range(3))
         cvx = min(fresh_python("import cvxpy", env) for _ in range(3))
         phases = json.loads(subprocess.run([sys.executable, "-c", PHASES], env=env, cwd=ROOT,
                                            check=True, capture_output=True, text=True).stdout)  # fmt: skip
 
-    med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+    warm = [r for r in runs if r["kernel_cache"] == "filled"]
+    cold_run = next(r for r in runs if r["kernel_cache"] == "empty")
+    med = {k: statistics.median(r[k] for r in warm) for k in warm[0] if k != "kernel_cache"}
     first = med["first_recommendation_s"]
     rows = [
         ("process start -> port open", med["port_open_s"], med["port_open_s"] / first),
@@ -181,10 +193,15 @@ def main() -> int:
         ("process start -> first recommendation", first, 1.0),
         ("  of which the first PUT itself", med["first_request_s"], med["first_request_s"] / first),
         ("the second PUT", med["second_request_s"], med["second_request_s"] / first),
+        (
+            "first start after install (kernel compiled) -> first recommendation",
+            cold_run["first_recommendation_s"],
+            cold_run["first_recommendation_s"] / first,
+        ),
         ("python -c pass (fresh interpreter)", bare, bare / first),
         ("python -c 'import cvxpy'", cvx, cvx / first),
     ]
-    print(f"median of {args.runs} runs (SQLite, 1 worker)")
+    print(f"median of {args.runs} runs (SQLite, 1 worker, kernel loaded from its cache)")
     print(table(["step", "seconds", "x first recommendation"], rows))
     print("\nin-process phases (fresh interpreter):")
     print(table(["phase", "seconds"], [(k, v) for k, v in phases.items()]))

@@ -30,8 +30,12 @@ from sqlalchemy.orm import Session, sessionmaker
 
 SQLITE_BUSY_TIMEOUT_MS = 30_000
 POSTGRES_LOCK_TIMEOUT_MS = 30_000
-POOL_SIZE = 10
-POOL_OVERFLOW = 5
+# Sessions open at once per process (requests beyond queue in the event loop, first come first
+# served): 4, about two per core. More run side by side in threads and contend for the GIL;
+# on 2 cores with 15 the recommendation path served ~147 req/s on PostgreSQL, with 4 ~190
+# (bench/http_load.py, bench/RESULTS.md section 4).
+POOL_SIZE = 3
+POOL_OVERFLOW = 1
 SLOT_TIMEOUT_S = 30.0
 IMMEDIATE = "sqlite_immediate"
 GATE_POLL_S = 0.001
