@@ -7,7 +7,23 @@ from collections.abc import Sequence
 from datetime import date
 from typing import Any
 
-from sqlalchemy import BindParameter, Table, bindparam, cast, delete, func, insert, select, union
+from sqlalchemy import (
+    BindParameter,
+    Boolean,
+    DateTime,
+    Double,
+    Integer,
+    Table,
+    bindparam,
+    cast,
+    delete,
+    func,
+    insert,
+    literal,
+    null,
+    select,
+    union_all,
+)
 from sqlalchemy.dialects.postgresql import insert as pg_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session, aliased
@@ -371,11 +387,34 @@ _LAST_ESTIMATE_DATE = (
     select(func.max(Estimate.date)).where(Estimate.subject_id == _SID).scalar_subquery()
 )
 # two index lookups in one statement (an OR of the two would scan the subject's rows)
-_ESTIMATES_ON_AND_LAST = union(
-    _ESTIMATES_ON, _ESTIMATE_COLUMNS.where(Estimate.date == _LAST_ESTIMATE_DATE)
+# A replay's start in one round trip: the stored estimates on the given dates, the latest one
+# and every measurement, told apart by ``kind`` (measurements fill the first columns and leave
+# the rest NULL). Separate index lookups under UNION ALL (an OR would scan the subject's rows).
+_KIND = "kind"
+_ESTIMATE_KIND, _LAST_KIND, _MEASUREMENT_KIND = 0, 1, 2
+_NO_TIME = cast(null(), DateTime(timezone=True)).label("created_at")
+_WINDOW_START = union_all(
+    _ESTIMATES_ON.add_columns(literal(_ESTIMATE_KIND).label(_KIND), _NO_TIME),
+    _ESTIMATE_COLUMNS.where(Estimate.date == _LAST_ESTIMATE_DATE).add_columns(
+        literal(_LAST_KIND).label(_KIND), _NO_TIME
+    ),
+    select(
+        Measurement.date,
+        Measurement.fat_mass_kg,
+        Measurement.lean_mass_kg,
+        cast(null(), Double),
+        cast(null(), Double),
+        cast(null(), Double),
+        cast(null(), Integer),
+        cast(null(), Boolean),
+        cast(null(), Double),
+        cast(null(), Double),
+        literal(_MEASUREMENT_KIND).label(_KIND),
+        Measurement.created_at,
+    ).where(Measurement.subject_id == _SID),
 ).subquery()
-_ESTIMATES_ON_AND_LAST_SORTED = select(_ESTIMATES_ON_AND_LAST).order_by(
-    _ESTIMATES_ON_AND_LAST.c.date
+_WINDOW_START_SORTED = select(_WINDOW_START).order_by(
+    _WINDOW_START.c.kind, _WINDOW_START.c.date, _WINDOW_START.c.created_at
 )
 _MEASUREMENT_ROWS = (
     select(Measurement.date, Measurement.fat_mass_kg, Measurement.lean_mass_kg)
@@ -458,12 +497,32 @@ def current_plan(session: Session, subject_id: uuid.UUID) -> Plan | None:
 
 
 def estimate_memory_rows(
-    session: Session, subject_id: uuid.UUID, days: Sequence[date], with_last: bool = False
+    session: Session, subject_id: uuid.UUID, days: Sequence[date]
 ) -> Sequence[Any]:
-    """The stored estimates on the given dates (and the latest one, ``with_last``), with the
-    controller memory, as column rows in date order."""
-    stmt = _ESTIMATES_ON_AND_LAST_SORTED if with_last else _ESTIMATES_ON_SORTED
-    return session.connection().execute(stmt, {"sid": subject_id, "days": list(days)}).all()
+    """The stored estimates on the given dates, with the controller memory, as column rows in
+    date order."""
+    return (
+        session.connection()
+        .execute(_ESTIMATES_ON_SORTED, {"sid": subject_id, "days": list(days)})
+        .all()
+    )
+
+
+def window_start_rows(
+    session: Session, subject_id: uuid.UUID, days: Sequence[date]
+) -> tuple[list[Any], Any | None, list[Any]]:
+    """In one statement: the stored estimates on ``days`` (as :func:`estimate_memory_rows`),
+    the latest stored estimate (None without any) and every measurement (as
+    :func:`measurement_rows`)."""
+    rows = (
+        session.connection()
+        .execute(_WINDOW_START_SORTED, {"sid": subject_id, "days": list(days)})
+        .all()
+    )
+    on = [r for r in rows if r.kind == _ESTIMATE_KIND]
+    last = next((r for r in rows if r.kind == _LAST_KIND), None)
+    measurements = [r for r in rows if r.kind == _MEASUREMENT_KIND]
+    return on, last, measurements
 
 
 def upsert_estimates(session: Session, rows: Sequence[dict[str, Any]]) -> None:

@@ -263,13 +263,16 @@ def refresh(
     start_memory = 0.0
     y0_row = None
     stored_last: date | None = None  # the advised day of the previous write
+    measurement_rows: Sequence[Any] | None = None
     if start_day > 0:
         wanted = [date_of(subject, start_day)]
         if plan_day is not None and plan_day < start_day:
             wanted.append(date_of(subject, plan_day))
-        found = repository.estimate_memory_rows(session, subject.id, wanted, with_last=True)
+        found, last_row, measurement_rows = repository.window_start_rows(
+            session, subject.id, wanted
+        )
         rows = {row.date: row for row in found}
-        stored_last = found[-1].date if found else None
+        stored_last = None if last_row is None else last_row.date
         row = rows.get(wanted[0])
         if row is not None and row.controller_memory is not None and set(wanted) <= set(rows):
             start = _estimate(subject.baseline_date, row)
@@ -291,7 +294,9 @@ def refresh(
         log_rows = [r for r in known_logs[2] if r.date >= from_day_date]
     else:
         log_rows = repository.day_input_rows(session, subject.id, from_day_date)
-    measurements = core_measurements(subject, repository.measurement_rows(session, subject.id))
+    if measurement_rows is None:
+        measurement_rows = repository.measurement_rows(session, subject.id)
+    measurements = core_measurements(subject, measurement_rows)
     carry = None
     if from_day_date is not None and _needs_carry(log_rows):
         carry = repository.latest_weight_on_or_before(

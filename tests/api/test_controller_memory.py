@@ -28,6 +28,13 @@ def _full_history_advice(session: Session, sid: str) -> tuple[advisor.Advice, li
     plan = repository.current_plan(session, subject.id)
     assert plan is not None
     estimates = estimation.stored_estimates(session, subject, plan)
+    # the stored mornings are those of a replay from the baseline
+    fresh = estimation.replay_all(subject, plan, estimation.load_history(session, subject))
+    assert [e.day for e in fresh] == [e.day for e in estimates]
+    for got, want in zip(estimates, fresh, strict=True):
+        assert got.x == pytest.approx(want.x, abs=1e-9, rel=0)
+        assert got.measured_weight == want.measured_weight
+        assert got.days_since_measurement == want.days_since_measurement
     spec = estimation.plan_spec(subject, plan, estimates)
     advised = estimates[-1].day
     applied = {advised - 1: estimation.applied_on(session, subject, advised - 1)}
