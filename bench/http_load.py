@@ -256,6 +256,36 @@ def run_engine(engine: str, url: str, args: argparse.Namespace, tmp: Path) -> li
     return results
 
 
+def summarise(
+    results: list[dict[str, Any]], engines: list[str], connections: list[int], rounds: int
+) -> tuple[list[tuple[Any, ...]], list[dict[str, Any]]]:
+    """The table's rows and the JSON summary from the runs: ratios of adjacent rounds."""
+    rows, summary = [], []
+    for engine in engines:
+        for conns in connections:
+            runs = [r for r in results if r["engine"] == engine and r["connections"] == conns]
+            if not runs:
+                continue
+            ratios = []
+            for rnd in range(rounds):
+                pair = {r["endpoint"]: r for r in runs if r["round"] == rnd}
+                base = pair["plain_write"]["rps"]
+                ratios.append(pair["recommendation"]["rps"] / base if base else float("nan"))
+            rec = [r for r in runs if r["endpoint"] == "recommendation"]
+            pw = [r for r in runs if r["endpoint"] == "plain_write"]
+            ratio = sum(ratios) / len(ratios)
+            p99 = max(r["p99_us"] for r in rec) / 1e3
+            errors = sum(r["errors"] for r in runs)
+            ok = ratio >= TARGET_RATIO and errors == 0 and (conns != 16 or p99 <= TARGET_P99_MS)
+            rows.append((engine, conns, sum(r["rps"] for r in pw) / len(pw),
+                         sum(r["rps"] for r in rec) / len(rec), ratio,
+                         max(r["p99_us"] for r in pw) / 1e3, p99, errors, "yes" if ok else "NO"))  # fmt: skip
+            summary.append({"engine": engine, "connections": conns, "ratio": ratio,
+                            "ratios_by_round": ratios, "recommendation_p99_ms": p99,
+                            "errors": errors, "meets_targets": ok})  # fmt: skip
+    return rows, summary
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=int, default=10, help="seconds per wrk run")
@@ -267,7 +297,14 @@ def main() -> int:
     ap.add_argument("--history-days", type=int, default=60)
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--postgres", default=os.environ.get("BENCH_POSTGRES_URL", DEFAULT_POSTGRES))
+    ap.add_argument("--replot", action="store_true",
+                    help="only redraw bench/results/http.png from bench/results/http.json")  # fmt: skip
     args = ap.parse_args()
+    if args.replot:
+        saved = json.loads((RESULTS / "http.json").read_text())
+        cfg = saved["settings"]
+        plot(summarise(saved["runs"], cfg["engines"], cfg["connections"], cfg["rounds"])[0])
+        return 0
     if shutil.which("wrk") is None:
         print("wrk is not installed (Debian: apt-get install -y wrk); skipping the HTTP bench")
         return 0
@@ -287,29 +324,7 @@ def main() -> int:
             finally:
                 drop_database(args.postgres, name)
 
-    rows, summary = [], []
-    for engine in args.engines:
-        for conns in args.connections:
-            runs = [r for r in results if r["engine"] == engine and r["connections"] == conns]
-            if not runs:
-                continue
-            ratios = []
-            for rnd in range(args.rounds):
-                pair = {r["endpoint"]: r for r in runs if r["round"] == rnd}
-                base = pair["plain_write"]["rps"]
-                ratios.append(pair["recommendation"]["rps"] / base if base else float("nan"))
-            rec = [r for r in runs if r["endpoint"] == "recommendation"]
-            pw = [r for r in runs if r["endpoint"] == "plain_write"]
-            ratio = sum(ratios) / len(ratios)
-            p99 = max(r["p99_us"] for r in rec) / 1e3
-            errors = sum(r["errors"] for r in runs)
-            ok = ratio >= TARGET_RATIO and errors == 0 and (conns != 16 or p99 <= TARGET_P99_MS)
-            rows.append((engine, conns, sum(r["rps"] for r in pw) / len(pw),
-                         sum(r["rps"] for r in rec) / len(rec), ratio,
-                         max(r["p99_us"] for r in pw) / 1e3, p99, errors, "yes" if ok else "NO"))  # fmt: skip
-            summary.append({"engine": engine, "connections": conns, "ratio": ratio,
-                            "ratios_by_round": ratios, "recommendation_p99_ms": p99,
-                            "errors": errors, "meets_targets": ok})  # fmt: skip
+    rows, summary = summarise(results, args.engines, args.connections, args.rounds)
     print(f"\n{args.workers} workers, wrk -t1, {args.duration} s a run, {args.rounds} rounds, "
           f"{args.subjects} subjects x {args.history_days} days")  # fmt: skip
     print(table(["engine", "conns", "plain req/s", "rec req/s", "rec/plain", "plain p99 ms",
@@ -317,7 +332,44 @@ def main() -> int:
     path = write_json("http", {"settings": vars(args), "summary": summary, "runs": results,
                                "targets": {"ratio": TARGET_RATIO, "p99_ms_at_16": TARGET_P99_MS}})  # fmt: skip
     print(f"wrote {path}")
+    plot(rows)
     return 0
+
+
+def plot(rows: list[tuple[Any, ...]]) -> None:
+    """Throughput of both endpoints and the recommendation's p99 per engine and connection
+    count, as bench/results/http.png (skipped without matplotlib, the ``plots`` extra)."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("matplotlib is not installed: no plot (pip install -e '.[plots]')")
+        return
+    labels = [f"{r[0]}\n{r[1]} conns" for r in rows]
+    x = range(len(rows))
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 3.8))
+    ax.bar([i - 0.2 for i in x], [r[2] for r in rows], 0.4, label="plain write")
+    ax.bar([i + 0.2 for i in x], [r[3] for r in rows], 0.4, label="with recommendation")
+    for i, r in enumerate(rows):
+        ax.annotate(f"{r[4]:.2f}x", (i + 0.2, r[3]), ha="center", va="bottom", fontsize=8)
+    ax.set_xticks(list(x), labels)
+    ax.set_ylabel("requests / s")
+    ax.set_title(f"throughput (target: recommendation >= {TARGET_RATIO}x plain)")
+    ax.legend(fontsize=8)
+    ax2.bar([i - 0.2 for i in x], [r[5] for r in rows], 0.4, label="plain write")
+    ax2.bar([i + 0.2 for i in x], [r[6] for r in rows], 0.4, label="with recommendation")
+    ax2.axhline(TARGET_P99_MS, color="k", lw=0.8, ls="--", label="target at 16 conns")
+    ax2.set_xticks(list(x), labels)
+    ax2.set_ylabel("p99 latency, ms")
+    ax2.set_yscale("log")
+    ax2.set_title("p99 latency")
+    ax2.legend(fontsize=8)
+    fig.tight_layout()
+    out = RESULTS / "http.png"
+    fig.savefig(out, dpi=110)
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":
