@@ -38,7 +38,10 @@ POOL_SIZE = 3
 POOL_OVERFLOW = 1
 SLOT_TIMEOUT_S = 30.0
 IMMEDIATE = "sqlite_immediate"
-GATE_POLL_S = 0.001
+# How often a worker's head writer retries the file lock another worker holds: the slot is idle
+# for half of this on average at every hand-over between workers. 0.2 ms rather than 1 ms
+# raised SQLite write throughput on 2 workers from ~190 to ~270 req/s (bench/http_load.py).
+GATE_POLL_S = 0.0002
 LOCK_FILE_SUFFIX = "-lock"  # beside the database file: bodycomp.db-lock
 
 
@@ -112,7 +115,7 @@ class WriteGate:
     Requests of an event loop queue, first come first served, on an ``asyncio.Lock``: a
     waiting request holds neither a thread nor a pooled connection. The request at the head
     then takes an exclusive ``flock`` on the lock file beside the database, which the other
-    uvicorn workers' heads poll every millisecond. Both waits end after ``timeout_s``.
+    uvicorn workers' heads poll every ``GATE_POLL_S``. Both waits end after ``timeout_s``.
     """
 
     def __init__(self, lock_path: Path | None, timeout_s: float) -> None:
@@ -138,7 +141,7 @@ class WriteGate:
         try:
             fd = self._file()
             if queued and fd is not None:
-                # fairness across workers: the other workers' heads poll once a millisecond,
+                # fairness across workers: the other workers' heads poll every GATE_POLL_S,
                 # so a head that queued here lets one poll pass before trying, or this
                 # worker would keep the file lock as long as it has writers queued
                 await asyncio.sleep(GATE_POLL_S)
