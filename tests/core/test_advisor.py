@@ -5,9 +5,19 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from app.core.advisor import PlanSpec, SafetyRails, advise, project
+from app.core.advisor import (
+    AdviceInputs,
+    PlanSpec,
+    SafetyRails,
+    advise,
+    advise_from,
+    memories,
+    memory_after,
+    output_of,
+    project,
+)
 from app.core.allocation import Allocator
-from app.core.control import DeltaBounds
+from app.core.control import DeltaBounds, SwitchingGains, switching
 from app.core.model import ControlModel, Plant
 from app.core.observer import StateEstimate
 from app.core.parameters import Baseline, ModelParameters
@@ -101,3 +111,46 @@ def test_projection_under_the_plan_moves_towards_the_target() -> None:
     assert all(3000.0 - 1e-6 <= a.energy_intake <= 3500.0 + 1e-6 for a in advice)
     with pytest.raises(ValueError, match="days"):
         project(model, plant, plan, hist, {}, 0, None)
+
+
+@pytest.mark.parametrize("name", ["switching-body-mass", "allocation-smc", "allocation-fl"])
+def test_advice_from_stored_memories_equals_advice_from_the_history(name: str) -> None:
+    """A store that keeps the memory with each morning and folds new mornings onto it advises
+    as the whole history does (what the service does on every write)."""
+    r, model, w = _setup(name)
+    cfg = r.config
+    ref = CubicReference(cfg.y0, cfg.s0, cfg.y1, cfg.s1, float(cfg.horizon_days), 5.0)
+    plan = PlanSpec(cfg.output, cfg.controller, ref, cfg.ei_bar - 500.0, cfg.ei_bar,
+                    delta_bounds=DeltaBounds(0.0, 30.0), rails=WIDE)  # fmt: skip
+    applied = {k: (float(r.energy_intake[k]), float(r.delta[k])) for k in range(60)}
+    allocator = Allocator()
+    hist = _history(r, 59, w)
+    full = memories(plan, hist)
+    assert full[:5] == [0.0] * 5  # nothing before the reference starts (day 5)
+    assert any(m != 0.0 for m in full[5:])
+    # folded in chunks, as writes resume from a stored morning
+    chunked = memories(plan, hist[:20]) + memories(plan, hist[20:41], memories(plan, hist[:20])[-1])
+    chunked += memories(plan, hist[41:], chunked[-1])
+    assert chunked == full
+    for day in (4, 5, 6, 30, 59):
+        inputs = AdviceInputs(
+            estimate=hist[day],
+            previous_output=output_of(plan.output, hist[day - 1]),
+            memory=full[day - 1],
+            last_weighed=day,
+            previous_inputs=applied[day - 1],
+        )
+        got = advise_from(model, plan, inputs, allocator)
+        want = advise(model, plan, hist[: day + 1], applied, allocator)
+        assert got == want
+
+
+def test_memory_after_follows_each_controller() -> None:
+    ref = CubicReference(100.0, -0.05, 90.0, 0.0, 200.0, 10.0)
+    spec = PlanSpec("body_mass", "allocation_fl", ref, 3000.0, 3500.0)
+    assert memory_after(spec, 0.0, 9, 101.0) == 0.0
+    assert memory_after(spec, 0.5, 12, 101.0) == pytest.approx(0.5 + 101.0 - ref.value(12))
+    assert memory_after(replace(spec, controller="tdc"), 0.5, 12, 101.0) == 0.0
+    sw = replace(spec, controller="switching", switching_gains=SwitchingGains())
+    step = switching(0.5, ref.y0, 101.0, 101.0 - ref.y1, sw.switching_gains, sw.delta_bounds)
+    assert memory_after(sw, 0.5, 12, 101.0) == step.integral
