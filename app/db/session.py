@@ -10,7 +10,9 @@ a read transaction later tries to write.
 Writers queue in the service, not in SQLite's busy handler: that handler sleeps in steps of up
 to 100 ms, so under many concurrent writers the lock sits idle between them and a request
 can starve past the timeout. ``write_gate`` (one writer per database at a time: a queue in
-the event loop and an ``flock`` across uvicorn workers) hands the lock over at once.
+the event loop and an ``flock`` across uvicorn workers) hands the lock over at once, when the
+writer's transaction commits (SQLite's own lock is what keeps writes atomic; the gate only
+queues writers fairly, so building the response after the commit need not hold it).
 """
 
 from __future__ import annotations
@@ -18,9 +20,10 @@ from __future__ import annotations
 import asyncio
 import fcntl
 import os
+import threading
 import time
 import weakref
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from contextlib import AbstractAsyncContextManager, asynccontextmanager, nullcontext
 from pathlib import Path
 from typing import Any
@@ -131,7 +134,9 @@ class WriteGate:
         return self._fd
 
     @asynccontextmanager
-    async def hold(self) -> AsyncIterator[None]:
+    async def hold(self) -> AsyncIterator[Callable[[], None]]:
+        """Hold the write slot; yields a release function that may be called earlier, from any
+        thread (say, when the transaction commits), and is called on exit otherwise."""
         deadline = time.monotonic() + self.timeout_s
         queued = self._queue.locked()
         try:
@@ -153,13 +158,37 @@ class WriteGate:
                     if time.monotonic() >= deadline:
                         raise DatabaseBusy("no write slot within the busy timeout") from None
                     await asyncio.sleep(GATE_POLL_S)
-            try:
-                yield
-            finally:
-                if fd is not None:
-                    fcntl.flock(fd, fcntl.LOCK_UN)
-        finally:
+        except BaseException:
             self._queue.release()
+            raise
+        release = _Release(self._queue, fd, asyncio.get_running_loop())
+        try:
+            yield release
+        finally:
+            release()
+
+
+class _Release:
+    """Give the write slot back once: the lock file at once, the event loop's queue on its
+    loop (``call_soon_threadsafe`` from another thread)."""
+
+    def __init__(self, queue: asyncio.Lock, fd: int | None, loop: asyncio.AbstractEventLoop):
+        self._queue, self._fd, self._loop = queue, fd, loop
+        self._thread = threading.get_ident()
+        self._guard = threading.Lock()
+        self._done = False
+
+    def __call__(self) -> None:
+        with self._guard:
+            if self._done:
+                return
+            self._done = True
+        if self._fd is not None:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+        if threading.get_ident() == self._thread:
+            self._queue.release()
+        else:
+            self._loop.call_soon_threadsafe(self._queue.release)
 
 
 # per event loop (an asyncio.Lock belongs to one), per database file
@@ -183,13 +212,31 @@ def _gate_for(engine: Engine) -> WriteGate:
     return gate
 
 
-def write_gate(session: Session) -> AbstractAsyncContextManager[None]:
-    """Wait for the database's write slot (SQLite; a no-op elsewhere). Call from the event
-    loop, before the session's first statement, and leave when the session is done."""
+def write_gate(session: Session) -> AbstractAsyncContextManager[Callable[[], None] | None]:
+    """Wait for the database's write slot (SQLite; a no-op elsewhere, yielding None). Call
+    from the event loop, before the session's first statement. The slot is given back when
+    the session's transaction commits (the response is then built and sent without holding
+    it) or, at the latest, when the context exits."""
     engine = _engine_of(session)
     if engine.dialect.name != "sqlite":
         return nullcontext()
-    return _gate_for(engine).hold()
+    return _released_on_commit(_gate_for(engine), session)
+
+
+@asynccontextmanager
+async def _released_on_commit(
+    gate: WriteGate, session: Session
+) -> AsyncIterator[Callable[[], None] | None]:
+    async with gate.hold() as release:
+
+        def on_commit(_: Session) -> None:
+            release()
+
+        event.listen(session, "after_commit", on_commit)
+        try:
+            yield release
+        finally:
+            event.remove(session, "after_commit", on_commit)
 
 
 def _engine_of(session: Session) -> Engine:

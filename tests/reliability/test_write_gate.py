@@ -12,9 +12,17 @@ from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
+from sqlalchemy import text
 
 from app.db import session as db_session_module
-from app.db.session import DatabaseBusy, WriteGate
+from app.db.session import (
+    DatabaseBusy,
+    WriteGate,
+    begin_write,
+    build_engine,
+    build_sessionmaker,
+    write_gate,
+)
 from app.main import create_app
 from app.settings import Settings
 from tests.support import assert_problem
@@ -162,3 +170,57 @@ def test_sqlite_commits_are_durable_past_power_loss(tmp_path: Path) -> None:
         assert connection.exec_driver_sql("PRAGMA journal_mode").scalar() == "wal"
         assert connection.exec_driver_sql("PRAGMA synchronous").scalar() == 2  # FULL
     engine.dispose()
+
+
+def test_a_release_from_another_thread_frees_the_slot_before_the_context_exits(
+    tmp_path: Path,
+) -> None:
+    """The slot goes back when the transaction commits (the commit runs in a worker thread),
+    not when the response has been built: a writer of another worker (its own gate on the
+    same lock file) and one of the same loop get in while the first is still in its context."""
+    lock = tmp_path / "x.db-lock"
+    gate, other_worker = WriteGate(lock, timeout_s=5), WriteGate(lock, timeout_s=5)
+    events: list[str] = []
+
+    async def first() -> None:
+        async with gate.hold() as release:
+            events.append("first in")
+            await asyncio.get_running_loop().run_in_executor(None, release)
+            await asyncio.sleep(0.2)  # still inside: building the response
+            events.append("first out")
+
+    async def second(g: WriteGate, name: str) -> None:
+        await asyncio.sleep(0.02)
+        async with g.hold():
+            events.append(name)
+
+    async def main() -> None:
+        await asyncio.gather(first(), second(other_worker, "other worker"), second(gate, "same"))
+
+    asyncio.run(main())
+    assert events[0] == "first in"
+    assert events[-1] == "first out"
+    assert set(events[1:3]) == {"other worker", "same"}
+
+
+def test_write_gate_is_given_back_when_the_session_commits(tmp_path: Path) -> None:
+    engine = build_engine(f"sqlite:///{tmp_path}/g.db")
+    make = build_sessionmaker(engine)
+    seen: list[str] = []
+
+    async def main() -> None:
+        session = make()
+        async with write_gate(session):
+            begin_write(session)
+            session.execute(text("CREATE TABLE t (x INTEGER)"))
+            session.commit()
+            # another writer of this loop gets the slot while this context is still open
+            other = make()
+            async with asyncio.timeout(2), write_gate(other):
+                seen.append("other writer in")
+            other.close()
+        session.close()
+
+    asyncio.run(main())
+    engine.dispose()
+    assert seen == ["other writer in"]
