@@ -99,13 +99,6 @@ class Advice:
     time-varying intake floor and the daily-step rails combined."""
 
 
-def output_series(output: Output, estimates: Sequence[StateEstimate]) -> list[float]:
-    """The controlled output each morning: measured weight (estimate when not weighed) or fat."""
-    if output == "body_mass":
-        return [e.measured_weight if e.measured_weight is not None else e.weight for e in estimates]
-    return [e.F for e in estimates]
-
-
 @dataclass(frozen=True, slots=True)
 class AdviceInputs:
     """Everything the advice for one morning depends on besides the model and the plan.
@@ -136,7 +129,8 @@ class AdviceInputs:
 
 
 def output_of(output: Output, estimate: StateEstimate) -> float:
-    """The controlled output of one morning (see :func:`output_series`)."""
+    """The controlled output of one morning: the measured weight (the estimate when not
+    weighed), or the estimated fat."""
     if output == "body_mass":
         w = estimate.measured_weight
         return w if w is not None else estimate.F + estimate.L + estimate.ECF

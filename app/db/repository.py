@@ -345,11 +345,6 @@ def estimate_rows(
     return session.execute(query.order_by(Estimate.date)).all()
 
 
-def last_estimate_date(session: Session, subject_id: uuid.UUID) -> date | None:
-    """The latest stored estimate's date (the advised day of the last write)."""
-    return session.scalar(select(func.max(Estimate.date)).where(Estimate.subject_id == subject_id))
-
-
 def delete_estimates_after(session: Session, subject_id: uuid.UUID, day: date) -> None:
     session.execute(delete(Estimate).where(Estimate.subject_id == subject_id, Estimate.date > day))
 

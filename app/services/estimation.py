@@ -110,11 +110,6 @@ def core_measurements(subject: models.Subject, rows: Sequence[Any]) -> list[obse
     ]
 
 
-def from_row(subject: models.Subject, row: Any) -> observer.StateEstimate:
-    """A stored estimate (ORM row or ``repository.estimate_rows`` row) in core terms."""
-    return _estimate(subject.baseline_date, row)
-
-
 def _estimate(base_date: date, row: Any) -> observer.StateEstimate:
     return observer.StateEstimate(
         day=(row.date - base_date).days,
@@ -238,7 +233,6 @@ def refresh(
     session: Session,
     subject: models.Subject,
     from_date: date,
-    allocator: Allocator | None = None,
     known_logs: tuple[date, date, Sequence[models.DayLog]] | None = None,
     plan: models.Plan | Literal["load"] | None = "load",
 ) -> Window:
@@ -258,7 +252,7 @@ def refresh(
     model = control_model(subject, plan)
     base = model.baseline
     start_day = max(0, day_index(subject, from_date) - 1)
-    plan_day = None if plan is None else plan_start_day(subject, plan, 10**9)
+    plan_day = None if plan is None else _plan_day(subject, plan)
     start: observer.StateEstimate | None = None
     start_memory = 0.0
     y0_row = None
@@ -355,8 +349,7 @@ def refresh(
         today.EI if today is not None and today.EI is not None else fallback[0],
         today.delta if today is not None and today.delta is not None else fallback[1],
     )
-    weighed = [e.day for e in estimates if e.measured_weight is not None]
-    last_weighed = weighed[-1] if weighed else _last_weighed(session, subject, advised)
+    last_weighed = _last_weighed(session, subject, estimates)
     return Window(plan, model, spec, estimates, memories, previous, last_weighed)
 
 
@@ -374,8 +367,15 @@ def _incomplete(log: observer.DayInput | None) -> bool:
     return log is None or log.EI is None or log.delta is None
 
 
-def _last_weighed(session: Session, subject: models.Subject, day: int) -> int | None:
-    found = repository.last_weighed_date(session, subject.id, date_of(subject, day))
+def _last_weighed(
+    session: Session, subject: models.Subject, estimates: Sequence[observer.StateEstimate]
+) -> int | None:
+    """The latest weighed morning up to the last of ``estimates`` (consecutive mornings through
+    the advised day): among them, else from the stored logs."""
+    weighed = [e.day for e in estimates if e.measured_weight is not None]
+    if weighed:
+        return weighed[-1]
+    found = repository.last_weighed_date(session, subject.id, date_of(subject, estimates[-1].day))
     return None if found is None else day_index(subject, found)
 
 
@@ -402,8 +402,7 @@ def _window_from_store(session: Session, subject: models.Subject) -> Window:
     estimates = [_estimate(base_date, by_day[d]) for d in days]
     memories = [float(by_day[d].controller_memory) for d in days]
     previous = applied_on(session, subject, advised - 1)
-    weighed = [e.day for e in estimates if e.measured_weight is not None]
-    last_weighed = weighed[-1] if weighed else _last_weighed(session, subject, advised)
+    last_weighed = _last_weighed(session, subject, estimates)
     return Window(plan, model, spec, estimates, memories, previous, last_weighed)
 
 
@@ -411,8 +410,12 @@ def plan_start_day(subject: models.Subject, plan: models.Plan, last: int) -> int
     """The day the plan's reference starts: version 1 on the baseline day, later versions on
     their creation day, but not after the advised day ``last`` (a plan made ahead of the data
     starts from the latest morning)."""
+    return max(0, min(_plan_day(subject, plan), last))
+
+
+def _plan_day(subject: models.Subject, plan: models.Plan) -> int:
     start_date = subject.baseline_date if plan.version == 1 else plan.created_at.date()
-    return max(0, min(day_index(subject, start_date), last))
+    return day_index(subject, start_date)
 
 
 def _output_of(plan: models.Plan, est: observer.StateEstimate) -> float:
@@ -554,14 +557,7 @@ def _fingerprint(plan: models.Plan, spec: advisor.PlanSpec, inputs: advisor.Advi
 
 def estimate_dict(row: models.Estimate) -> dict[str, Any]:
     """The public shape of a stored estimate."""
-    return _estimate_view(row.date, from_row_date(row))
-
-
-def from_row_date(row: Any) -> observer.StateEstimate:
-    """A stored row's values as an estimate (its day left at 0: the caller has the date)."""
-    return observer.StateEstimate(0, row.fat_mass_kg, row.lean_mass_kg, row.ecf_kg,
-                                  row.measured_weight_kg, row.q, row.days_since_dxa,
-                                  row.inputs_assumed, row.weight_residual_kg)  # fmt: skip
+    return _estimate_view(row.date, _estimate(row.date, row))
 
 
 def recommendation_dict(rec: models.Recommendation) -> dict[str, Any]:

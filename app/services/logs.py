@@ -167,7 +167,7 @@ def put_day(
     session.flush()
     repository.add_audit(session, principal.id, "day.put", subject.id, {"date": day.isoformat()})
     known = (day - timedelta(days=1), day + timedelta(days=1), sorted(rows.values(), key=_date))
-    replayed = estimation.refresh(session, subject, day, allocator, known, plan)
+    replayed = estimation.refresh(session, subject, day, known, plan)
     estimate, recommendation = _extras(session, subject, day, allocator, replayed)
     result = DayWriteResponse(
         day=DayRead.model_validate(row), estimate=estimate, recommendation=recommendation
@@ -210,7 +210,7 @@ def put_days(
     )  # fmt: skip
     span = (first - timedelta(days=1), last + timedelta(days=1))
     replayed = estimation.refresh(
-        session, subject, first, allocator, (*span, sorted(rows.values(), key=_date)), plan
+        session, subject, first, (*span, sorted(rows.values(), key=_date)), plan
     )
     estimate, recommendation = _extras(session, subject, last, allocator, replayed)
     result = DayBatchResponse(
@@ -264,7 +264,7 @@ def add_measurement(
         session, principal.id, "measurement.create", subject.id,
         {"id": str(row.id), "date": payload.date.isoformat()},
     )  # fmt: skip
-    estimation.refresh(session, subject, payload.date, allocator, plan=plan)
+    estimation.refresh(session, subject, payload.date, plan=plan)
     result = MeasurementRead.model_validate(row)
     idempotency.record(session, claim, 201, result)
     session.commit()

@@ -230,10 +230,8 @@ def update_subject(
     if_match: str | None,
 ) -> tuple[SubjectRead, str]:
     """Change descriptive fields and/or add a plan version, under If-Match. Commits."""
-    repository.lock_subject(session, subject.id)
-    session.refresh(subject)
-    plan = repository.current_plan(session, subject.id)
-    assert plan is not None
+    plan = repository.lock_subject_with_plan(session, subject)
+    assert plan is not None, "every subject is created with a plan"
     check_if_match(if_match, etag(subject, plan))
     fields = payload.model_fields_set
     if "external_id" in fields and payload.external_id != subject.external_id:
