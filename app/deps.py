@@ -8,15 +8,16 @@ from contextlib import nullcontext
 from typing import Annotated, Any, TypeVar
 
 from fastapi import Depends, Header, Path, Request
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from pydantic import BaseModel
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
 from app.core.allocation import Allocator
 from app.db import repository
 from app.db.models import Principal, Subject
-from app.db.session import begin_write, connection_slot, write_gate
+from app.db.session import connection_slot, write_gate
 from app.errors import Forbidden, NotFound, Unauthorized
 from app.services import auth
 from app.services.idempotency import Replay
@@ -54,29 +55,34 @@ def is_write(request: Request) -> bool:
 
 async def get_session(request: Request) -> AsyncIterator[Session]:
     """One session per request. It first waits, in the event loop, for a connection slot,
-    and a write (see ``is_write``) before that for the write slot (SQLite); then a write
-    opens its write transaction at once.
+    and a write (see ``is_write``) before that for the write slot (SQLite); a write's session
+    is bound to the engine's write variant, so its first statement opens a write transaction.
 
-    The use case commits; this only closes (rolling back anything uncommitted).
+    The use case commits; this only closes (rolling back anything uncommitted). Nothing here
+    touches the database from the event loop: the first statement runs in the thread of the
+    first dependency that needs one, and a session that committed holds no connection any more.
     """
-    session: Session = request.app.state.sessionmaker()
     writing = is_write(request)
+    state = request.app.state
+    session: Session = state.sessionmaker(bind=state.write_engine if writing else state.engine)
     # the write slot first: a writer queued behind another holds no connection slot
     async with write_gate(session) if writing else nullcontext(), connection_slot(session):
         try:
-            if writing:
-                await run_in_threadpool(begin_write, session)
             yield session
         finally:
-            await run_in_threadpool(session.close)  # inside the gate: it ends the transaction
+            if session.in_transaction():  # not committed: the rollback is a database call
+                await run_in_threadpool(session.close)  # inside the gate: it ends the transaction
+            else:
+                session.close()
 
 
-def get_settings(request: Request) -> Settings:
+# async: they only read the app's state, and FastAPI runs a plain def in a worker thread
+async def get_settings(request: Request) -> Settings:
     settings: Settings = request.app.state.settings
     return settings
 
 
-def get_allocator(request: Request) -> Allocator:
+async def get_allocator(request: Request) -> Allocator:
     allocator: Allocator = request.app.state.allocator
     return allocator
 
@@ -102,13 +108,13 @@ def get_principal(
 PrincipalDep = Annotated[Principal, Depends(get_principal)]
 
 
-def get_admin(principal: PrincipalDep) -> Principal:
+async def get_admin(principal: PrincipalDep) -> Principal:
     if principal.role != "admin":
         raise Forbidden("Only an admin may do this.")
     return principal
 
 
-def get_clinician(principal: PrincipalDep) -> Principal:
+async def get_clinician(principal: PrincipalDep) -> Principal:
     if principal.role != "clinician":
         raise Forbidden("Only a clinician may do this.")
     return principal
@@ -159,6 +165,13 @@ IdempotencyKey = Annotated[
         description="Retry-safe POST: the same key and body replay the stored response",
     ),
 ]
+
+
+def model_response(model: BaseModel, status_code: int = 200) -> Response:
+    """``model`` as its JSON response, serialised once, here. A route that returns the model
+    instead has FastAPI validate it against the response model again, in a worker thread for a
+    plain ``def``, before serialising it; the route keeps ``response_model`` for the docs."""
+    return Response(model.model_dump_json(), status_code=status_code, media_type="application/json")
 
 
 def replay_response(replay: Replay) -> JSONResponse:

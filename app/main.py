@@ -26,7 +26,7 @@ from app.api.routes import (
 from app.core import observer
 from app.core.allocation import Allocator
 from app.db import migrations
-from app.db.session import build_engine, build_sessionmaker
+from app.db.session import build_engine, build_sessionmaker, write_engine
 from app.errors import install_error_handlers
 from app.middleware import BodyLimitMiddleware, RequestContextMiddleware
 from app.schemas.problem import Problem
@@ -53,6 +53,7 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     settings: Settings = app.state.settings
     engine = build_engine(settings.database_url, echo=settings.database_echo)
     app.state.engine = engine
+    app.state.write_engine = write_engine(engine)
     app.state.sessionmaker = build_sessionmaker(engine)
     app.state.migration_heads = migrations.head_revisions()
     app.state.allocator = build_allocator()

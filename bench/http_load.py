@@ -45,9 +45,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from common import RESULTS, table, write_json
 from fastapi import APIRouter, FastAPI
+from fastapi.responses import Response
 
 from app.db import repository
-from app.deps import PrincipalDep, SessionDep, SubjectDep
+from app.deps import PrincipalDep, SessionDep, SubjectDep, model_response
 from app.main import create_app
 from app.schemas.common import IsoDate
 from app.schemas.day import DayPut, DayRead
@@ -64,7 +65,7 @@ plain = APIRouter(prefix="/bench/subjects/{subject_id}/days")
 @plain.put("/{day}", response_model=DayRead)
 def plain_write(
     day: IsoDate, payload: DayPut, subject: SubjectDep, principal: PrincipalDep, session: SessionDep
-) -> DayRead:
+) -> Response:
     """Bench only: the product's day upsert without re-estimation or recommendation."""
     logs._lock(session, subject)
     logs.check_date(subject, day, ["path", "date"])
@@ -80,7 +81,7 @@ def plain_write(
     repository.add_audit(session, principal.id, "day.put", subject.id, {"date": day.isoformat()})
     result = DayRead.model_validate(row)
     session.commit()
-    return result
+    return model_response(result)  # serialised as the product's PUT serialises its answer
 
 
 def create_bench_app() -> FastAPI:

@@ -103,6 +103,12 @@ def build_sessionmaker(engine: Engine) -> sessionmaker[Session]:
     return sessionmaker(bind=engine, expire_on_commit=False)
 
 
+def write_engine(engine: Engine) -> Engine:
+    """``engine`` (the same pool) with connections that begin write transactions: a session
+    bound to it opens ``BEGIN IMMEDIATE`` on SQLite at its first statement."""
+    return engine.execution_options(**{IMMEDIATE: True})
+
+
 def begin_write(session: Session) -> None:
     """Open the session's transaction as a write transaction (``BEGIN IMMEDIATE`` on SQLite).
 
@@ -203,7 +209,8 @@ _slots: weakref.WeakKeyDictionary[asyncio.AbstractEventLoop, dict[int, asyncio.S
 def _gate_for(engine: Engine) -> WriteGate:
     database = engine.url.database or ""
     in_memory = database in ("", ":memory:") or "mode=memory" in database
-    key = f"memory:{id(engine)}" if in_memory else str(Path(database).resolve())
+    # by pool: an engine and its write variant (``write_engine``) share one database
+    key = f"memory:{id(engine.pool)}" if in_memory else str(Path(database).resolve())
     gates = _gates.setdefault(asyncio.get_running_loop(), {})
     gate = gates.get(key)
     if gate is None:
@@ -255,9 +262,9 @@ async def connection_slot(session: Session) -> AsyncIterator[None]:
     """
     engine = _engine_of(session)
     slots = _slots.setdefault(asyncio.get_running_loop(), {})
-    semaphore = slots.get(id(engine))
+    semaphore = slots.get(id(engine.pool))  # the write variant shares the engine's pool
     if semaphore is None:
-        semaphore = slots[id(engine)] = asyncio.Semaphore(POOL_SIZE + POOL_OVERFLOW)
+        semaphore = slots[id(engine.pool)] = asyncio.Semaphore(POOL_SIZE + POOL_OVERFLOW)
     try:
         await asyncio.wait_for(semaphore.acquire(), SLOT_TIMEOUT_S)
     except TimeoutError:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, Path, Query
-from fastapi.responses import JSONResponse
+from fastapi.responses import Response
 
 from app.deps import (
     AllocatorDep,
@@ -15,6 +15,7 @@ from app.deps import (
     SessionDep,
     SubjectDep,
     get_principal,
+    model_response,
     replay_response,
 )
 from app.schemas.common import IsoDate
@@ -41,10 +42,10 @@ def put_day(
     principal: PrincipalDep,
     session: SessionDep,
     allocator: AllocatorDep,
-) -> DayWriteResponse:
+) -> Response:
     """Sent fields overwrite the stored day, absent ones are kept, so a retry is harmless.
     Re-estimates from that day; answers the day, its estimate and the next recommendation."""
-    return logs.put_day(session, principal, subject, day, payload, allocator)
+    return model_response(logs.put_day(session, principal, subject, day, payload, allocator))
 
 
 @router.post(
@@ -60,12 +61,12 @@ def put_days(
     session: SessionDep,
     allocator: AllocatorDep,
     idempotency_key: IdempotencyKey = None,
-) -> DayBatchResponse | JSONResponse:
+) -> Response:
     """Each day is merged like a PUT; one invalid day rejects the whole batch."""
     claim = idempotency.claim(session, principal.id, subject.id, idempotency_key, "days", payload)
     if claim is not None and claim.replay is not None:
         return replay_response(claim.replay)
-    return logs.put_days(session, principal, subject, payload, allocator, claim)
+    return model_response(logs.put_days(session, principal, subject, payload, allocator, claim))
 
 
 @router.get(
