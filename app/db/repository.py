@@ -40,6 +40,7 @@ from app.db.models import (
     Recommendation,
     Subject,
 )
+from app.db.prepared import Prepared
 
 
 def lock_subject_with_plan(session: Session, subject: Subject) -> Plan | None:
@@ -388,8 +389,12 @@ _LAST_ESTIMATE_DATE = (
 _KIND = "kind"
 _ESTIMATE_KIND, _LAST_KIND, _MEASUREMENT_KIND = 0, 1, 2
 _NO_TIME = cast(null(), DateTime(timezone=True)).label("created_at")
+# at most two dates, each its own parameter (a prepared statement cannot expand an IN list)
+_ESTIMATES_ON_TWO = _ESTIMATE_COLUMNS.where(
+    Estimate.date.in_([bindparam("day0"), bindparam("day1")])
+)
 _WINDOW_START = union_all(
-    _ESTIMATES_ON.add_columns(literal(_ESTIMATE_KIND).label(_KIND), _NO_TIME),
+    _ESTIMATES_ON_TWO.add_columns(literal(_ESTIMATE_KIND).label(_KIND), _NO_TIME),
     _ESTIMATE_COLUMNS.where(Estimate.date == _LAST_ESTIMATE_DATE).add_columns(
         literal(_LAST_KIND).label(_KIND), _NO_TIME
     ),
@@ -408,8 +413,10 @@ _WINDOW_START = union_all(
         Measurement.created_at,
     ).where(Measurement.subject_id == _SID),
 ).subquery()
-_WINDOW_START_SORTED = select(_WINDOW_START).order_by(
-    _WINDOW_START.c.kind, _WINDOW_START.c.date, _WINDOW_START.c.created_at
+_WINDOW_START_SORTED = Prepared(
+    select(_WINDOW_START).order_by(
+        _WINDOW_START.c.kind, _WINDOW_START.c.date, _WINDOW_START.c.created_at
+    )
 )
 _MEASUREMENT_ROWS = (
     select(Measurement.date, Measurement.fat_mass_kg, Measurement.lean_mass_kg)
@@ -445,7 +452,7 @@ _NEWEST_VERSION = (
 )
 
 
-def _issue(dialect: str) -> Any:
+def _issue(dialect: str) -> Prepared:
     """INSERT the next version SELECTed from the parameters unless the newest version carries
     the same fingerprint, RETURNING the version (PostgreSQL needs the parameters' types)."""
     table = Recommendation.__table__
@@ -464,22 +471,23 @@ def _issue(dialect: str) -> Any:
         Recommendation.inputs_fingerprint == bindparam("inputs_fingerprint"),
     )
     rows = select(*values).where(~same.exists())
-    return (
-        insert(table).from_select([c.name for c in table.columns], rows).returning(table.c.version)
-    )
+    stmt = insert(table).from_select([c.name for c in table.columns], rows)
+    return Prepared(stmt.returning(table.c.version), [table.c.version])
 
 
 _ISSUE = {name: _issue(name) for name in ("postgresql", "sqlite")}
 
 
-def _upsert(dialect: str) -> Any:
+def _upsert(dialect: str) -> Prepared:
     table = Estimate.__table__
     assert isinstance(table, Table)
     stmt: Any = (pg_insert if dialect == "postgresql" else sqlite_insert)(table)
     keys = {"subject_id", "date"}
-    return stmt.on_conflict_do_update(
-        index_elements=[table.c.subject_id, table.c.date],
-        set_={c.name: stmt.excluded[c.name] for c in table.columns if c.name not in keys},
+    return Prepared(
+        stmt.on_conflict_do_update(
+            index_elements=[table.c.subject_id, table.c.date],
+            set_={c.name: stmt.excluded[c.name] for c in table.columns if c.name not in keys},
+        )
     )
 
 
@@ -506,14 +514,13 @@ def estimate_memory_rows(
 def window_start_rows(
     session: Session, subject_id: uuid.UUID, days: Sequence[date]
 ) -> tuple[list[Any], Any | None, list[Any]]:
-    """In one statement: the stored estimates on ``days`` (as :func:`estimate_memory_rows`),
-    the latest stored estimate (None without any) and every measurement (as
-    :func:`measurement_rows`)."""
-    rows = (
-        session.connection()
-        .execute(_WINDOW_START_SORTED, {"sid": subject_id, "days": list(days)})
-        .all()
-    )
+    """In one statement: the stored estimates on ``days`` (one or two dates; as
+    :func:`estimate_memory_rows`), the latest stored estimate (None without any) and every
+    measurement (as :func:`measurement_rows`)."""
+    if not 1 <= len(days) <= 2:
+        raise ValueError(f"one or two dates, not {len(days)}")
+    values = {"sid": subject_id, "day0": days[0], "day1": days[-1]}
+    rows = _WINDOW_START_SORTED.rows(session.connection(), values)
     on = [r for r in rows if r.kind == _ESTIMATE_KIND]
     last = next((r for r in rows if r.kind == _LAST_KIND), None)
     measurements = [r for r in rows if r.kind == _MEASUREMENT_KIND]
@@ -524,8 +531,8 @@ def upsert_estimates(session: Session, rows: Sequence[dict[str, Any]]) -> None:
     """Insert estimate rows, replacing stored ones of the same subject and date (``INSERT ...
     ON CONFLICT DO UPDATE`` on both engines, the rows sent as one batch)."""
     if rows:
-        stmt = _UPSERT_ESTIMATES[session.get_bind().dialect.name]
-        session.connection().execute(stmt, list(rows))
+        connection = session.connection()
+        _UPSERT_ESTIMATES[connection.dialect.name].execute_many(connection, rows)
 
 
 def measurement_rows(session: Session, subject_id: uuid.UUID) -> Sequence[Any]:
@@ -538,9 +545,9 @@ def issue_recommendation(session: Session, values: dict[str, Any]) -> int | None
     version has the same ``inputs_fingerprint``. Returns the new version, or None when the
     newest record already stands for these inputs. One statement (``INSERT ... SELECT ...
     RETURNING``); records are never updated."""
-    stmt = _ISSUE[session.get_bind().dialect.name]
+    connection = session.connection()
     params = {**values, "sid": values["subject_id"], "day": values["date"], "version": None}
-    version: int | None = session.connection().execute(stmt, params).scalar()
+    version: int | None = _ISSUE[connection.dialect.name].scalar(connection, params)
     return version
 
 
