@@ -149,7 +149,8 @@ class Plan(Base):
     )
 
     id: Mapped[uuid.UUID] = mapped_column(primary_key=True, default=uuid.uuid4)
-    subject_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("subjects.id"), index=True)
+    # no index of its own: the unique key leads with it (migration 0003)
+    subject_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("subjects.id"))
     version: Mapped[int] = mapped_column(Integer)
     output: Mapped[str] = mapped_column(String(16))
     controller: Mapped[str] = mapped_column(String(16))
@@ -207,7 +208,8 @@ class Measurement(Base):
     )
 
     id: Mapped[uuid.UUID] = mapped_column(primary_key=True, default=uuid.uuid4)
-    subject_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("subjects.id"), index=True)
+    # no index of its own: the unique key leads with it (migration 0003)
+    subject_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("subjects.id"))
     date: Mapped[date]
     method: Mapped[str] = mapped_column(String(16))
     fat_mass_kg: Mapped[float] = mapped_column(Double)
@@ -255,7 +257,8 @@ class Recommendation(Base):
     )
 
     id: Mapped[uuid.UUID] = mapped_column(primary_key=True, default=uuid.uuid4)
-    subject_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("subjects.id"), index=True)
+    # no index of its own: the unique key leads with it (migration 0003)
+    subject_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("subjects.id"))
     date: Mapped[date]
     version: Mapped[int] = mapped_column(Integer)
     energy_intake_kcal: Mapped[float] = mapped_column(Double)
