@@ -255,6 +255,7 @@ def refresh(
     plan_day = None if plan is None else _plan_day(subject, plan)
     start: observer.StateEstimate | None = None
     start_memory = 0.0
+    stored_memory = None  # the start row's stored controller memory
     y0_row = None
     stored_last: date | None = None  # the advised day of the previous write
     measurement_rows: Sequence[Any] | None = None
@@ -270,7 +271,7 @@ def refresh(
         row = rows.get(wanted[0])
         if row is not None and row.controller_memory is not None and set(wanted) <= set(rows):
             start = _estimate(subject.baseline_date, row)
-            start_memory = row.controller_memory
+            start_memory = stored_memory = row.controller_memory
             y0_row = rows.get(wanted[-1]) if len(wanted) > 1 else None
     if start is None:
         start_day, stored_last = 0, None
@@ -342,7 +343,9 @@ def refresh(
         if stored_last is not None and stored_last > date_of(subject, advised):
             # logs are never deleted, so this is not expected; stay consistent if it happens
             repository.delete_estimates_after(session, subject.id, date_of(subject, advised))
-        repository.upsert_estimates(session, rows_new)
+        # the start morning is stored as it is replayed unless its memory was recomputed
+        unchanged = estimates[0] == start and memories[0] == stored_memory
+        repository.upsert_estimates(session, rows_new[1:] if unchanged else rows_new)
     today = by_day.get(advised - 1)
     fallback = assumed.get(advised - 1, (base.EI, base.delta))
     previous = (
