@@ -476,6 +476,30 @@ def _issue(dialect: str) -> Prepared:
 
 
 _ISSUE = {name: _issue(name) for name in ("postgresql", "sqlite")}
+# On PostgreSQL the issue stores the write's estimates too, in one statement (a data-modifying
+# CTE, run whatever the insert does): one round trip less. Up to this many rows; more (an edit
+# further back in the history) go as a separate upsert first.
+MAX_ESTIMATES_WITH_ISSUE = 8
+
+
+def _issue_storing(rows: int) -> Prepared:
+    table = Estimate.__table__
+    assert isinstance(table, Table)
+    values = [
+        {c.name: bindparam(f"e{i}_{c.name}", type_=c.type) for c in table.columns}
+        for i in range(rows)
+    ]
+    up = pg_insert(table).values(values)
+    keys = {"subject_id", "date"}
+    up = up.on_conflict_do_update(
+        index_elements=[table.c.subject_id, table.c.date],
+        set_={c.name: up.excluded[c.name] for c in table.columns if c.name not in keys},
+    )
+    issue = _ISSUE["postgresql"]
+    return Prepared(issue.stmt.add_cte(up.cte("stored_estimates")), issue.columns)  # type: ignore[attr-defined]
+
+
+_ISSUE_STORING = {n: _issue_storing(n) for n in range(1, MAX_ESTIMATES_WITH_ISSUE + 1)}
 
 
 def _upsert(dialect: str) -> Prepared:
@@ -540,14 +564,26 @@ def measurement_rows(session: Session, subject_id: uuid.UUID) -> Sequence[Any]:
     return session.connection().execute(_MEASUREMENT_ROWS, {"sid": subject_id}).all()
 
 
-def issue_recommendation(session: Session, values: dict[str, Any]) -> int | None:
+def issue_recommendation(
+    session: Session, values: dict[str, Any], estimates: Sequence[dict[str, Any]] = ()
+) -> int | None:
     """Store a recommendation as the next version for its subject and date, unless the newest
     version has the same ``inputs_fingerprint``. Returns the new version, or None when the
     newest record already stands for these inputs. One statement (``INSERT ... SELECT ...
-    RETURNING``); records are never updated."""
+    RETURNING``); records are never updated.
+
+    ``estimates``, rows for :func:`upsert_estimates`, are stored either way: on PostgreSQL in
+    the same statement (up to ``MAX_ESTIMATES_WITH_ISSUE`` rows), otherwise just before."""
     connection = session.connection()
     params = {**values, "sid": values["subject_id"], "day": values["date"], "version": None}
-    version: int | None = _ISSUE[connection.dialect.name].scalar(connection, params)
+    dialect = connection.dialect.name
+    if estimates and dialect == "postgresql" and len(estimates) <= MAX_ESTIMATES_WITH_ISSUE:
+        for i, row in enumerate(estimates):
+            params.update({f"e{i}_{name}": value for name, value in row.items()})
+        stored: int | None = _ISSUE_STORING[len(estimates)].scalar(connection, params)
+        return stored
+    upsert_estimates(session, estimates)
+    version: int | None = _ISSUE[dialect].scalar(connection, params)
     return version
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import hashlib
 import uuid
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import date, timedelta
 from functools import lru_cache
 from typing import Any, Literal, cast
@@ -219,6 +219,9 @@ class Window:
     memories: list[float]
     previous_inputs: tuple[float, float]  # what drove the day before the advised one
     last_weighed: int | None  # the latest weighed morning on or before the advised one
+    # estimate rows the replay has not stored yet (``refresh(defer_store=True)``): the
+    # recommendation's insert stores them, or :func:`store_pending` does
+    pending: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def advised_day(self) -> int:
@@ -235,6 +238,7 @@ def refresh(
     from_date: date,
     known_logs: tuple[date, date, Sequence[models.DayLog]] | None = None,
     plan: models.Plan | Literal["load"] | None = "load",
+    defer_store: bool = False,
 ) -> Window:
     """Re-run the observer from ``from_date`` and replace the stored estimates from there on.
 
@@ -245,7 +249,9 @@ def refresh(
     the caller's flushed day logs of [first, last], which spare reading them again when they are
     all the logs from the replay's first day on; ``plan``, the current plan when the caller has
     just read it under the subject's lock. Returns what the replay computed, for
-    :func:`current_recommendation` in the same transaction.
+    :func:`current_recommendation` in the same transaction. ``defer_store``: leave the rows
+    that replace stored ones in ``Window.pending`` for the recommendation's insert to store
+    (:func:`day_response_extras` stores them in every case).
     """
     if plan == "load":
         plan = repository.current_plan(session, subject.id)
@@ -345,7 +351,10 @@ def refresh(
             repository.delete_estimates_after(session, subject.id, date_of(subject, advised))
         # the start morning is stored as it is replayed unless its memory was recomputed
         unchanged = estimates[0] == start and memories[0] == stored_memory
-        repository.upsert_estimates(session, rows_new[1:] if unchanged else rows_new)
+        pending = rows_new[1:] if unchanged else rows_new
+        if not defer_store:
+            repository.upsert_estimates(session, pending)
+            pending = []
     today = by_day.get(advised - 1)
     fallback = assumed.get(advised - 1, (base.EI, base.delta))
     previous = (
@@ -353,7 +362,16 @@ def refresh(
         today.delta if today is not None and today.delta is not None else fallback[1],
     )
     last_weighed = _last_weighed(session, subject, estimates)
-    return Window(plan, model, spec, estimates, memories, previous, last_weighed)
+    if start is None:
+        pending = []
+    return Window(plan, model, spec, estimates, memories, previous, last_weighed, pending)
+
+
+def store_pending(session: Session, window: Window) -> None:
+    """Store the estimate rows a deferred replay left in ``window`` (if any)."""
+    if window.pending:
+        repository.upsert_estimates(session, window.pending)
+        window.pending = []
 
 
 def _needs_carry(rows: Sequence[Any]) -> bool:
@@ -529,7 +547,8 @@ def current_recommendation(
         "model_version": MODEL_VERSION,
         "issued_at": utcnow(),
     }
-    version = repository.issue_recommendation(session, values)
+    version = repository.issue_recommendation(session, values, window.pending)
+    window.pending = []
     if version is None:  # the newest record already stands for these inputs
         issued = repository.latest_recommendation(session, subject.id, day)
         assert issued is not None
@@ -597,11 +616,15 @@ def day_response_extras(
     if est is not None:
         estimate: dict[str, Any] | None = _estimate_view(day, est)
     else:
+        if window is not None:
+            store_pending(session, window)  # before reading the store
         rows = repository.list_estimates(session, subject.id, day, day)
         estimate = estimate_dict(rows[0]) if rows else None
     try:
         recommendation = current_recommendation(session, subject, allocator, window)
     except LookupError:  # no plan yet
+        if window is not None:
+            store_pending(session, window)
         return estimate, None
     return estimate, recommendation_dict(recommendation)
 

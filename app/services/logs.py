@@ -167,7 +167,7 @@ def put_day(
     session.flush()
     repository.add_audit(session, principal.id, "day.put", subject.id, {"date": day.isoformat()})
     known = (day - timedelta(days=1), day + timedelta(days=1), sorted(rows.values(), key=_date))
-    replayed = estimation.refresh(session, subject, day, known, plan)
+    replayed = estimation.refresh(session, subject, day, known, plan, defer_store=True)
     estimate, recommendation = _extras(session, subject, day, allocator, replayed)
     result = DayWriteResponse(
         day=DayRead.model_validate(row), estimate=estimate, recommendation=recommendation
@@ -210,7 +210,7 @@ def put_days(
     )  # fmt: skip
     span = (first - timedelta(days=1), last + timedelta(days=1))
     replayed = estimation.refresh(
-        session, subject, first, (*span, sorted(rows.values(), key=_date)), plan
+        session, subject, first, (*span, sorted(rows.values(), key=_date)), plan, defer_store=True
     )
     estimate, recommendation = _extras(session, subject, last, allocator, replayed)
     result = DayBatchResponse(

@@ -1,0 +1,101 @@
+"""The write path's prepared statements on both engines: the recommendation's insert stores the
+estimates given with it (PostgreSQL: in the same statement, up to a limit; else just before)."""
+
+from __future__ import annotations
+
+import uuid
+from datetime import date, timedelta
+from typing import Any
+
+import pytest
+from sqlalchemy.orm import Session
+
+from app.db import repository
+from app.db.base import utcnow
+
+
+def _estimates(
+    subject_id: uuid.UUID, first: date, rows: int, memory: float
+) -> list[dict[str, Any]]:
+    return [
+        {
+            "subject_id": subject_id,
+            "date": first + timedelta(days=d),
+            "fat_mass_kg": 30.0 - 0.01 * d,
+            "lean_mass_kg": 45.0,
+            "ecf_kg": 25.0,
+            "weight_kg": 100.0 - 0.01 * d,
+            "measured_weight_kg": None if d % 2 else 100.0 - 0.01 * d,
+            "days_since_dxa": None,
+            "inputs_assumed": d % 3 == 0,
+            "q": 0.5,
+            "weight_residual_kg": None if d % 2 else 0.02,
+            "controller_memory": memory + d,
+        }
+        for d in range(rows)
+    ]
+
+
+def _recommendation(subject_id: uuid.UUID, day: date, fingerprint: str) -> dict[str, Any]:
+    return {
+        "id": uuid.uuid4(),
+        "subject_id": subject_id,
+        "date": day,
+        "energy_intake_kcal": 2500.0,
+        "activity_delta": 4.0,
+        "physical_activity_kcal": 400.0,
+        "reference_kg": 99.0,
+        "output_kg": 99.5,
+        "controller": "allocation_fl",
+        "status": "ok",
+        "active_bounds": ["ei_min"],
+        "residual_slope_kg_per_day": None,
+        "inputs_fingerprint": fingerprint,
+        "inputs": {"plan_version": 1},
+        "model_version": "test",
+        "issued_at": utcnow(),
+    }
+
+
+def _stored(session: Session, subject_id: uuid.UUID, estimates: list[dict[str, Any]]) -> list[Any]:
+    days = [e["date"] for e in estimates]
+    rows = repository.list_estimates(session, subject_id, days[0], days[-1])
+    return [
+        (r.date, r.fat_mass_kg, r.measured_weight_kg, r.inputs_assumed, r.controller_memory)
+        for r in rows
+    ]
+
+
+@pytest.mark.parametrize("rows", [1, 3, repository.MAX_ESTIMATES_WITH_ISSUE + 4])
+def test_the_insert_stores_the_estimates_given_with_it(
+    db_session: Session, subject: dict[str, Any], rows: int
+) -> None:
+    sid = uuid.UUID(subject["id"])
+    first = date.fromisoformat(subject["baseline"]["date"]) + timedelta(days=1)
+    day = first + timedelta(days=rows)
+    estimates = _estimates(sid, first, rows, memory=0.0)
+    expected = [
+        (e["date"], e["fat_mass_kg"], e["measured_weight_kg"], e["inputs_assumed"],
+         e["controller_memory"])
+        for e in estimates
+    ]  # fmt: skip
+
+    assert (
+        repository.issue_recommendation(db_session, _recommendation(sid, day, "a" * 64), estimates)
+        == 1
+    )
+    assert _stored(db_session, sid, estimates) == expected
+
+    # the same fingerprint issues nothing, yet the new estimates replace the stored ones
+    again = _estimates(sid, first, rows, memory=10.0)
+    assert (
+        repository.issue_recommendation(db_session, _recommendation(sid, day, "a" * 64), again)
+        is None
+    )
+    assert [r[-1] for r in _stored(db_session, sid, again)] == [10.0 + d for d in range(rows)]
+
+    # another fingerprint is the next version
+    assert (
+        repository.issue_recommendation(db_session, _recommendation(sid, day, "b" * 64), again) == 2
+    )
+    assert repository.latest_recommendation(db_session, sid, day).version == 2  # type: ignore[union-attr]
