@@ -20,7 +20,6 @@ from __future__ import annotations
 import asyncio
 import fcntl
 import os
-import struct
 import threading
 import time
 import weakref
@@ -46,11 +45,6 @@ IMMEDIATE = "sqlite_immediate"
 # for half of this on average at every hand-over between workers. 0.2 ms rather than 1 ms
 # raised SQLite write throughput on 2 workers from ~190 to ~270 req/s (bench/http_load.py).
 GATE_POLL_S = 0.0002
-# A head that finds the file lock taken sleeps this share of a typical hold (a moving average,
-# new holds weighing GATE_HOLD_WEIGHT), from the time the holder took it, before it polls.
-GATE_SLEEP_SHARE = 0.7
-GATE_HOLD_WEIGHT = 0.1
-_STAMP = struct.Struct("<d")  # the holder's time.monotonic() (one clock for every process)
 LOCK_FILE_SUFFIX = "-lock"  # beside the database file: bodycomp.db-lock
 
 
@@ -131,11 +125,6 @@ class WriteGate:
     waiting request holds neither a thread nor a pooled connection. The request at the head
     then takes an exclusive ``flock`` on the lock file beside the database, which the other
     uvicorn workers' heads poll every ``GATE_POLL_S``. Both waits end after ``timeout_s``.
-
-    A holder writes the time it took the file lock into the file; a head that finds the lock
-    taken first sleeps through most of a typical hold (``GATE_SLEEP_SHARE`` of this worker's
-    average) counted from that time, and polls only for the rest: under load a head that
-    polled all along spent more CPU than the write it waited for.
     """
 
     def __init__(self, lock_path: Path | None, timeout_s: float) -> None:
@@ -143,15 +132,6 @@ class WriteGate:
         self.timeout_s = timeout_s
         self._queue = asyncio.Lock()
         self._fd: int | None = None
-        self.typical_hold_s = 0.0  # moving average of this gate's holds of the file lock
-
-    def _expected_free_in(self, fd: int) -> float:
-        """Seconds until the current holder of the file lock is likely done (0: unknown)."""
-        stamp = os.pread(fd, _STAMP.size, 0)
-        if len(stamp) < _STAMP.size:
-            return 0.0
-        taken_at: float = _STAMP.unpack(stamp)[0]
-        return max(0.0, taken_at + GATE_SLEEP_SHARE * self.typical_hold_s - time.monotonic())
 
     def _file(self) -> int | None:
         if self.lock_path is not None and self._fd is None:
@@ -176,25 +156,18 @@ class WriteGate:
                 # so a head that queued here lets one poll pass before trying, or this
                 # worker would keep the file lock as long as it has writers queued
                 await asyncio.sleep(GATE_POLL_S)
-            first = True
             while fd is not None:
                 try:
                     fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                    os.pwrite(fd, _STAMP.pack(time.monotonic()), 0)
                     break
                 except BlockingIOError:
-                    now = time.monotonic()
-                    if now >= deadline:
+                    if time.monotonic() >= deadline:
                         raise DatabaseBusy("no write slot within the busy timeout") from None
-                    pause = GATE_POLL_S
-                    if first:
-                        pause = max(pause, min(self._expected_free_in(fd), deadline - now))
-                        first = False
-                    await asyncio.sleep(pause)
+                    await asyncio.sleep(GATE_POLL_S)
         except BaseException:
             self._queue.release()
             raise
-        release = _Release(self, fd, asyncio.get_running_loop())
+        release = _Release(self._queue, fd, asyncio.get_running_loop())
         try:
             yield release
         finally:
@@ -205,12 +178,11 @@ class _Release:
     """Give the write slot back once: the lock file at once, the event loop's queue on its
     loop (``call_soon_threadsafe`` from another thread)."""
 
-    def __init__(self, gate: WriteGate, fd: int | None, loop: asyncio.AbstractEventLoop):
-        self._gate, self._queue, self._fd, self._loop = gate, gate._queue, fd, loop
+    def __init__(self, queue: asyncio.Lock, fd: int | None, loop: asyncio.AbstractEventLoop):
+        self._queue, self._fd, self._loop = queue, fd, loop
         self._thread = threading.get_ident()
         self._guard = threading.Lock()
         self._done = False
-        self._taken_at = time.monotonic()
 
     def __call__(self) -> None:
         with self._guard:
@@ -218,10 +190,7 @@ class _Release:
                 return
             self._done = True
         if self._fd is not None:
-            held = time.monotonic() - self._taken_at
             fcntl.flock(self._fd, fcntl.LOCK_UN)
-            gate = self._gate
-            gate.typical_hold_s += GATE_HOLD_WEIGHT * (held - gate.typical_hold_s)
         if threading.get_ident() == self._thread:
             self._queue.release()
         else:
