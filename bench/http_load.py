@@ -69,9 +69,9 @@ def plain_write(
     """Bench only: the product's day upsert without re-estimation or recommendation."""
     logs._lock(session, subject)
     logs.check_date(subject, day, ["path", "date"])
-    window = repository.list_days(
+    window = repository.day_window(
         session, subject.id, day - timedelta(days=1), day + timedelta(days=1)
-    )
+    )  # the product's read of the day window, without the replay's start rows beside it
     rows = {row.date: row for row in window}
     days = {d: logs._values(row) for d, row in rows.items()}
     days[day] = logs._merge(days.get(day, logs._values(None)), payload)

@@ -14,6 +14,7 @@ from sqlalchemy import (
     Double,
     Integer,
     Table,
+    and_,
     bindparam,
     cast,
     delete,
@@ -26,7 +27,7 @@ from sqlalchemy import (
 )
 from sqlalchemy.dialects.postgresql import insert as pg_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
-from sqlalchemy.orm import Session, aliased
+from sqlalchemy.orm import Session, aliased, make_transient_to_detached
 
 from app.db.models import (
     ApiToken,
@@ -393,7 +394,7 @@ _NO_TIME = cast(null(), DateTime(timezone=True)).label("created_at")
 _ESTIMATES_ON_TWO = _ESTIMATE_COLUMNS.where(
     Estimate.date.in_([bindparam("day0"), bindparam("day1")])
 )
-_WINDOW_START = union_all(
+_WINDOW_START_MEMBERS = (
     _ESTIMATES_ON_TWO.add_columns(literal(_ESTIMATE_KIND).label(_KIND), _NO_TIME),
     _ESTIMATE_COLUMNS.where(Estimate.date == _LAST_ESTIMATE_DATE).add_columns(
         literal(_LAST_KIND).label(_KIND), _NO_TIME
@@ -412,10 +413,41 @@ _WINDOW_START = union_all(
         literal(_MEASUREMENT_KIND).label(_KIND),
         Measurement.created_at,
     ).where(Measurement.subject_id == _SID),
-).subquery()
+)
+_WINDOW_START = union_all(*_WINDOW_START_MEMBERS).subquery()
 _WINDOW_START_SORTED = Prepared(
     select(_WINDOW_START).order_by(
         _WINDOW_START.c.kind, _WINDOW_START.c.date, _WINDOW_START.c.created_at
+    )
+)
+# A day write's reads in one round trip: the logs of its day window (kind 3, with every day-log
+# column), and the replay's start as in _WINDOW_START (kinds 0-2). Columns a kind does not have
+# are NULL; the first member fixes the types.
+_DAY_KIND = 3
+_DAY_TABLE = DayLog.__table__
+assert isinstance(_DAY_TABLE, Table)
+_DAY_COLUMNS = [c for c in _DAY_TABLE.columns if c.name not in ("subject_id", "date")]
+_IN_DAY_WINDOW = and_(
+    DayLog.subject_id == _SID, DayLog.date >= bindparam("first"), DayLog.date <= bindparam("last")
+)
+_DAY_WINDOW_SORTED = Prepared(
+    select(DayLog.date, *_DAY_COLUMNS).where(_IN_DAY_WINDOW).order_by(DayLog.date)
+)
+_DAY_WINDOW_LOGS = select(
+    DayLog.date,
+    *(cast(null(), c.type).label(c.key) for c in list(_ESTIMATE_COLUMNS.selected_columns)[1:]),
+    literal(_DAY_KIND).label(_KIND),
+    _NO_TIME,
+    *_DAY_COLUMNS,
+).where(_IN_DAY_WINDOW)
+_NO_DAY = [cast(null(), c.type).label(c.name) for c in _DAY_COLUMNS]
+_DAY_WINDOW_START = union_all(
+    _DAY_WINDOW_LOGS,
+    *(member.add_columns(*_NO_DAY) for member in _WINDOW_START_MEMBERS),
+).subquery()
+_DAY_WINDOW_START_SORTED = Prepared(
+    select(_DAY_WINDOW_START).order_by(
+        _DAY_WINDOW_START.c.kind, _DAY_WINDOW_START.c.date, _DAY_WINDOW_START.c.created_at
     )
 )
 _MEASUREMENT_ROWS = (
@@ -549,6 +581,45 @@ def window_start_rows(
     last = next((r for r in rows if r.kind == _LAST_KIND), None)
     measurements = [r for r in rows if r.kind == _MEASUREMENT_KIND]
     return on, last, measurements
+
+
+def day_window(session: Session, subject_id: uuid.UUID, first: date, last: date) -> list[DayLog]:
+    """The day logs of [first, last] in date order, as :func:`list_days` but through a prepared
+    statement (a day write's read; the logs are attached to the session as if loaded)."""
+    values = {"sid": subject_id, "first": first, "last": last}
+    rows = _DAY_WINDOW_SORTED.rows(session.connection(), values)
+    return [_attached_day_log(session, subject_id, r) for r in rows]
+
+
+def day_window_and_start(
+    session: Session, subject_id: uuid.UUID, first: date, last: date, days: Sequence[date]
+) -> tuple[list[DayLog], tuple[list[Any], Any | None, list[Any]]]:
+    """In one statement: :func:`day_window` of [first, last] and :func:`window_start_rows` for
+    ``days``."""
+    if not 1 <= len(days) <= 2:
+        raise ValueError(f"one or two dates, not {len(days)}")
+    values = {"sid": subject_id, "day0": days[0], "day1": days[-1], "first": first, "last": last}
+    rows = _DAY_WINDOW_START_SORTED.rows(session.connection(), values)
+    logs = [_attached_day_log(session, subject_id, r) for r in rows if r.kind == _DAY_KIND]
+    on = [r for r in rows if r.kind == _ESTIMATE_KIND]
+    last_row = next((r for r in rows if r.kind == _LAST_KIND), None)
+    measurements = [r for r in rows if r.kind == _MEASUREMENT_KIND]
+    return logs, (on, last_row, measurements)
+
+
+def _attached_day_log(session: Session, subject_id: uuid.UUID, row: Any) -> DayLog:
+    """The day log of a column row as a persistent object of ``session`` (no second query):
+    the session's own copy if it has one, else a new one attached as if loaded."""
+    key = Session.identity_key(DayLog, (subject_id, row.date))
+    found = session.identity_map.get(key)
+    if isinstance(found, DayLog):
+        return found
+    log = DayLog(subject_id=subject_id, date=row.date)
+    for column in _DAY_COLUMNS:
+        setattr(log, column.key, getattr(row, column.key))
+    make_transient_to_detached(log)
+    session.add(log)
+    return log
 
 
 def upsert_estimates(session: Session, rows: Sequence[dict[str, Any]]) -> None:

@@ -239,6 +239,7 @@ def refresh(
     known_logs: tuple[date, date, Sequence[models.DayLog]] | None = None,
     plan: models.Plan | Literal["load"] | None = "load",
     defer_store: bool = False,
+    start_rows: tuple[Sequence[Any], Any | None, Sequence[Any]] | None = None,
 ) -> Window:
     """Re-run the observer from ``from_date`` and replace the stored estimates from there on.
 
@@ -251,14 +252,15 @@ def refresh(
     just read it under the subject's lock. Returns what the replay computed, for
     :func:`current_recommendation` in the same transaction. ``defer_store``: leave the rows
     that replace stored ones in ``Window.pending`` for the recommendation's insert to store
-    (:func:`day_response_extras` stores them in every case).
+    (:func:`day_response_extras` stores them in every case). ``start_rows``: what
+    ``repository.window_start_rows`` gives for :func:`start_dates` of this plan and
+    ``from_date``, when the caller read it with its own rows.
     """
     if plan == "load":
         plan = repository.current_plan(session, subject.id)
     model = control_model(subject, plan)
     base = model.baseline
     start_day = max(0, day_index(subject, from_date) - 1)
-    plan_day = None if plan is None else _plan_day(subject, plan)
     start: observer.StateEstimate | None = None
     start_memory = 0.0
     stored_memory = None  # the start row's stored controller memory
@@ -266,12 +268,10 @@ def refresh(
     stored_last: date | None = None  # the advised day of the previous write
     measurement_rows: Sequence[Any] | None = None
     if start_day > 0:
-        wanted = [date_of(subject, start_day)]
-        if plan_day is not None and plan_day < start_day:
-            wanted.append(date_of(subject, plan_day))
-        found, last_row, measurement_rows = repository.window_start_rows(
-            session, subject.id, wanted
-        )
+        wanted = start_dates(subject, plan, from_date)
+        if start_rows is None:
+            start_rows = repository.window_start_rows(session, subject.id, wanted)
+        found, last_row, measurement_rows = start_rows
         rows = {row.date: row for row in found}
         stored_last = None if last_row is None else last_row.date
         row = rows.get(wanted[0])
@@ -365,6 +365,20 @@ def refresh(
     if start is None:
         pending = []
     return Window(plan, model, spec, estimates, memories, previous, last_weighed, pending)
+
+
+def start_dates(subject: models.Subject, plan: models.Plan | None, from_date: date) -> list[date]:
+    """The mornings whose stored estimates a replay from ``from_date`` resumes from: the one
+    before it and, when the plan's reference starts earlier, the plan's start (its output
+    there is the reference's start). Empty when the replay starts at the baseline."""
+    start_day = max(0, day_index(subject, from_date) - 1)
+    if start_day == 0:
+        return []
+    wanted = [date_of(subject, start_day)]
+    plan_day = None if plan is None else _plan_day(subject, plan)
+    if plan_day is not None and plan_day < start_day:
+        wanted.append(date_of(subject, plan_day))
+    return wanted
 
 
 def store_pending(session: Session, window: Window) -> None:

@@ -125,6 +125,17 @@ def _store(
     return row
 
 
+def _day_window(
+    session: Session, subject: Subject, plan: Plan | None, first: date, last: date, changed: date
+) -> tuple[Sequence[DayLog], tuple[Sequence[Any], Any | None, Sequence[Any]] | None]:
+    """The stored logs of [first, last] and, read in the same statement, the rows a replay
+    from ``changed`` starts from (None when it starts at the baseline)."""
+    dates = estimation.start_dates(subject, plan, changed)
+    if not dates:
+        return repository.day_window(session, subject.id, first, last), None
+    return repository.day_window_and_start(session, subject.id, first, last, dates)
+
+
 def _date(row: DayLog) -> date:
     return row.date
 
@@ -156,9 +167,8 @@ def put_day(
     """Upsert one day's log, re-estimate from that day, commit."""
     plan = _lock(session, subject)
     check_date(subject, day, ["path", "date"])
-    window = repository.list_days(
-        session, subject.id, day - timedelta(days=1), day + timedelta(days=1)
-    )
+    first, last = day - timedelta(days=1), day + timedelta(days=1)
+    window, start_rows = _day_window(session, subject, plan, first, last, day)
     rows = {row.date: row for row in window}
     days = {d: _values(row) for d, row in rows.items()}
     days[day] = _merge(days.get(day, _values(None)), payload)
@@ -166,8 +176,10 @@ def put_day(
     row = _store(session, subject, rows, day, days[day])
     session.flush()
     repository.add_audit(session, principal.id, "day.put", subject.id, {"date": day.isoformat()})
-    known = (day - timedelta(days=1), day + timedelta(days=1), sorted(rows.values(), key=_date))
-    replayed = estimation.refresh(session, subject, day, known, plan, defer_store=True)
+    known = (first, last, sorted(rows.values(), key=_date))
+    replayed = estimation.refresh(
+        session, subject, day, known, plan, defer_store=True, start_rows=start_rows
+    )
     estimate, recommendation = _extras(session, subject, day, allocator, replayed)
     result = DayWriteResponse(
         day=DayRead.model_validate(row), estimate=estimate, recommendation=recommendation
@@ -194,9 +206,8 @@ def put_days(
             raise ValidationProblem.single([*loc, "date"], "appears more than once in the batch")
         changed[item.date] = loc
     first, last = min(changed), max(changed)
-    window = repository.list_days(
-        session, subject.id, first - timedelta(days=1), last + timedelta(days=1)
-    )
+    span = (first - timedelta(days=1), last + timedelta(days=1))
+    window, start_rows = _day_window(session, subject, plan, *span, first)
     rows = {row.date: row for row in window}
     days = {d: _values(row) for d, row in rows.items()}
     for item in payload.days:
@@ -208,9 +219,9 @@ def put_days(
         session, principal.id, "days.put", subject.id,
         {"dates": [d.isoformat() for d in sorted(changed)]},
     )  # fmt: skip
-    span = (first - timedelta(days=1), last + timedelta(days=1))
+    known = (*span, sorted(rows.values(), key=_date))
     replayed = estimation.refresh(
-        session, subject, first, (*span, sorted(rows.values(), key=_date)), plan, defer_store=True
+        session, subject, first, known, plan, defer_store=True, start_rows=start_rows
     )
     estimate, recommendation = _extras(session, subject, last, allocator, replayed)
     result = DayBatchResponse(

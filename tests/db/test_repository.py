@@ -66,6 +66,16 @@ def _stored(session: Session, subject_id: uuid.UUID, estimates: list[dict[str, A
     ]
 
 
+def _start_view(start: tuple[list[Any], Any, list[Any]]) -> list[Any]:
+    """window_start_rows' result as plain values: its columns only, by kind."""
+    on, last, measurements = start
+    keys = ("date", "fat_mass_kg", "lean_mass_kg", "ecf_kg", "measured_weight_kg", "q",
+            "days_since_dxa", "inputs_assumed", "weight_residual_kg",
+            "controller_memory")  # fmt: skip
+    view = [[tuple(getattr(r, k) for k in keys) for r in rows] for rows in (on, measurements)]
+    return [*view, None if last is None else tuple(getattr(last, k) for k in keys)]
+
+
 @pytest.mark.parametrize("rows", [1, 3, repository.MAX_ESTIMATES_WITH_ISSUE + 4])
 def test_the_insert_stores_the_estimates_given_with_it(
     db_session: Session, subject: dict[str, Any], rows: int
@@ -99,3 +109,38 @@ def test_the_insert_stores_the_estimates_given_with_it(
         repository.issue_recommendation(db_session, _recommendation(sid, day, "b" * 64), again) == 2
     )
     assert repository.latest_recommendation(db_session, sid, day).version == 2  # type: ignore[union-attr]
+
+
+def test_the_day_window_read_with_the_start_rows_matches_the_plain_reads(
+    client: Any, clinician_token: str, db_session: Session, subject: dict[str, Any]
+) -> None:
+    """One statement gives the window's logs (persistent objects that an update goes through)
+    and exactly what window_start_rows gives."""
+    sid = uuid.UUID(subject["id"])
+    first = date.fromisoformat(subject["baseline"]["date"]) + timedelta(days=1)
+    days = [
+        {"date": (first + timedelta(days=d)).isoformat(), "weight_kg": 99.0 - 0.1 * d,
+         "energy_intake_kcal": 3000.0, "note": f"day {d}"}
+        for d in range(6)
+    ]  # fmt: skip
+    response = client.post(
+        f"/v1/subjects/{sid}/days",
+        json={"days": days},
+        headers={"Authorization": f"Bearer {clinician_token}"},
+    )
+    assert response.status_code == 200, response.text
+    db_session.expunge_all()  # nothing of the subject's in the session: the read attaches anew
+    lo, hi = first + timedelta(days=2), first + timedelta(days=4)
+    starts = [first + timedelta(days=1), first - timedelta(days=1)]
+
+    logs, start = repository.day_window_and_start(db_session, sid, lo, hi, starts)
+
+    assert [(log.date, log.weight_kg, log.note) for log in logs] == [
+        (first + timedelta(days=d), 99.0 - 0.1 * d, f"day {d}") for d in (2, 3, 4)
+    ]
+    assert _start_view(start) == _start_view(repository.window_start_rows(db_session, sid, starts))
+    assert repository.day_window(db_session, sid, lo, hi) == logs  # the session's own objects
+    logs[0].note = "changed"
+    db_session.flush()
+    db_session.expire_all()
+    assert repository.list_days(db_session, sid, lo, lo)[0].note == "changed"
