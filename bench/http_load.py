@@ -79,9 +79,9 @@ def plain_write(
     row = logs._store(session, subject, rows, day, days[day])
     session.flush()
     repository.add_audit(session, principal.id, "day.put", subject.id, {"date": day.isoformat()})
-    result = DayRead.model_validate(row)
     session.commit()
-    return model_response(result)  # serialised as the product's PUT serialises its answer
+    # built after the commit and serialised as the product's PUT builds and serialises its answer
+    return model_response(DayRead.model_validate(row))
 
 
 def create_bench_app() -> FastAPI:

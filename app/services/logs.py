@@ -180,12 +180,18 @@ def put_day(
     replayed = estimation.refresh(
         session, subject, day, known, plan, defer_store=True, start_rows=start_rows
     )
-    estimate, recommendation = _extras(session, subject, day, allocator, replayed)
-    result = DayWriteResponse(
-        day=DayRead.model_validate(row), estimate=estimate, recommendation=recommendation
+    estimate, recommendation = estimation.day_response_extras(
+        session, subject, day, allocator, replayed
     )
     session.commit()
-    return result
+    # the answer is built after the commit, when SQLite's write slot is free again
+    return DayWriteResponse(
+        day=DayRead.model_validate(row),
+        estimate=None if estimate is None else EstimateRead.model_validate(estimate),
+        recommendation=None
+        if recommendation is None
+        else RecommendationRead.model_validate(recommendation),
+    )
 
 
 def put_days(
