@@ -18,7 +18,9 @@ re-estimation and the recommendation. Each wrk request picks one of ``--subjects
 random (each with ``--history-days`` logged days) and rewrites its latest day with a new random
 weight, so every recommendation-path request re-runs the observer and issues a new
 recommendation. The two endpoints run alternately, ``--rounds`` times, at each connection count;
-the ratio compares adjacent runs. Writes ``bench/results/http.json``.
+the ratio compares adjacent runs. Each run also records the server's CPU per request (both
+workers, all threads, from ``/proc``; and their event loops alone). Writes
+``bench/results/http.json``.
 
 Named ``http_load`` rather than ``http``: a script's folder comes first on ``sys.path``, and a
 ``bench/http.py`` would shadow the standard library's ``http`` package for every bench.
@@ -181,6 +183,32 @@ def wrk(port: int, script: Path, connections: int, duration: int) -> dict[str, A
     return doc
 
 
+def server_cpu(pid: int) -> tuple[float, float]:
+    """CPU seconds (user + system) so far of the uvicorn process ``pid`` and its workers: all
+    their threads, and their main threads (the event loops) alone. Linux ``/proc``."""
+    tick = os.sysconf("SC_CLK_TCK")
+    pids = [pid]
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                fields = Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                pids.append(int(entry))
+    total = loops = 0.0
+    for p in pids:
+        for tid in os.listdir(f"/proc/{p}/task"):
+            try:
+                fields = Path(f"/proc/{p}/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            used = (int(fields[11]) + int(fields[12])) / tick
+            total += used
+            loops += used if int(tid) == p else 0.0
+    return total, loops
+
+
 def postgres_database(admin_url: str) -> tuple[str, str] | None:
     """Create a fresh database; returns (its SQLAlchemy URL, its name), or None if unreachable."""
     import psycopg
@@ -235,12 +263,19 @@ def run_engine(engine: str, url: str, args: argparse.Namespace, tmp: Path) -> li
         for conns in args.connections:
             for rnd in range(args.rounds):
                 for name, path in scripts.items():
+                    cpu0, loop0 = server_cpu(server.pid)
                     r = wrk(port, path, conns, args.duration)
-                    r.update(engine=engine, endpoint=name, connections=conns, round=rnd)
+                    cpu1, loop1 = server_cpu(server.pid)
+                    n = max(r["requests"], 1)
+                    r.update(engine=engine, endpoint=name, connections=conns, round=rnd,
+                             cpu_ms_per_request=(cpu1 - cpu0) * 1e3 / n,
+                             event_loop_cpu_ms_per_request=(loop1 - loop0) * 1e3 / n)  # fmt: skip
                     results.append(r)
                     print(
                         f"  {engine:8s} c={conns:<3d} {name:15s} {r['rps']:7.1f} req/s  "
-                        f"p99 {r['p99_us'] / 1e3:7.1f} ms  errors {r['errors']}",
+                        f"p99 {r['p99_us'] / 1e3:7.1f} ms  CPU {r['cpu_ms_per_request']:5.2f} "
+                        f"ms/req (event loops {r['event_loop_cpu_ms_per_request']:5.2f})  "
+                        f"errors {r['errors']}",
                         flush=True,
                     )
     finally:
@@ -278,9 +313,12 @@ def summarise(
             p99 = max(r["p99_us"] for r in rec) / 1e3
             errors = sum(r["errors"] for r in runs)
             ok = ratio >= TARGET_RATIO and errors == 0 and (conns != 16 or p99 <= TARGET_P99_MS)
+            cpu = [sum(r.get("cpu_ms_per_request", float("nan")) for r in rs) / len(rs)
+                   for rs in (pw, rec)]  # fmt: skip
             rows.append((engine, conns, sum(r["rps"] for r in pw) / len(pw),
                          sum(r["rps"] for r in rec) / len(rec), ratio,
-                         max(r["p99_us"] for r in pw) / 1e3, p99, errors, "yes" if ok else "NO"))  # fmt: skip
+                         max(r["p99_us"] for r in pw) / 1e3, p99, errors, "yes" if ok else "NO",
+                         cpu[0], cpu[1]))  # fmt: skip
             summary.append({"engine": engine, "connections": conns, "ratio": ratio,
                             "ratios_by_round": ratios, "recommendation_p99_ms": p99,
                             "errors": errors, "meets_targets": ok})  # fmt: skip
@@ -329,7 +367,8 @@ def main() -> int:
     print(f"\n{args.workers} workers, wrk -t1, {args.duration} s a run, {args.rounds} rounds, "
           f"{args.subjects} subjects x {args.history_days} days")  # fmt: skip
     print(table(["engine", "conns", "plain req/s", "rec req/s", "rec/plain", "plain p99 ms",
-                 "rec p99 ms", "errors", "targets"], rows))  # fmt: skip
+                 "rec p99 ms", "errors", "targets", "plain CPU ms/req", "rec CPU ms/req"],
+                rows))  # fmt: skip
     path = write_json("http", {"settings": vars(args), "summary": summary, "runs": results,
                                "targets": {"ratio": TARGET_RATIO, "p99_ms_at_16": TARGET_P99_MS}})  # fmt: skip
     print(f"wrote {path}")

@@ -1,5 +1,5 @@
-"""Statements compiled once per dialect and run through the driver: the recommendation path's
-own statements (decision 0008).
+"""Statements compiled once per dialect and run through the driver: a day write's own
+statements (decision 0008).
 
 On every call ``Connection.execute`` walks a statement to compute its cache key, looks its
 compiled form up, builds an execution context that converts each parameter, and wraps the rows
