@@ -10,7 +10,8 @@ exits 0) and, for PostgreSQL, a server reachable as ``--postgres`` (default
 there and drops it at the end; if the server is unreachable that engine is skipped with a
 message. It installs nothing.
 
-The server is the product app under uvicorn (``--workers`` processes, access log off) with one
+The server is the product app under uvicorn (``--workers`` processes, access log off, log level
+``$BENCH_SERVER_LOG_LEVEL`` or warning; its log is kept when not empty) with one
 bench-only route mounted by :func:`create_bench_app` and nowhere else:
 ``PUT /bench/subjects/{id}/days/{day}`` stores the day exactly as the product's ``PUT`` does
 (same auth, subject lock, validation, merge, jump check, audit row, one commit) but skips the
@@ -242,7 +243,7 @@ def run_engine(engine: str, url: str, args: argparse.Namespace, tmp: Path) -> li
     server = subprocess.Popen(
         [sys.executable, "-m", "uvicorn", "http_load:create_bench_app", "--factory", "--app-dir",
          str(BENCH), "--host", "127.0.0.1", "--port", str(port), "--workers", str(args.workers),
-         "--no-access-log", "--log-level", "warning"],
+         "--no-access-log", "--log-level", os.environ.get("BENCH_SERVER_LOG_LEVEL", "warning")],
         env=env, cwd=tmp, stdout=subprocess.DEVNULL, stderr=open(tmp / f"{engine}.log", "w"),  # noqa: SIM115
     )  # fmt: skip
     results = []
