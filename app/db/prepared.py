@@ -37,8 +37,7 @@ class _Compiled:
             raise ValueError("expanding IN parameters cannot be prepared")
         self.sql = compiled.string
         self.construct = compiled.construct_params
-        names = list(compiled.positiontup or ()) if compiled.positional else None
-        self.names = names
+        self.names = list(compiled.positiontup or ()) if compiled.positional else None
         self.bind: dict[str, Callable[[Any], Any]] = {}
         for name, param in compiled.binds.items():
             processor = param.type.dialect_impl(dialect).bind_processor(dialect)

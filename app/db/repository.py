@@ -328,18 +328,8 @@ def estimate_rows(
     from_date: date | None = None,
     to_date: date | None = None,
 ) -> Sequence[Any]:
-    """The stored estimates as rows of their columns, in date order."""
-    query = select(
-        Estimate.date,
-        Estimate.fat_mass_kg,
-        Estimate.lean_mass_kg,
-        Estimate.ecf_kg,
-        Estimate.measured_weight_kg,
-        Estimate.q,
-        Estimate.days_since_dxa,
-        Estimate.inputs_assumed,
-        Estimate.weight_residual_kg,
-    ).where(Estimate.subject_id == subject_id)
+    """The stored estimates as rows of their columns (``_STATE_COLUMNS``), in date order."""
+    query = select(*_STATE_COLUMNS).where(Estimate.subject_id == subject_id)
     if from_date is not None:
         query = query.where(Estimate.date >= from_date)
     if to_date is not None:
@@ -366,7 +356,8 @@ def last_logged_date(session: Session, subject_id: uuid.UUID) -> date | None:
 
 _SID: BindParameter[uuid.UUID] = bindparam("sid")
 _CURRENT_PLAN = select(Plan).where(Plan.subject_id == _SID).order_by(Plan.version.desc()).limit(1)
-_ESTIMATE_COLUMNS = select(
+# an estimate as the observer's state (observer.StateEstimate's fields, in its order)
+_STATE_COLUMNS = (
     Estimate.date,
     Estimate.fat_mass_kg,
     Estimate.lean_mass_kg,
@@ -376,8 +367,10 @@ _ESTIMATE_COLUMNS = select(
     Estimate.days_since_dxa,
     Estimate.inputs_assumed,
     Estimate.weight_residual_kg,
-    Estimate.controller_memory,
-).where(Estimate.subject_id == _SID)
+)
+_ESTIMATE_COLUMNS = select(*_STATE_COLUMNS, Estimate.controller_memory).where(
+    Estimate.subject_id == _SID
+)
 _ESTIMATES_ON = _ESTIMATE_COLUMNS.where(Estimate.date.in_(bindparam("days", expanding=True)))
 _ESTIMATES_ON_SORTED = _ESTIMATES_ON.order_by(Estimate.date)
 _LAST_ESTIMATE_DATE = (
@@ -576,7 +569,11 @@ def window_start_rows(
     if not 1 <= len(days) <= 2:
         raise ValueError(f"one or two dates, not {len(days)}")
     values = {"sid": subject_id, "day0": days[0], "day1": days[-1]}
-    rows = _WINDOW_START_SORTED.rows(session.connection(), values)
+    return _start_parts(_WINDOW_START_SORTED.rows(session.connection(), values))
+
+
+def _start_parts(rows: Sequence[Any]) -> tuple[list[Any], Any | None, list[Any]]:
+    """A replay's start rows told apart by kind: on the dates, the latest, the measurements."""
     on = [r for r in rows if r.kind == _ESTIMATE_KIND]
     last = next((r for r in rows if r.kind == _LAST_KIND), None)
     measurements = [r for r in rows if r.kind == _MEASUREMENT_KIND]
@@ -601,10 +598,7 @@ def day_window_and_start(
     values = {"sid": subject_id, "day0": days[0], "day1": days[-1], "first": first, "last": last}
     rows = _DAY_WINDOW_START_SORTED.rows(session.connection(), values)
     logs = [_attached_day_log(session, subject_id, r) for r in rows if r.kind == _DAY_KIND]
-    on = [r for r in rows if r.kind == _ESTIMATE_KIND]
-    last_row = next((r for r in rows if r.kind == _LAST_KIND), None)
-    measurements = [r for r in rows if r.kind == _MEASUREMENT_KIND]
-    return logs, (on, last_row, measurements)
+    return logs, _start_parts(rows)
 
 
 def _attached_day_log(session: Session, subject_id: uuid.UUID, row: Any) -> DayLog:

@@ -130,6 +130,16 @@ def _to_row(
     return {
         "subject_id": subject_id,
         "date": d,
+        **_state_fields(est),
+        "q": est.q,
+        "weight_residual_kg": est.weight_residual,
+        "controller_memory": memory,
+    }
+
+
+def _state_fields(est: observer.StateEstimate) -> dict[str, Any]:
+    """The estimate's columns that are also its public fields."""
+    return {
         "fat_mass_kg": est.F,
         "lean_mass_kg": est.L,
         "ecf_kg": est.ECF,
@@ -137,9 +147,6 @@ def _to_row(
         "measured_weight_kg": est.measured_weight,
         "days_since_dxa": est.days_since_measurement,
         "inputs_assumed": est.inputs_assumed,
-        "q": est.q,
-        "weight_residual_kg": est.weight_residual,
-        "controller_memory": memory,
     }
 
 
@@ -342,6 +349,7 @@ def refresh(
         _to_row(subject.id, date_of(subject, e.day), e, m)
         for e, m in zip(estimates, memories, strict=True)
     ]
+    pending: list[dict[str, Any]] = []  # rows left for the recommendation's insert to store
     if start is None:
         repository.delete_estimates_from(session, subject.id, subject.baseline_date)
         session.execute(insert(models.Estimate), rows_new)
@@ -351,10 +359,11 @@ def refresh(
             repository.delete_estimates_after(session, subject.id, date_of(subject, advised))
         # the start morning is stored as it is replayed unless its memory was recomputed
         unchanged = estimates[0] == start and memories[0] == stored_memory
-        pending = rows_new[1:] if unchanged else rows_new
-        if not defer_store:
-            repository.upsert_estimates(session, pending)
-            pending = []
+        changed = rows_new[1:] if unchanged else rows_new
+        if defer_store:
+            pending = changed
+        else:
+            repository.upsert_estimates(session, changed)
     today = by_day.get(advised - 1)
     fallback = assumed.get(advised - 1, (base.EI, base.delta))
     previous = (
@@ -362,8 +371,6 @@ def refresh(
         today.delta if today is not None and today.delta is not None else fallback[1],
     )
     last_weighed = _last_weighed(session, subject, estimates)
-    if start is None:
-        pending = []
     return Window(plan, model, spec, estimates, memories, previous, last_weighed, pending)
 
 
@@ -644,13 +651,4 @@ def day_response_extras(
 
 
 def _estimate_view(day: date, est: observer.StateEstimate) -> dict[str, Any]:
-    return {
-        "date": day.isoformat(),
-        "fat_mass_kg": est.F,
-        "lean_mass_kg": est.L,
-        "ecf_kg": est.ECF,
-        "weight_kg": est.weight,
-        "measured_weight_kg": est.measured_weight,
-        "days_since_dxa": est.days_since_measurement,
-        "inputs_assumed": est.inputs_assumed,
-    }
+    return {"date": day.isoformat(), **_state_fields(est)}
