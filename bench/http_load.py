@@ -171,24 +171,33 @@ def subjects(port: int, token: str, n: int, history: int) -> tuple[list[str], st
     return ids, last.isoformat(), 100.0 - 0.05 * (history - 1)
 
 
-def wrk(port: int, script: Path, connections: int, duration: int) -> dict[str, Any]:
-    out = subprocess.run(
+def wrk(port: int, script: Path, connections: int, duration: int, server: int | None = None
+        ) -> dict[str, Any]:  # fmt: skip
+    """One wrk run; with ``server`` (the uvicorn supervisor's pid) it also records how wrk's
+    connections were split across the workers, a second into the run."""
+    proc = subprocess.Popen(
         ["wrk", "-t1", f"-c{connections}", f"-d{duration}s", "--timeout", "10s", "-s", str(script),
          f"http://127.0.0.1:{port}"],
-        capture_output=True, text=True, check=True, timeout=duration + 60,
-    ).stdout  # fmt: skip
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    split: list[int] = []
+    if server is not None:
+        time.sleep(min(1.0, duration / 2))
+        split = connection_split(server, port)
+    out, err = proc.communicate(timeout=duration + 60)
+    if proc.returncode:
+        raise RuntimeError(f"wrk failed ({proc.returncode}): {err.strip()}")
     line = next(x for x in out.splitlines() if x.startswith("JSON:"))
     doc: dict[str, Any] = json.loads(line[5:])
     doc["rps"] = doc["requests"] / (doc["duration_us"] / 1e6)
     doc["errors"] = sum(doc[k] for k in ("connect", "read", "write", "status", "timeout"))
+    if server is not None:
+        doc["connections_per_worker"] = split
     return doc
 
 
-def server_cpu(pid: int) -> tuple[float, float]:
-    """CPU seconds (user + system) so far of the uvicorn process ``pid`` and its workers: all
-    their threads, and their main threads (the event loops) alone. Linux ``/proc``."""
-    tick = os.sysconf("SC_CLK_TCK")
-    pids = [pid]
+def _children(pid: int) -> list[int]:
+    found = []
     for entry in os.listdir("/proc"):
         if entry.isdigit():
             try:
@@ -196,7 +205,40 @@ def server_cpu(pid: int) -> tuple[float, float]:
             except OSError:
                 continue
             if int(fields[1]) == pid:
-                pids.append(int(entry))
+                found.append(int(entry))
+    return found
+
+
+def connection_split(pid: int, port: int) -> list[int]:
+    """The established connections to ``port`` that each worker of ``pid`` holds, largest
+    first (Linux ``/proc``: the sockets of ``/proc/net/tcp`` matched to each worker's fds)."""
+    established = set()
+    for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
+        f = line.split()
+        if int(f[1].rsplit(":", 1)[1], 16) == port and f[3] == "01":
+            established.add(f[9])
+    counts = []
+    for child in _children(pid):
+        n = 0
+        try:
+            for fd in os.listdir(f"/proc/{child}/fd"):
+                try:
+                    target = os.readlink(f"/proc/{child}/fd/{fd}")
+                except OSError:
+                    continue
+                if target.startswith("socket:[") and target[8:-1] in established:
+                    n += 1
+        except OSError:
+            continue
+        counts.append(n)
+    return sorted(counts, reverse=True)
+
+
+def server_cpu(pid: int) -> tuple[float, float]:
+    """CPU seconds (user + system) so far of the uvicorn process ``pid`` and its workers: all
+    their threads, and their main threads (the event loops) alone. Linux ``/proc``."""
+    tick = os.sysconf("SC_CLK_TCK")
+    pids = [pid, *_children(pid)]
     total = loops = 0.0
     for p in pids:
         for tid in os.listdir(f"/proc/{p}/task"):
@@ -265,7 +307,7 @@ def run_engine(engine: str, url: str, args: argparse.Namespace, tmp: Path) -> li
             for rnd in range(args.rounds):
                 for name, path in scripts.items():
                     cpu0, loop0 = server_cpu(server.pid)
-                    r = wrk(port, path, conns, args.duration)
+                    r = wrk(port, path, conns, args.duration, server.pid)
                     cpu1, loop1 = server_cpu(server.pid)
                     n = max(r["requests"], 1)
                     r.update(engine=engine, endpoint=name, connections=conns, round=rnd,
@@ -276,6 +318,7 @@ def run_engine(engine: str, url: str, args: argparse.Namespace, tmp: Path) -> li
                         f"  {engine:8s} c={conns:<3d} {name:15s} {r['rps']:7.1f} req/s  "
                         f"p99 {r['p99_us'] / 1e3:7.1f} ms  CPU {r['cpu_ms_per_request']:5.2f} "
                         f"ms/req (event loops {r['event_loop_cpu_ms_per_request']:5.2f})  "
+                        f"conns/worker {'/'.join(map(str, r['connections_per_worker']))}  "
                         f"errors {r['errors']}",
                         flush=True,
                     )

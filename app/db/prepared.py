@@ -99,7 +99,9 @@ class Prepared:
         """Run with ``values`` (bind name -> value); the result's rows, converted."""
         c = self._compiled(connection)
         result = connection.exec_driver_sql(c.sql, c.parameters(values))
-        processors = c.result_processors(result.cursor.description)
+        processors = c.result
+        if processors is None:  # the driver builds its description anew on each access
+            processors = c.result_processors(result.cursor.description)
         raw = result.fetchall()
         if not processors:
             return [self.row._make(r) for r in raw]

@@ -9,10 +9,7 @@ from typing import Any
 
 from sqlalchemy import (
     BindParameter,
-    Boolean,
     DateTime,
-    Double,
-    Integer,
     Table,
     and_,
     bindparam,
@@ -396,13 +393,7 @@ _WINDOW_START_MEMBERS = (
         Measurement.date,
         Measurement.fat_mass_kg,
         Measurement.lean_mass_kg,
-        cast(null(), Double),
-        cast(null(), Double),
-        cast(null(), Double),
-        cast(null(), Integer),
-        cast(null(), Boolean),
-        cast(null(), Double),
-        cast(null(), Double),
+        *(null() for _ in range(7)),  # a union's later members take the first one's types
         literal(_MEASUREMENT_KIND).label(_KIND),
         Measurement.created_at,
     ).where(Measurement.subject_id == _SID),
@@ -433,7 +424,9 @@ _DAY_WINDOW_LOGS = select(
     _NO_TIME,
     *_DAY_COLUMNS,
 ).where(_IN_DAY_WINDOW)
-_NO_DAY = [cast(null(), c.type).label(c.name) for c in _DAY_COLUMNS]
+# untyped: a union's later members take the first one's types, and the statement stays short
+# enough for the PostgreSQL driver's cache of parsed statements (4,096 characters)
+_NO_DAY = [null().label(c.name) for c in _DAY_COLUMNS]
 _DAY_WINDOW_START = union_all(
     _DAY_WINDOW_LOGS,
     *(member.add_columns(*_NO_DAY) for member in _WINDOW_START_MEMBERS),

@@ -12,7 +12,9 @@ to 100 ms, so under many concurrent writers the lock sits idle between them and 
 can starve past the timeout. ``write_gate`` (one writer per database at a time: a queue in
 the event loop and an ``flock`` across uvicorn workers) hands the lock over at once, when the
 writer's transaction commits (SQLite's own lock is what keeps writes atomic; the gate only
-queues writers fairly, so building the response after the commit need not hold it).
+queues writers fairly, so building the response after the commit need not hold it). A writer
+that gives the lock file back writes a byte to a FIFO beside it, which the other workers'
+waiting writers watch in their event loops (decision 0009).
 """
 
 from __future__ import annotations
@@ -20,11 +22,12 @@ from __future__ import annotations
 import asyncio
 import fcntl
 import os
+import stat
 import threading
 import time
 import weakref
 from collections.abc import AsyncIterator, Callable
-from contextlib import AbstractAsyncContextManager, asynccontextmanager, nullcontext
+from contextlib import AbstractAsyncContextManager, asynccontextmanager, nullcontext, suppress
 from pathlib import Path
 from typing import Any
 
@@ -41,11 +44,17 @@ POOL_SIZE = 3
 POOL_OVERFLOW = 1
 SLOT_TIMEOUT_S = 30.0
 IMMEDIATE = "sqlite_immediate"
-# How often a worker's head writer retries the file lock another worker holds: the slot is idle
-# for half of this on average at every hand-over between workers. 0.2 ms rather than 1 ms
-# raised SQLite write throughput on 2 workers from ~190 to ~270 req/s (bench/http_load.py).
+# How long a worker's head writer that has just queued behind another writer of its own worker
+# waits before trying the lock file, so that a waiting writer of another worker, woken by the
+# release, gets the slot first (fairness across workers).
 GATE_POLL_S = 0.0002
+# A head writer waiting for the lock file another worker holds is woken by that worker's
+# release (a byte in the wake FIFO) and, failing that, retries this often: a holder that died
+# writes no byte, but the kernel frees its lock. Polling every 0.2 ms instead cost the waiting
+# worker's event loop about 4 ms of CPU per request at 16 connections (decision 0009).
+GATE_RETRY_S = 0.005
 LOCK_FILE_SUFFIX = "-lock"  # beside the database file: bodycomp.db-lock
+WAKE_FILE_SUFFIX = "-wake"  # a FIFO beside it: bodycomp.db-wake
 
 
 class DatabaseBusy(Exception):
@@ -123,20 +132,30 @@ class WriteGate:
 
     Requests of an event loop queue, first come first served, on an ``asyncio.Lock``: a
     waiting request holds neither a thread nor a pooled connection. The request at the head
-    then takes an exclusive ``flock`` on the lock file beside the database, which the other
-    uvicorn workers' heads poll every ``GATE_POLL_S``. Both waits end after ``timeout_s``.
+    then takes an exclusive ``flock`` on the lock file beside the database. While another
+    worker holds it, the head waits in its event loop for a byte in the wake FIFO beside the
+    lock file (``wake_path``), which every release writes, and retries at least every
+    ``GATE_RETRY_S``. Both waits end after ``timeout_s``. Without a wake FIFO (none given, or
+    the path is not one) the head retries every ``GATE_POLL_S``.
     """
 
-    def __init__(self, lock_path: Path | None, timeout_s: float) -> None:
+    def __init__(
+        self, lock_path: Path | None, timeout_s: float, wake_path: Path | None = None
+    ) -> None:
         self.lock_path = lock_path
+        self.wake_path = wake_path
         self.timeout_s = timeout_s
         self._queue = asyncio.Lock()
         self._fd: int | None = None
+        self._wake: int | None = None
 
     def _file(self) -> int | None:
         if self.lock_path is not None and self._fd is None:
             self._fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o600)
             weakref.finalize(self, os.close, self._fd)
+            self._wake = _open_fifo(self.wake_path)
+            if self._wake is not None:
+                weakref.finalize(self, os.close, self._wake)
         return self._fd
 
     @asynccontextmanager
@@ -152,34 +171,84 @@ class WriteGate:
         try:
             fd = self._file()
             if queued and fd is not None:
-                # fairness across workers: the other workers' heads poll every GATE_POLL_S,
-                # so a head that queued here lets one poll pass before trying, or this
-                # worker would keep the file lock as long as it has writers queued
+                # fairness across workers: a waiting head of another worker is woken by the
+                # release that let this one in, so a head that queued here gives it a moment
+                # first, or this worker would keep the file lock as long as it has writers
                 await asyncio.sleep(GATE_POLL_S)
             while fd is not None:
                 try:
                     fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
                     break
                 except BlockingIOError:
-                    if time.monotonic() >= deadline:
+                    left = deadline - time.monotonic()
+                    if left <= 0:
                         raise DatabaseBusy("no write slot within the busy timeout") from None
-                    await asyncio.sleep(GATE_POLL_S)
+                    if self._wake is None:
+                        await asyncio.sleep(GATE_POLL_S)
+                    else:
+                        await _woken(self._wake, min(GATE_RETRY_S, left))
         except BaseException:
             self._queue.release()
             raise
-        release = _Release(self._queue, fd, asyncio.get_running_loop())
+        release = _Release(self._queue, fd, self._wake, asyncio.get_running_loop())
         try:
             yield release
         finally:
             release()
 
 
-class _Release:
-    """Give the write slot back once: the lock file at once, the event loop's queue on its
-    loop (``call_soon_threadsafe`` from another thread)."""
+def _open_fifo(path: Path | None) -> int | None:
+    """The wake FIFO at ``path`` (made if missing), open for reading and writing without
+    blocking; None without a path or when the path is something else."""
+    if path is None:
+        return None
+    with suppress(FileExistsError):
+        os.mkfifo(path, 0o600)
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_NONBLOCK)
+    except OSError:
+        return None
+    if not stat.S_ISFIFO(os.fstat(fd).st_mode):
+        os.close(fd)
+        return None
+    return fd
 
-    def __init__(self, queue: asyncio.Lock, fd: int | None, loop: asyncio.AbstractEventLoop):
-        self._queue, self._fd, self._loop = queue, fd, loop
+
+async def _woken(wake: int, timeout_s: float) -> None:
+    """Wait in the event loop until the wake FIFO has bytes (then read them all) or
+    ``timeout_s`` passes."""
+    loop = asyncio.get_running_loop()
+    done = loop.create_future()
+
+    def wake_up() -> None:
+        if not done.done():
+            done.set_result(None)
+
+    loop.add_reader(wake, wake_up)
+    timer = loop.call_later(timeout_s, wake_up)
+    try:
+        await done
+    finally:
+        timer.cancel()
+        loop.remove_reader(wake)
+    with suppress(BlockingIOError):
+        while os.read(wake, 4096):
+            pass
+
+
+class _Release:
+    """Give the write slot back once: the lock file at once (and a byte to the wake FIFO for
+    the other workers' waiting writers), the event loop's queue on its loop
+    (``call_soon_threadsafe`` from another thread)."""
+
+    def __init__(
+        self,
+        queue: asyncio.Lock,
+        fd: int | None,
+        wake: int | None,
+        loop: asyncio.AbstractEventLoop,
+    ) -> None:
+        self._queue, self._fd, self._wake, self._loop = queue, fd, wake, loop
         self._thread = threading.get_ident()
         self._guard = threading.Lock()
         self._done = False
@@ -191,6 +260,9 @@ class _Release:
             self._done = True
         if self._fd is not None:
             fcntl.flock(self._fd, fcntl.LOCK_UN)
+            if self._wake is not None:
+                with suppress(BlockingIOError):  # full: the waiters have bytes to read
+                    os.write(self._wake, b"\0")
         if threading.get_ident() == self._thread:
             self._queue.release()
         else:
@@ -215,7 +287,8 @@ def _gate_for(engine: Engine) -> WriteGate:
     gate = gates.get(key)
     if gate is None:
         lock_path = None if in_memory else Path(key + LOCK_FILE_SUFFIX)
-        gate = gates[key] = WriteGate(lock_path, SQLITE_BUSY_TIMEOUT_MS / 1000)
+        wake_path = None if in_memory else Path(key + WAKE_FILE_SUFFIX)
+        gate = gates[key] = WriteGate(lock_path, SQLITE_BUSY_TIMEOUT_MS / 1000, wake_path)
     return gate
 
 

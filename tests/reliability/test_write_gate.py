@@ -224,3 +224,86 @@ def test_write_gate_is_given_back_when_the_session_commits(tmp_path: Path) -> No
     asyncio.run(main())
     engine.dispose()
     assert seen == ["other writer in"]
+
+
+def _two_workers_hand_over(lock: Path, wake: Path | None, hold_s: float) -> float:
+    """One gate (a worker) holds the slot for ``hold_s``; another gate on the same files (a
+    second worker, its own event loop) waits for it. Returns how long after the release the
+    waiter got in."""
+    held, released = threading.Event(), threading.Event()
+    released_at: list[float] = []
+    got_in_at: list[float] = []
+
+    def holder() -> None:
+        async def main() -> None:
+            async with WriteGate(lock, timeout_s=10, wake_path=wake).hold():
+                held.set()
+                await asyncio.sleep(hold_s)
+                released_at.append(time.monotonic())
+            released.set()
+
+        asyncio.run(main())
+
+    def waiter() -> None:
+        async def main() -> None:
+            async with WriteGate(lock, timeout_s=10, wake_path=wake).hold():
+                got_in_at.append(time.monotonic())
+
+        assert held.wait(timeout=10)
+        asyncio.run(main())
+
+    threads = [threading.Thread(target=holder), threading.Thread(target=waiter)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=30)
+    assert released.is_set()
+    assert got_in_at, "the waiting writer never got in"
+    return got_in_at[0] - released_at[0]
+
+
+def test_a_release_wakes_the_other_workers_waiting_writer_through_the_fifo(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """With the retry pushed out to 20 s, only the wake FIFO can let the waiter in soon."""
+    monkeypatch.setattr(db_session_module, "GATE_RETRY_S", 20.0)
+    lock, wake = tmp_path / "x.db-lock", tmp_path / "x.db-wake"
+    assert _two_workers_hand_over(lock, wake, hold_s=0.2) < 2.0
+    assert wake.is_fifo()
+
+
+def test_a_holder_that_wrote_no_byte_is_waited_out_by_the_retry(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """A lock holder that dies writes nothing to the FIFO, but the kernel frees its lock: the
+    waiting writer retries every GATE_RETRY_S and gets in."""
+    import fcntl
+    import os
+
+    monkeypatch.setattr(db_session_module, "GATE_RETRY_S", 0.02)
+    lock, wake = tmp_path / "x.db-lock", tmp_path / "x.db-wake"
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o600)
+    fcntl.flock(fd, fcntl.LOCK_EX)  # a "worker" outside the gate: it never writes a byte
+    got_in = threading.Event()
+
+    def waiter() -> None:
+        async def main() -> None:
+            async with WriteGate(lock, timeout_s=10, wake_path=wake).hold():
+                got_in.set()
+
+        asyncio.run(main())
+
+    thread = threading.Thread(target=waiter)
+    thread.start()
+    time.sleep(0.2)
+    assert not got_in.is_set()
+    os.close(fd)  # as a process exit would: the lock goes, no byte comes
+    thread.join(timeout=10)
+    assert got_in.is_set()
+
+
+def test_a_wake_path_that_is_not_a_fifo_falls_back_to_polling(tmp_path: Path) -> None:
+    lock, wake = tmp_path / "x.db-lock", tmp_path / "x.db-wake"
+    wake.write_text("not a fifo")
+    assert _two_workers_hand_over(lock, wake, hold_s=0.05) < 2.0
+    assert wake.read_text() == "not a fifo"
