@@ -514,10 +514,11 @@ def current_recommendation(
     subject: models.Subject,
     allocator: Allocator | None,
     window: Window | None = None,
-) -> models.Recommendation:
-    """The recommendation for the day after the latest log: the stored record if its inputs are
-    unchanged, else a newly issued version. ``window`` is what this request's write replayed
-    (None: read it from the store). Callers hold the subject's write lock and commit."""
+) -> dict[str, Any]:
+    """The recommendation for the day after the latest log, in its public shape: the stored
+    record if its inputs are unchanged, else a newly issued version. ``window`` is what this
+    request's write replayed (None: read it from the store). Callers hold the subject's write
+    lock and commit."""
     if window is None:
         window = _window_from_store(session, subject)
     plan, spec = window.plan, window.spec
@@ -573,8 +574,8 @@ def current_recommendation(
     if version is None:  # the newest record already stands for these inputs
         issued = repository.latest_recommendation(session, subject.id, day)
         assert issued is not None
-        return issued
-    return models.Recommendation(**values, version=version)
+        return recommendation_dict(issued)
+    return _recommendation_view({**values, "version": version})
 
 
 def _bounds_dict(limits: tuple[float, float, float, float]) -> dict[str, dict[str, float]]:
@@ -603,24 +604,38 @@ def estimate_dict(row: models.Estimate) -> dict[str, Any]:
     return _estimate_view(row.date, _estimate(row.date, row))
 
 
+# the stored columns a recommendation's public shape is made of
+_VIEW_COLUMNS = (
+    "id", "date", "version", "energy_intake_kcal", "activity_delta", "physical_activity_kcal",
+    "reference_kg", "output_kg", "controller", "status", "active_bounds", "inputs",
+    "residual_slope_kg_per_day", "model_version", "issued_at",
+)  # fmt: skip
+
+
 def recommendation_dict(rec: models.Recommendation) -> dict[str, Any]:
     """The public shape of an issued recommendation."""
+    return _recommendation_view({name: getattr(rec, name) for name in _VIEW_COLUMNS})
+
+
+def _recommendation_view(v: dict[str, Any]) -> dict[str, Any]:
+    """The public shape of a recommendation from its column values (a stored row's, or those
+    just inserted: no ORM object is built for them)."""
     return {
-        "id": str(rec.id),
-        "date": rec.date.isoformat(),
-        "version": rec.version,
-        "energy_intake_kcal": rec.energy_intake_kcal,
-        "activity_delta": rec.activity_delta,
-        "physical_activity_kcal": rec.physical_activity_kcal,
-        "reference_kg": rec.reference_kg,
-        "output_kg": rec.output_kg,
-        "controller": rec.controller,
-        "status": rec.status,
-        "active_bounds": list(rec.active_bounds),
-        "bounds": rec.inputs.get("bounds"),
-        "residual_slope_kg_per_day": rec.residual_slope_kg_per_day,
-        "model_version": rec.model_version,
-        "issued_at": rec.issued_at.isoformat(),
+        "id": str(v["id"]),
+        "date": v["date"].isoformat(),
+        "version": v["version"],
+        "energy_intake_kcal": v["energy_intake_kcal"],
+        "activity_delta": v["activity_delta"],
+        "physical_activity_kcal": v["physical_activity_kcal"],
+        "reference_kg": v["reference_kg"],
+        "output_kg": v["output_kg"],
+        "controller": v["controller"],
+        "status": v["status"],
+        "active_bounds": list(v["active_bounds"]),
+        "bounds": v["inputs"].get("bounds"),
+        "residual_slope_kg_per_day": v["residual_slope_kg_per_day"],
+        "model_version": v["model_version"],
+        "issued_at": v["issued_at"].isoformat(),
     }
 
 
@@ -647,7 +662,7 @@ def day_response_extras(
         if window is not None:
             store_pending(session, window)
         return estimate, None
-    return estimate, recommendation_dict(recommendation)
+    return estimate, recommendation
 
 
 def _estimate_view(day: date, est: observer.StateEstimate) -> dict[str, Any]:

@@ -66,7 +66,7 @@ def current(session: Session, subject: Subject, allocator: Allocator) -> Recomme
         rec = estimation.current_recommendation(session, subject, allocator)
     except LookupError as exc:
         raise NotFound("The subject has no plan.") from exc
-    result = RecommendationRead.model_validate(estimation.recommendation_dict(rec))
+    result = RecommendationRead.model_validate(rec)
     session.commit()
     return result
 
