@@ -38,13 +38,20 @@ _FIT_MARGIN = (0.6, 1.2)
 
 
 def baseline_of(subject: models.Subject) -> Baseline:
-    return Baseline(
-        F=subject.baseline_fat_mass_kg,
-        L=subject.baseline_lean_mass_kg,
-        ECF=subject.baseline_ecf_kg,
-        EI=subject.baseline_energy_intake_kcal,
-        delta=subject.baseline_activity_delta,
+    return _baseline(
+        subject.baseline_fat_mass_kg,
+        subject.baseline_lean_mass_kg,
+        subject.baseline_ecf_kg,
+        subject.baseline_energy_intake_kcal,
+        subject.baseline_activity_delta,
     )
+
+
+# core values are immutable and their checks cost more than a lookup: each one is built once
+# per distinct set of values (a write builds the same baseline and plan again and again)
+@lru_cache(maxsize=4096)
+def _baseline(F: float, L: float, ECF: float, EI: float, delta: float) -> Baseline:
+    return Baseline(F=F, L=L, ECF=ECF, EI=EI, delta=delta)
 
 
 def control_model(subject: models.Subject, plan: models.Plan | None) -> ControlModel:
@@ -469,15 +476,34 @@ def spec_of(
 ) -> advisor.PlanSpec:
     """The stored plan in core terms, its reference starting on ``start_day`` from ``y0``."""
     horizon = max(1, day_index(subject, plan.target_date) - start_day)
-    reference = CubicReference(y0, plan.initial_slope_kg_per_day, plan.target_kg, 0.0,
-                               float(horizon), float(start_day))  # fmt: skip
+    return _spec(
+        plan.output, plan.controller, y0, plan.initial_slope_kg_per_day, plan.target_kg,
+        horizon, start_day, plan.ei_min, plan.ei_max, plan.delta_min, plan.delta_max,
+    )  # fmt: skip
+
+
+@lru_cache(maxsize=4096)
+def _spec(
+    output: str,
+    controller: str,
+    y0: float,
+    slope: float,
+    target: float,
+    horizon: int,
+    start_day: int,
+    ei_min: float,
+    ei_max: float,
+    delta_min: float,
+    delta_max: float,
+) -> advisor.PlanSpec:
+    reference = CubicReference(y0, slope, target, 0.0, float(horizon), float(start_day))
     return advisor.PlanSpec(
-        output=cast(advisor.Output, plan.output),
-        controller=cast(advisor.Controller, plan.controller),
+        output=cast(advisor.Output, output),
+        controller=cast(advisor.Controller, controller),
         reference=reference,
-        ei_min=plan.ei_min,
-        ei_max=plan.ei_max,
-        delta_bounds=DeltaBounds(plan.delta_min, plan.delta_max),
+        ei_min=ei_min,
+        ei_max=ei_max,
+        delta_bounds=DeltaBounds(delta_min, delta_max),
     )
 
 
