@@ -236,19 +236,21 @@ def connection_split(pid: int, port: int) -> list[int]:
 
 def server_cpu(pid: int) -> tuple[float, float]:
     """CPU seconds (user + system) so far of the uvicorn process ``pid`` and its workers: all
-    their threads, and their main threads (the event loops) alone. Linux ``/proc``."""
+    their threads (the process's own count, which keeps the time of threads that have exited),
+    and their main threads (the event loops) alone. Linux ``/proc``."""
     tick = os.sysconf("SC_CLK_TCK")
-    pids = [pid, *_children(pid)]
+
+    def used(path: str) -> float:
+        try:
+            fields = Path(path).read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            return 0.0
+        return (int(fields[11]) + int(fields[12])) / tick
+
     total = loops = 0.0
-    for p in pids:
-        for tid in os.listdir(f"/proc/{p}/task"):
-            try:
-                fields = Path(f"/proc/{p}/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            used = (int(fields[11]) + int(fields[12])) / tick
-            total += used
-            loops += used if int(tid) == p else 0.0
+    for p in [pid, *_children(pid)]:
+        total += used(f"/proc/{p}/stat")
+        loops += used(f"/proc/{p}/task/{p}/stat")
     return total, loops
 
 
