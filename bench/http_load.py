@@ -20,8 +20,10 @@ random (each with ``--history-days`` logged days) and rewrites its latest day wi
 weight, so every recommendation-path request re-runs the observer and issues a new
 recommendation. The two endpoints run alternately, ``--rounds`` times, at each connection count;
 the ratio compares adjacent runs. Each run also records the server's CPU per request (both
-workers, all threads, from ``/proc``; and their event loops alone). Writes
-``bench/results/http.json``.
+workers, all threads, from ``/proc``; and their event loops alone), on PostgreSQL the CPU of the
+database server per request (all of its processes on this machine), and how wrk's connections
+were split across the workers.
+Writes ``bench/results/http.json``.
 
 Named ``http_load`` rather than ``http``: a script's folder comes first on ``sys.path``, and a
 ``bench/http.py`` would shadow the standard library's ``http`` package for every bench.
@@ -254,6 +256,33 @@ def server_cpu(pid: int) -> tuple[float, float]:
     return total, loops
 
 
+def database_cpu(url: str) -> float | None:
+    """CPU seconds so far of the PostgreSQL server on this machine: every ``postgres`` process
+    (backends, writers, checkpointer) plus, through the postmaster's count of its reaped
+    children, the backends that have exited; None for SQLite (its work is in the workers' own
+    CPU) or when ``/proc`` shows no server. The whole server: run nothing else against it."""
+    if not url.startswith("postgresql"):
+        return None
+    tick = os.sysconf("SC_CLK_TCK")
+    stats = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                head, rest = Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)
+            except OSError:
+                continue
+            if head.endswith("(postgres"):
+                stats[int(entry)] = rest.split()
+    if not stats:
+        return None
+    total = 0.0
+    for fields in stats.values():
+        total += int(fields[11]) + int(fields[12])
+        if int(fields[1]) not in stats:  # the postmaster: add its reaped children's time
+            total += int(fields[13]) + int(fields[14])
+    return total / tick
+
+
 def postgres_database(admin_url: str) -> tuple[str, str] | None:
     """Create a fresh database; returns (its SQLAlchemy URL, its name), or None if unreachable."""
     import psycopg
@@ -309,18 +338,24 @@ def run_engine(engine: str, url: str, args: argparse.Namespace, tmp: Path) -> li
             for rnd in range(args.rounds):
                 for name, path in scripts.items():
                     cpu0, loop0 = server_cpu(server.pid)
+                    db0 = database_cpu(url)
                     r = wrk(port, path, conns, args.duration, server.pid)
                     cpu1, loop1 = server_cpu(server.pid)
+                    db1 = database_cpu(url)
                     n = max(r["requests"], 1)
                     r.update(engine=engine, endpoint=name, connections=conns, round=rnd,
                              cpu_ms_per_request=(cpu1 - cpu0) * 1e3 / n,
                              event_loop_cpu_ms_per_request=(loop1 - loop0) * 1e3 / n)  # fmt: skip
+                    if db0 is not None and db1 is not None:
+                        r["database_cpu_ms_per_request"] = (db1 - db0) * 1e3 / n
                     results.append(r)
+                    db = r.get("database_cpu_ms_per_request")
                     print(
                         f"  {engine:8s} c={conns:<3d} {name:15s} {r['rps']:7.1f} req/s  "
                         f"p99 {r['p99_us'] / 1e3:7.1f} ms  CPU {r['cpu_ms_per_request']:5.2f} "
-                        f"ms/req (event loops {r['event_loop_cpu_ms_per_request']:5.2f})  "
-                        f"conns/worker {'/'.join(map(str, r['connections_per_worker']))}  "
+                        f"ms/req (event loops {r['event_loop_cpu_ms_per_request']:5.2f}"
+                        + ("" if db is None else f"; database {db:5.2f}")
+                        + f")  conns/worker {'/'.join(map(str, r['connections_per_worker']))}  "
                         f"errors {r['errors']}",
                         flush=True,
                     )
