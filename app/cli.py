@@ -11,6 +11,23 @@ from datetime import timedelta
 
 from app.settings import get_settings
 
+# With several workers a keep-alive connection is closed after the response to its first
+# request once it is this old (uvicorn's limit_connection_max_age, minus up to 10% jitter), so
+# the client reconnects to whichever worker accepts first. The workers share one listening
+# socket and whichever wakes first accepts every pending connection: without this, a burst of
+# persistent connections (a proxy's pool) could stay split 15/1 between two workers for as
+# long as it lasted. Not shorter: a request on a new connection also waits for a busy worker
+# to accept it, and at 1 s that put 40 ms on SQLite's p99 (decision 0009).
+CONNECTION_MAX_AGE_S = 30
+
+
+def connection_max_age(workers: int, requested: int | None) -> int | None:
+    """The connection age limit for ``workers`` worker processes: ``requested`` if given (0:
+    none), else CONNECTION_MAX_AGE_S with several workers and none with one."""
+    if requested is None:
+        requested = CONNECTION_MAX_AGE_S if workers > 1 else 0
+    return requested or None
+
 
 def _serve(args: argparse.Namespace) -> int:
     import uvicorn
@@ -43,6 +60,7 @@ def _serve(args: argparse.Namespace) -> int:
         host=args.host,
         port=args.port,
         workers=args.workers,
+        limit_connection_max_age=connection_max_age(args.workers, args.connection_max_age),
         log_level=settings.log_level.lower(),
         log_config=log_config,
     )
@@ -83,6 +101,15 @@ def _add_service_commands(sub: argparse._SubParsersAction[argparse.ArgumentParse
     serve.add_argument("--host", default="127.0.0.1")
     serve.add_argument("--port", type=int, default=8000)
     serve.add_argument("--workers", type=int, default=1)
+    serve.add_argument(
+        "--connection-max-age",
+        type=int,
+        default=None,
+        metavar="SECONDS",
+        help=f"close a keep-alive connection after its first response once it is this old, so "
+        f"clients spread over the workers again (default {CONNECTION_MAX_AGE_S} with several "
+        "workers, off with one; 0 turns it off)",
+    )
     serve.add_argument(
         "--no-migrate",
         dest="migrate",

@@ -11,7 +11,8 @@ there and drops it at the end; if the server is unreachable that engine is skipp
 message. It installs nothing.
 
 The server is the product app under uvicorn (``--workers`` processes, access log off, log level
-``$BENCH_SERVER_LOG_LEVEL`` or warning; its log is kept when not empty) with one
+``$BENCH_SERVER_LOG_LEVEL`` or warning, the connection age limit ``bodycomp serve`` sets; its
+log is kept when not empty) with one
 bench-only route mounted by :func:`create_bench_app` and nowhere else:
 ``PUT /bench/subjects/{id}/days/{day}`` stores the day exactly as the product's ``PUT`` does
 (same auth, subject lock, validation, merge, jump check, audit row, one commit) but skips the
@@ -52,6 +53,7 @@ from common import RESULTS, table, write_json
 from fastapi import APIRouter, FastAPI
 from fastapi.responses import Response
 
+from app.cli import connection_max_age
 from app.db import repository
 from app.deps import PrincipalDep, SessionDep, SubjectDep, model_response
 from app.main import create_app
@@ -176,16 +178,18 @@ def subjects(port: int, token: str, n: int, history: int) -> tuple[list[str], st
 def wrk(port: int, script: Path, connections: int, duration: int, server: int | None = None
         ) -> dict[str, Any]:  # fmt: skip
     """One wrk run; with ``server`` (the uvicorn supervisor's pid) it also records how wrk's
-    connections were split across the workers, a second into the run."""
+    connections were split across the workers, once a second from the first second on."""
     proc = subprocess.Popen(
         ["wrk", "-t1", f"-c{connections}", f"-d{duration}s", "--timeout", "10s", "-s", str(script),
          f"http://127.0.0.1:{port}"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
-    split: list[int] = []
+    splits: list[list[int]] = []  # one sample a second, from the first second on
     if server is not None:
-        time.sleep(min(1.0, duration / 2))
-        split = connection_split(server, port)
+        end = time.monotonic() + duration - 0.5
+        while time.monotonic() + 1.0 < end and proc.poll() is None:
+            time.sleep(1.0)
+            splits.append(connection_split(server, port))
     out, err = proc.communicate(timeout=duration + 60)
     if proc.returncode:
         raise RuntimeError(f"wrk failed ({proc.returncode}): {err.strip()}")
@@ -194,7 +198,11 @@ def wrk(port: int, script: Path, connections: int, duration: int, server: int | 
     doc["rps"] = doc["requests"] / (doc["duration_us"] / 1e6)
     doc["errors"] = sum(doc[k] for k in ("connect", "read", "write", "status", "timeout"))
     if server is not None:
-        doc["connections_per_worker"] = split
+        doc["connections_per_worker"] = splits[0] if splits else []
+        doc["connections_per_worker_samples"] = splits
+        # the busiest worker's share of the connections, averaged over the samples
+        shares = [max(x) / sum(x) for x in splits if x and sum(x)]
+        doc["busiest_worker_share"] = sum(shares) / len(shares) if shares else None
     return doc
 
 
@@ -313,10 +321,13 @@ def run_engine(engine: str, url: str, args: argparse.Namespace, tmp: Path) -> li
     token = subprocess.run([str(bodycomp), "create-token", "--role", "clinician"], env=env, cwd=tmp,
                            check=True, capture_output=True, text=True).stdout.strip()  # fmt: skip
     port = free_port()
+    age = connection_max_age(args.workers, None)  # as `bodycomp serve` sets it
+    max_age = [] if age is None else ["--limit-connection-max-age", str(age)]
     server = subprocess.Popen(
         [sys.executable, "-m", "uvicorn", "http_load:create_bench_app", "--factory", "--app-dir",
          str(BENCH), "--host", "127.0.0.1", "--port", str(port), "--workers", str(args.workers),
-         "--no-access-log", "--log-level", os.environ.get("BENCH_SERVER_LOG_LEVEL", "warning")],
+         "--no-access-log", "--log-level", os.environ.get("BENCH_SERVER_LOG_LEVEL", "warning"),
+         *max_age],
         env=env, cwd=tmp, stdout=subprocess.DEVNULL, stderr=open(tmp / f"{engine}.log", "w"),  # noqa: SIM115
     )  # fmt: skip
     results = []
@@ -355,7 +366,8 @@ def run_engine(engine: str, url: str, args: argparse.Namespace, tmp: Path) -> li
                         f"p99 {r['p99_us'] / 1e3:7.1f} ms  CPU {r['cpu_ms_per_request']:5.2f} "
                         f"ms/req (event loops {r['event_loop_cpu_ms_per_request']:5.2f}"
                         + ("" if db is None else f"; database {db:5.2f}")
-                        + f")  conns/worker {'/'.join(map(str, r['connections_per_worker']))}  "
+                        + f")  conns/worker {'/'.join(map(str, r['connections_per_worker']))}"
+                        f" (busiest {r['busiest_worker_share'] or float('nan'):.2f})  "
                         f"errors {r['errors']}",
                         flush=True,
                     )

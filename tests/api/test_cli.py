@@ -76,3 +76,21 @@ def test_serve_migrates_then_runs_the_factory(
     assert args == ("app.main:create_app",)
     assert kwargs["factory"] is True
     assert (kwargs["host"], kwargs["port"]) == ("127.0.0.1", 8123)
+
+
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [
+        ([], None),  # one worker: connections live as long as their clients keep them
+        (["--workers", "2"], cli.CONNECTION_MAX_AGE_S),  # several: clients spread again
+        (["--workers", "2", "--connection-max-age", "0"], None),
+        (["--connection-max-age", "30"], 30),
+    ],
+)
+def test_serve_limits_a_connections_age_with_several_workers(
+    database_file: str, monkeypatch: pytest.MonkeyPatch, argv: list[str], expected: int | None
+) -> None:
+    calls: list[dict[str, Any]] = []
+    monkeypatch.setattr("uvicorn.run", lambda *a, **k: calls.append(k))
+    assert cli.main(["serve", "--no-migrate", *argv]) == 0
+    assert calls[0]["limit_connection_max_age"] == expected
