@@ -20,7 +20,8 @@ re-estimation and the recommendation. Each wrk request picks one of ``--subjects
 random (each with ``--history-days`` logged days) and rewrites its latest day with a new random
 weight, so every recommendation-path request re-runs the observer and issues a new
 recommendation. The two endpoints run alternately, ``--rounds`` times, at each connection count;
-the ratio compares adjacent runs. Each run also records the server's CPU per request (both
+the ratio compares adjacent runs. A run whose connections fell lopsided between the workers
+(``MAX_BUSIEST_SHARE``) is discarded, kept in the JSON, and run again. Each run also records the server's CPU per request (both
 workers, all threads, from ``/proc``; and their event loops alone), on PostgreSQL the CPU of the
 database server per request (all of its processes on this machine), and how wrk's connections
 were split across the workers.
@@ -64,6 +65,12 @@ from app.services import logs
 BENCH = Path(__file__).resolve().parent
 TARGET_RATIO = 0.8
 TARGET_P99_MS = 100.0
+# uvicorn's workers share one listening socket, and how wrk's connections fall between them is
+# a draw (16/0 was seen, and halves a PostgreSQL round's throughput; decision 0009). A run
+# whose busiest worker held more than this share of the connections on average (13/3 or worse
+# at 16) is kept in the JSON as discarded and run again, up to REDRAWS times.
+MAX_BUSIEST_SHARE = 0.75
+REDRAWS = 3
 DEFAULT_POSTGRES = "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"
 
 plain = APIRouter(prefix="/bench/subjects/{subject_id}/days")
@@ -348,18 +355,28 @@ def run_engine(engine: str, url: str, args: argparse.Namespace, tmp: Path) -> li
         for conns in args.connections:
             for rnd in range(args.rounds):
                 for name, path in scripts.items():
-                    cpu0, loop0 = server_cpu(server.pid)
-                    db0 = database_cpu(url)
-                    r = wrk(port, path, conns, args.duration, server.pid)
-                    cpu1, loop1 = server_cpu(server.pid)
-                    db1 = database_cpu(url)
-                    n = max(r["requests"], 1)
-                    r.update(engine=engine, endpoint=name, connections=conns, round=rnd,
-                             cpu_ms_per_request=(cpu1 - cpu0) * 1e3 / n,
-                             event_loop_cpu_ms_per_request=(loop1 - loop0) * 1e3 / n)  # fmt: skip
-                    if db0 is not None and db1 is not None:
-                        r["database_cpu_ms_per_request"] = (db1 - db0) * 1e3 / n
-                    results.append(r)
+                    for attempt in range(REDRAWS + 1):
+                        cpu0, loop0 = server_cpu(server.pid)
+                        db0 = database_cpu(url)
+                        r = wrk(port, path, conns, args.duration, server.pid)
+                        cpu1, loop1 = server_cpu(server.pid)
+                        db1 = database_cpu(url)
+                        n = max(r["requests"], 1)
+                        r.update(engine=engine, endpoint=name, connections=conns, round=rnd,
+                                 cpu_ms_per_request=(cpu1 - cpu0) * 1e3 / n,
+                                 event_loop_cpu_ms_per_request=(loop1 - loop0) * 1e3 / n)  # fmt: skip
+                        if db0 is not None and db1 is not None:
+                            r["database_cpu_ms_per_request"] = (db1 - db0) * 1e3 / n
+                        share = r.get("busiest_worker_share")
+                        lopsided = share is not None and share > MAX_BUSIEST_SHARE
+                        if lopsided and attempt < REDRAWS:
+                            # the kernel's draw, not the code: kept in the JSON, run again
+                            r["discarded"] = f"busiest worker held {share:.0%} of the connections"
+                        results.append(r)
+                        if "discarded" not in r:
+                            break
+                        print(f"  {engine:8s} c={conns:<3d} {name:15s} {r['rps']:7.1f} req/s  "
+                              f"discarded: {r['discarded']}; running it again", flush=True)  # fmt: skip
                     db = r.get("database_cpu_ms_per_request")
                     print(
                         f"  {engine:8s} c={conns:<3d} {name:15s} {r['rps']:7.1f} req/s  "
@@ -392,7 +409,8 @@ def summarise(
     rows, summary = [], []
     for engine in engines:
         for conns in connections:
-            runs = [r for r in results if r["engine"] == engine and r["connections"] == conns]
+            runs = [r for r in results if r["engine"] == engine and r["connections"] == conns
+                    and "discarded" not in r]  # fmt: skip
             if not runs:
                 continue
             ratios = []
