@@ -373,7 +373,6 @@ _ESTIMATES_ON_SORTED = _ESTIMATES_ON.order_by(Estimate.date)
 _LAST_ESTIMATE_DATE = (
     select(func.max(Estimate.date)).where(Estimate.subject_id == _SID).scalar_subquery()
 )
-# two index lookups in one statement (an OR of the two would scan the subject's rows)
 # A replay's start in one round trip: the stored estimates on the given dates, the latest one
 # and every measurement, told apart by ``kind`` (measurements fill the first columns and leave
 # the rest NULL). Separate index lookups under UNION ALL (an OR would scan the subject's rows).
@@ -559,10 +558,15 @@ def window_start_rows(
     """In one statement: the stored estimates on ``days`` (one or two dates; as
     :func:`estimate_memory_rows`), the latest stored estimate (None without any) and every
     measurement (as :func:`measurement_rows`)."""
+    values = _start_values(subject_id, days)
+    return _start_parts(_WINDOW_START_SORTED.rows(session.connection(), values))
+
+
+def _start_values(subject_id: uuid.UUID, days: Sequence[date]) -> dict[str, Any]:
+    """The parameters of a replay's start rows: the subject and one or two dates."""
     if not 1 <= len(days) <= 2:
         raise ValueError(f"one or two dates, not {len(days)}")
-    values = {"sid": subject_id, "day0": days[0], "day1": days[-1]}
-    return _start_parts(_WINDOW_START_SORTED.rows(session.connection(), values))
+    return {"sid": subject_id, "day0": days[0], "day1": days[-1]}
 
 
 def _start_parts(rows: Sequence[Any]) -> tuple[list[Any], Any | None, list[Any]]:
@@ -586,9 +590,7 @@ def day_window_and_start(
 ) -> tuple[list[DayLog], tuple[list[Any], Any | None, list[Any]]]:
     """In one statement: :func:`day_window` of [first, last] and :func:`window_start_rows` for
     ``days``."""
-    if not 1 <= len(days) <= 2:
-        raise ValueError(f"one or two dates, not {len(days)}")
-    values = {"sid": subject_id, "day0": days[0], "day1": days[-1], "first": first, "last": last}
+    values = {**_start_values(subject_id, days), "first": first, "last": last}
     rows = _DAY_WINDOW_START_SORTED.rows(session.connection(), values)
     logs = [_attached_day_log(session, subject_id, r) for r in rows if r.kind == _DAY_KIND]
     return logs, _start_parts(rows)

@@ -118,15 +118,6 @@ def write_engine(engine: Engine) -> Engine:
     return engine.execution_options(**{IMMEDIATE: True})
 
 
-def begin_write(session: Session) -> None:
-    """Open the session's transaction as a write transaction (``BEGIN IMMEDIATE`` on SQLite).
-
-    Call before the first statement; a session already in a transaction is left as it is.
-    """
-    if not session.in_transaction():
-        session.connection(execution_options={IMMEDIATE: True})
-
-
 class WriteGate:
     """One writer at a time on one SQLite database, across requests, event loops and workers.
 

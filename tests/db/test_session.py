@@ -16,7 +16,7 @@ from sqlalchemy.orm import Session
 from app.db import repository
 from app.db.migrations import upgrade_head
 from app.db.models import DayLog, Principal, Recommendation, Subject
-from app.db.session import begin_write, build_engine, build_sessionmaker
+from app.db.session import build_engine, build_sessionmaker, write_engine
 
 
 def _subject(session: Session) -> Subject:
@@ -79,8 +79,8 @@ def test_savepoint_rollback_keeps_the_outer_work(db_session: Session) -> None:
 def test_sqlite_write_session_takes_the_write_lock_at_begin(
     sqlite_engine: Engine, tmp_path: Path
 ) -> None:
-    with build_sessionmaker(sqlite_engine)() as session:
-        begin_write(session)
+    with build_sessionmaker(sqlite_engine)(bind=write_engine(sqlite_engine)) as session:
+        session.execute(select(Principal)).all()  # a write session's first statement
         other = sqlite3.connect(tmp_path / "session.db", timeout=0, isolation_level=None)
         with pytest.raises(sqlite3.OperationalError, match="locked"):
             other.execute("BEGIN IMMEDIATE")

@@ -18,9 +18,9 @@ from app.db import session as db_session_module
 from app.db.session import (
     DatabaseBusy,
     WriteGate,
-    begin_write,
     build_engine,
     build_sessionmaker,
+    write_engine,
     write_gate,
 )
 from app.main import create_app
@@ -209,9 +209,8 @@ def test_write_gate_is_given_back_when_the_session_commits(tmp_path: Path) -> No
     seen: list[str] = []
 
     async def main() -> None:
-        session = make()
+        session = make(bind=write_engine(engine))
         async with write_gate(session):
-            begin_write(session)
             session.execute(text("CREATE TABLE t (x INTEGER)"))
             session.commit()
             # another writer of this loop gets the slot while this context is still open
