@@ -213,17 +213,28 @@ def wrk(port: int, script: Path, connections: int, duration: int, server: int | 
     return doc
 
 
-def _children(pid: int) -> list[int]:
-    found = []
+def _stat(path: str) -> tuple[str, list[str]] | None:
+    """A ``/proc/.../stat`` file as (the command's name, the fields after it); None if gone.
+    Fields (0-based): 1 the parent's pid, 11-12 user and system ticks, 13-14 those of the
+    children it has reaped."""
+    try:
+        head, rest = Path(path).read_text().rsplit(")", 1)
+    except OSError:
+        return None
+    return head.split("(", 1)[1], rest.split()
+
+
+def _processes() -> dict[int, tuple[str, list[str]]]:
+    """Every process's :func:`_stat`, by pid (Linux ``/proc``)."""
+    found = {}
     for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                fields = Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[1]) == pid:
-                found.append(int(entry))
+        if entry.isdigit() and (stat := _stat(f"/proc/{entry}/stat")) is not None:
+            found[int(entry)] = stat
     return found
+
+
+def _children(pid: int) -> list[int]:
+    return [p for p, (_, fields) in _processes().items() if int(fields[1]) == pid]
 
 
 def connection_split(pid: int, port: int) -> list[int]:
@@ -258,11 +269,8 @@ def server_cpu(pid: int) -> tuple[float, float]:
     tick = os.sysconf("SC_CLK_TCK")
 
     def used(path: str) -> float:
-        try:
-            fields = Path(path).read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            return 0.0
-        return (int(fields[11]) + int(fields[12])) / tick
+        stat = _stat(path)
+        return 0.0 if stat is None else (int(stat[1][11]) + int(stat[1][12])) / tick
 
     total = loops = 0.0
     for p in [pid, *_children(pid)]:
@@ -278,24 +286,15 @@ def database_cpu(url: str) -> float | None:
     CPU) or when ``/proc`` shows no server. The whole server: run nothing else against it."""
     if not url.startswith("postgresql"):
         return None
-    tick = os.sysconf("SC_CLK_TCK")
-    stats = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                head, rest = Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)
-            except OSError:
-                continue
-            if head.endswith("(postgres"):
-                stats[int(entry)] = rest.split()
+    stats = {p: fields for p, (name, fields) in _processes().items() if name == "postgres"}
     if not stats:
         return None
-    total = 0.0
+    total = 0
     for fields in stats.values():
         total += int(fields[11]) + int(fields[12])
         if int(fields[1]) not in stats:  # the postmaster: add its reaped children's time
             total += int(fields[13]) + int(fields[14])
-    return total / tick
+    return total / os.sysconf("SC_CLK_TCK")
 
 
 def postgres_database(admin_url: str) -> tuple[str, str] | None:
