@@ -61,6 +61,7 @@ from app.main import create_app
 from app.schemas.common import IsoDate
 from app.schemas.day import DayPut, DayRead
 from app.services import logs
+from app.settings import Settings
 
 BENCH = Path(__file__).resolve().parent
 TARGET_RATIO = 0.8
@@ -98,9 +99,9 @@ def plain_write(
     return model_response(DayRead.model_validate(row))
 
 
-def create_bench_app() -> FastAPI:
+def create_bench_app(settings: Settings | None = None) -> FastAPI:
     """The product app plus the bench-only plain-write route (uvicorn factory)."""
-    app = create_app()
+    app = create_app(settings)
     app.include_router(plain)
     return app
 

@@ -4,7 +4,7 @@
 
 Times ``app.core.observer.replay`` (the numba kernel plus the ``StateEstimate`` objects),
 ``replay_arrays`` (the same, as columns) and the pure-Python reference
-(``app.core._replay_reference.replay_python``) interleaved on the same histories, checks that
+(``app.core.observer.replay_stepwise``, which `replay` itself runs for short replays) interleaved on the same histories, checks that
 they agree, times the kernel alone on the arrays ``replay_arrays`` hands it, and measures the
 first call in a fresh process with an empty and with a filled numba cache (``NUMBA_CACHE_DIR``
 in a temporary directory). Also tabulates how far RK4 with fewer or more sub-steps lands from
@@ -31,8 +31,7 @@ import numpy as np
 from common import MODEL, ROOT, History, interleaved, synthetic_history, table, write_json
 
 from app.core import _replay_kernel
-from app.core._replay_reference import replay_python
-from app.core.observer import StateEstimate, replay, replay_arrays
+from app.core.observer import StateEstimate, replay, replay_arrays, replay_stepwise
 from app.core.parameters import ObserverGains
 
 TARGET_MS_PER_YEAR = 1.0
@@ -112,7 +111,7 @@ def main() -> int:
     for years in (1, 10):
         h = synthetic_history(365 * years, seed=years)
         a = args_of(h)
-        ref = replay_python(*a)
+        ref = replay_stepwise(*a)
         est = replay(*a)
         cols = replay_arrays(*a)
         diff = float(np.abs(states(est) - states(ref)).max())
@@ -124,7 +123,7 @@ def main() -> int:
                 "replay": lambda a=a: replay(*a),
                 "replay_arrays": lambda a=a: replay_arrays(*a),
                 "kernel": lambda k=kcall: _replay_kernel.run_days(*k),
-                "python": lambda a=a: replay_python(*a),
+                "python": lambda a=a: replay_stepwise(*a),
             },
             rounds=args.rounds,
             number=max(1, 20 // years),

@@ -12,13 +12,15 @@ intake; the inputs of day d move the state from the morning of d to the morning 
 weight correction is on over [d, d + 1] only when both mornings were weighed (the weight is the
 straight line between them); otherwise that day is prediction only. No weight is invented.
 
-:func:`replay` runs its day loop compiled with numba (``app/core/_replay_kernel.py``); the
-pure-Python :func:`observer_day` / ``_integrate_day`` is the reference it is tested against.
+:func:`replay` runs a long day loop compiled with numba (``app/core/_replay_kernel.py``) and a
+short one (``STEPWISE_MAX_DAYS`` days or fewer, the usual write's) in pure Python,
+:func:`replay_stepwise`: one ``_integrate_day`` a day, the reference the kernel is tested against.
 """
 
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from operator import attrgetter
@@ -434,11 +436,15 @@ def replay(
 
     Notes
     -----
-    The day loop runs compiled (``app/core/_replay_kernel.py``, the arithmetic of
-    :func:`observer_day`); :func:`replay_arrays` gives the same estimates as arrays without
-    building the objects. The first call in a process compiles the kernel or loads it from
-    numba's cache: :func:`warm_up` does that ahead of time.
+    Over more than ``STEPWISE_MAX_DAYS`` days the day loop runs compiled
+    (``app/core/_replay_kernel.py``, the arithmetic of :func:`observer_day`);
+    :func:`replay_arrays` gives the same estimates as arrays without building the objects. The
+    first call in a process compiles the kernel or loads it from numba's cache: :func:`warm_up`
+    does that ahead of time. A shorter replay runs :func:`replay_stepwise`, the same operations
+    in the same order in pure Python: the kernel's call costs more than a few days of that.
     """
+    if last_day - (0 if start is None else start.day) <= STEPWISE_MAX_DAYS:
+        return replay_stepwise(model, gains, logs, measurements, last_day, assumed, start)
     r = replay_arrays(model, gains, logs, measurements, last_day, assumed, start)
     unweighed = np.flatnonzero(np.isnan(r.measured_weight)).tolist()
     weights: list[float | None] = r.measured_weight.tolist()
@@ -462,6 +468,100 @@ def replay(
             residuals,
         )
     )
+
+
+# A replay of this many days or fewer runs in pure Python (replay_stepwise), a longer one in
+# the kernel. A day write replays one or two days; there, in the service (caches cold from the
+# rest of the request), the kernel path took about 230 us and the stepwise one 80 us, and
+# with warm caches the two cross near 2-3 days (bench/RESULTS.md section 4, decision 0010).
+STEPWISE_MAX_DAYS = 4
+
+
+def _given(value: float | None) -> float | None:
+    """None for a value that was not logged: None or NaN."""
+    return None if value is None or value != value else value
+
+
+def replay_stepwise(
+    model: ControlModel,
+    gains: ObserverGains,
+    logs: Sequence[DayInput],
+    measurements: Sequence[Measurement],
+    last_day: int,
+    assumed: AssumedInputs | None = None,
+    start: StateEstimate | None = None,
+) -> list[StateEstimate]:
+    """:func:`replay` in pure Python, one ``_integrate_day`` call a day.
+
+    Same parameters, checks and results as :func:`replay`: the compiled kernel performs the
+    same operations in the same order (tests/core/test_replay_kernel.py holds the two together;
+    they agree to rounding, and on x86-64 to the bit). :func:`replay` runs this for short
+    replays; over long ones it is the reference the kernel is tested and timed against.
+    """
+    by_day: dict[int, DayInput] = {}
+    for log in logs:
+        if log.day < 0:
+            raise ParameterError("day", f"must be >= 0 (the baseline is day 0), got {log.day}")
+        if log.day in by_day:
+            raise ParameterError("day", f"day {log.day} is logged twice")
+        by_day[log.day] = log
+    meas = sorted(measurements, key=lambda m: m.day)
+    meas_days = [m.day for m in meas]
+    if len(set(meas_days)) != len(meas_days):
+        raise ParameterError("measurements", "two measurements on one day")
+    assumed = assumed or {}
+    base = model.baseline
+    coeffs = _coefficients(model, gains)
+    kq = gains.k_q
+    weights = {d: w for d, log in by_day.items() if (w := _given(log.weight)) is not None}
+
+    if start is None:
+        day0, x, assumed0 = 0, (base.F, base.L, base.ECF), False
+    else:
+        day0, x, assumed0 = start.day, start.x, start.inputs_assumed
+    # the latest measurement on or before the current morning, advanced as the days go by
+    i_next = bisect_right(meas_days, day0)
+    latest = meas[i_next - 1] if i_next else None
+    n_meas = len(meas)
+
+    def estimate(day: int, x: State, assumed_in: bool) -> StateEstimate:
+        w = weights.get(day)
+        return StateEstimate(
+            day=day,
+            F=x[0],
+            L=x[1],
+            ECF=x[2],
+            measured_weight=w,
+            q=0.0 if latest is None else math.exp(-(day - latest.day) / kq),
+            days_since_measurement=None if latest is None else day - latest.day,
+            inputs_assumed=assumed_in,
+            weight_residual=None if w is None else w - (x[0] + x[1] + x[2]),
+        )
+
+    out = [estimate(day0, x, assumed0)]
+    base_EI, base_delta = base.EI, base.delta
+    w1 = weights.get(day0)
+    for day in range(day0, last_day):
+        today = by_day.get(day)
+        logged_EI = None if today is None else _given(today.EI)
+        logged_delta = None if today is None else _given(today.delta)
+        if logged_EI is not None and logged_delta is not None:
+            EI, delta, was_assumed = logged_EI, logged_delta, False
+        else:
+            fallback = assumed.get(day, (base_EI, base_delta))
+            EI = fallback[0] if logged_EI is None else logged_EI
+            delta = fallback[1] if logged_delta is None else logged_delta
+            was_assumed = True
+        ci = None if today is None else _given(today.ci_ratio)
+        if ci is None:
+            ci = EI / base_EI
+        w0, w1 = w1, weights.get(day + 1)
+        x = _integrate_day(coeffs, x, day, EI, delta, ci, w0, w1, latest)
+        while i_next < n_meas and meas_days[i_next] <= day + 1:
+            latest = meas[i_next]
+            i_next += 1
+        out.append(estimate(day + 1, x, was_assumed))
+    return out
 
 
 def replay_arrays(

@@ -1,7 +1,8 @@
-"""The compiled replay against the pure-Python one it replaced, field by field, and its edges.
+"""The compiled replay against the pure-Python one, field by field, and its edges.
 
-The reference is ``app.core._replay_reference.replay_python``: the replay loop over
-``observer._integrate_day`` as it was before the kernel. The kernel performs the same
+The reference is ``app.core.observer.replay_stepwise``: the replay loop over
+``observer._integrate_day`` as it was before the kernel, which ``replay`` still runs for short
+replays (``STEPWISE_MAX_DAYS``). The kernel performs the same
 operations in the same order, so the two agree to rounding; 1e-10 kg leaves room for a libm
 ``exp`` that differs in the last bit (q enters every sub-step), far below the 9e-6 kg by which
 RK4 with 10 sub-steps itself misses the exact solution (bench/RESULTS.md).
@@ -15,10 +16,16 @@ import numpy as np
 import pytest
 
 from app.core import _replay_kernel, observer
-from app.core._replay_reference import replay_python
 from app.core.errors import ParameterError
 from app.core.model import ControlModel, Plant, State
-from app.core.observer import DayInput, Measurement, StateEstimate, replay, replay_arrays
+from app.core.observer import (
+    DayInput,
+    Measurement,
+    StateEstimate,
+    replay,
+    replay_arrays,
+    replay_stepwise,
+)
 from app.core.parameters import Baseline, ModelParameters, ObserverGains
 
 P = ModelParameters()
@@ -90,7 +97,7 @@ def _assert_same(got: list[StateEstimate], ref: list[StateEstimate]) -> None:
 def test_replay_equals_the_pure_python_replay(seed: int) -> None:
     days = 150 + 60 * seed
     logs, meas, assumed = _history(seed, days)
-    ref = replay_python(MODEL, GAINS, logs, meas, days, assumed)
+    ref = replay_stepwise(MODEL, GAINS, logs, meas, days, assumed)
     got = replay(MODEL, GAINS, logs, meas, days, assumed)
     _assert_same(got, ref)
     # the history exercised what it should
@@ -103,7 +110,7 @@ def test_replay_equals_the_pure_python_replay(seed: int) -> None:
 
 def test_three_years_without_assumed_inputs_or_measurements() -> None:
     logs, _, _ = _history(11, 3 * 365)
-    ref = replay_python(MODEL, GAINS, logs, [], 3 * 365)
+    ref = replay_stepwise(MODEL, GAINS, logs, [], 3 * 365)
     got = replay(MODEL, GAINS, logs, [], 3 * 365)
     _assert_same(got, ref)
     assert all(e.q == 0.0 and e.days_since_measurement is None for e in got)
@@ -112,10 +119,10 @@ def test_three_years_without_assumed_inputs_or_measurements() -> None:
 @pytest.mark.parametrize("start_day", [0, 1, 89, 200, 299])
 def test_resuming_equals_the_pure_python_resume(start_day: int) -> None:
     logs, meas, assumed = _history(7, 300)
-    stored = replay_python(MODEL, GAINS, logs, meas, 300, assumed)[start_day]
+    stored = replay_stepwise(MODEL, GAINS, logs, meas, 300, assumed)[start_day]
     # a stored estimate that differs from the replay's own, to see that it is the start
     start = replace(stored, F=stored.F + 0.5, inputs_assumed=not stored.inputs_assumed)
-    ref = replay_python(MODEL, GAINS, logs, meas, 300, assumed, start)
+    ref = replay_stepwise(MODEL, GAINS, logs, meas, 300, assumed, start)
     got = replay(MODEL, GAINS, logs, meas, 300, assumed, start)
     _assert_same(got, ref)
     assert got[0].day == start_day
@@ -126,7 +133,7 @@ def test_resuming_equals_the_pure_python_resume(start_day: int) -> None:
 def test_last_day_beyond_the_logs_falls_back_to_assumed_then_baseline() -> None:
     logs, meas, assumed = _history(3, 200, logged_days=120)
     assumed |= dict.fromkeys(range(150, 160), (2800.0, 6.0))
-    ref = replay_python(MODEL, GAINS, logs, meas, 200, assumed)
+    ref = replay_stepwise(MODEL, GAINS, logs, meas, 200, assumed)
     got = replay(MODEL, GAINS, logs, meas, 200, assumed)
     _assert_same(got, ref)
     assert all(e.inputs_assumed and e.measured_weight is None for e in got[122:])
@@ -135,7 +142,7 @@ def test_last_day_beyond_the_logs_falls_back_to_assumed_then_baseline() -> None:
 def test_gains_and_substeps_are_passed_through() -> None:
     logs, meas, assumed = _history(5, 120)
     gains = ObserverGains(G1=(1.5, 1.0, -0.2), G2=(0.6, 0.9, -0.1), k_q=3.0, substeps=4)
-    ref = replay_python(MODEL, gains, logs, meas, 120, assumed)
+    ref = replay_stepwise(MODEL, gains, logs, meas, 120, assumed)
     got = replay(MODEL, gains, logs, meas, 120, assumed)
     _assert_same(got, ref)
     # and they matter: the default gains give another answer
@@ -156,14 +163,14 @@ def test_gains_and_substeps_are_passed_through() -> None:
 def test_short_and_empty_histories(
     logs: list[DayInput], meas: list[Measurement], last_day: int
 ) -> None:
-    ref = replay_python(MODEL, GAINS, logs, meas, last_day)
+    ref = replay_stepwise(MODEL, GAINS, logs, meas, last_day)
     _assert_same(replay(MODEL, GAINS, logs, meas, last_day), ref)
     assert len(ref) == last_day + 1
 
 
 def test_a_start_after_last_day_returns_the_start_alone() -> None:
     start = StateEstimate(10, 30.0, 45.0, 25.0, None, 0.0, None, True, None)
-    ref = replay_python(MODEL, GAINS, [DayInput(10, weight=99.0)], [], 5, None, start)
+    ref = replay_stepwise(MODEL, GAINS, [DayInput(10, weight=99.0)], [], 5, None, start)
     got = replay(MODEL, GAINS, [DayInput(10, weight=99.0)], [], 5, None, start)
     _assert_same(got, ref)
     assert [e.day for e in got] == [10]
@@ -184,7 +191,7 @@ def test_bad_histories_raise_as_the_pure_python_replay_does(
     logs: list[DayInput], meas: list[Measurement]
 ) -> None:
     with pytest.raises(ParameterError) as ref:
-        replay_python(MODEL, GAINS, logs, meas, 5)
+        replay_stepwise(MODEL, GAINS, logs, meas, 5)
     with pytest.raises(ParameterError) as got:
         replay(MODEL, GAINS, logs, meas, 5)
     assert str(got.value) == str(ref.value)
@@ -216,10 +223,58 @@ def test_replay_arrays_are_the_estimates_as_columns() -> None:
     assert np.isnan(cols.measured_weight).any()
 
 
-def test_nan_in_a_log_reads_as_not_logged() -> None:
-    logs = [DayInput(0, weight=100.0), DayInput(1, weight=nan, EI=nan), DayInput(2, weight=99.0)]
+@pytest.fixture(params=["stepwise", "kernel"])
+def path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Run ``replay`` on either path: short replays take the stepwise one unless forced."""
+    if request.param == "kernel":
+        monkeypatch.setattr(observer, "STEPWISE_MAX_DAYS", -1)
+    return str(request.param)
+
+
+def test_nan_in_a_log_reads_as_not_logged(path: str) -> None:
+    logs = [
+        DayInput(0, weight=100.0),
+        DayInput(1, weight=nan, EI=nan, ci_ratio=nan),
+        DayInput(2, weight=99.0, delta=nan),
+    ]
     holes = [DayInput(0, weight=100.0), DayInput(1), DayInput(2, weight=99.0)]
     assert replay(MODEL, GAINS, logs, [], 3) == replay(MODEL, GAINS, holes, [], 3)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_short_replays_take_the_stepwise_path_and_match_the_kernel(
+    seed: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Every span up to ``STEPWISE_MAX_DAYS`` from stored mornings of a noisy history (assumed
+    inputs, gaps, measurements on and between the days): the same estimates either way."""
+    logs, meas, assumed = _history(20 + seed, 120)
+    full = replay(MODEL, GAINS, logs, meas, 120, assumed)
+    kernel_calls = 0
+    run_days = _replay_kernel.run_days
+
+    def counted(*args: object) -> object:
+        nonlocal kernel_calls
+        kernel_calls += 1
+        return run_days(*args)
+
+    monkeypatch.setattr(_replay_kernel, "run_days", counted)
+    for first in (0, 1, 37, 60 + seed, 115):
+        for span in range(observer.STEPWISE_MAX_DAYS + 1):
+            last = min(first + span, 120)
+            later = [log for log in logs if log.day >= first]
+            start = None if first == 0 else full[first]
+            stepwise = replay(MODEL, GAINS, later, meas, last, assumed, start)
+            assert kernel_calls == 0
+            with monkeypatch.context() as forced:
+                forced.setattr(observer, "STEPWISE_MAX_DAYS", -1)
+                kernel = replay(MODEL, GAINS, later, meas, last, assumed, start)
+            assert kernel_calls == 1
+            kernel_calls = 0
+            _assert_same(stepwise, kernel)
+            _assert_same(stepwise, full[first : last + 1])  # resuming a stored morning
+    # a longer replay runs the kernel
+    replay(MODEL, GAINS, logs, meas, observer.STEPWISE_MAX_DAYS + 1, assumed)
+    assert kernel_calls == 1
 
 
 def test_warm_up_compiles_the_one_signature_every_replay_uses() -> None:

@@ -1,0 +1,182 @@
+"""The day write's CPU in one process, without a network or a load tool: the recommendation path
+(``PUT /v1/subjects/{id}/days/{day}``) against the bench's plain write of the same row.
+
+    python bench/write_path.py [--writes 300] [--rounds 3] [--engines sqlite postgres]
+                               [--subjects 64] [--history-days 60] [--profile]
+
+The app is the one ``bench/http_load.py`` serves (the product app plus its plain-write route),
+called through the ASGI test client in this process, one request at a time, so what is timed is
+the CPU that a request costs the server (``time.process_time``, all threads) and, on PostgreSQL,
+the database server's (``http_load.database_cpu``: run nothing else against it). Batches of
+each endpoint alternate, ``--rounds`` times; the ratio is of CPU per write, compared within the
+run. This is what bounds the HTTP comparison on PostgreSQL (CPU-bound on 2 cores), and what
+``--profile`` (pyinstrument, text to stdout) breaks down. ``--postgres`` as in ``http_load``;
+an unreachable server skips that engine with a message. Writes ``bench/results/write_path.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import sys
+import tempfile
+import time
+import uuid
+from datetime import date, timedelta
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from common import table, write_json
+from fastapi.testclient import TestClient
+from http_load import DEFAULT_POSTGRES, create_bench_app, database_cpu, drop_database
+from http_load import postgres_database as fresh_postgres
+
+from app.db.migrations import upgrade_head
+from app.services import auth
+from app.settings import Settings
+
+
+def seed(
+    client: TestClient, headers: dict[str, str], n: int, history: int
+) -> tuple[list[str], str]:
+    """``n`` subjects with ``history`` logged days each (as ``http_load.subjects`` makes them);
+    returns their ids and the last logged day."""
+    base = date.today() - timedelta(days=history)
+    ids = []
+    for i in range(n):
+        payload = {
+            "external_id": f"bench-{uuid.uuid4().hex[:8]}", "sex": "male", "birth_date": "1980-03-14",
+            "height_cm": 180.0,
+            "baseline": {"date": base.isoformat(), "weight_kg": 100.0, "fat_mass_kg": 30.0,
+                         "lean_mass_kg": 45.0, "ecf_kg": 25.0, "energy_intake_kcal": 3500.0,
+                         "activity_delta": 0.0},
+            "plan": {"output": "body_mass", "controller": "allocation_fl", "target_kg": 70.0,
+                     "target_date": (base + timedelta(days=500)).isoformat()},
+        }  # fmt: skip
+        r = client.post("/v1/subjects", json=payload, headers=headers)
+        r.raise_for_status()
+        sid = r.json()["id"]
+        days = [{"date": (base + timedelta(days=k)).isoformat(), "weight_kg": 100.0 - 0.05 * k + 0.1 * ((i + k) % 3),
+                 "energy_intake_kcal": 3000.0, "activity_delta": 5.0} for k in range(history)]  # fmt: skip
+        client.post(
+            f"/v1/subjects/{sid}/days", json={"days": days}, headers=headers
+        ).raise_for_status()
+        ids.append(sid)
+    return ids, (base + timedelta(days=history - 1)).isoformat()
+
+
+def run_engine(engine: str, url: str, args: argparse.Namespace) -> list[dict[str, Any]]:
+    upgrade_head(url)
+    settings = Settings(database_url=url)
+    app = create_bench_app(settings)
+    rng = random.Random(7)
+    results = []
+    with TestClient(app) as client:
+        with app.state.sessionmaker(bind=app.state.engine) as session:
+            _, token = auth.create_token(session, "clinician", "bench")
+        headers = {"Authorization": f"Bearer {token}"}
+        ids, day = seed(client, headers, args.subjects, args.history_days)
+        trend = 100.0 - 0.05 * (args.history_days - 1)
+        prefixes = {"plain_write": "/bench/subjects/", "recommendation": "/v1/subjects/"}
+
+        def batch(prefix: str, n: int) -> None:
+            for _ in range(n):
+                sid = rng.choice(ids)
+                body = {"weight_kg": round(trend + (rng.random() - 0.5) * 0.4, 3),
+                        "energy_intake_kcal": 3000, "activity_delta": 5}  # fmt: skip
+                client.put(
+                    f"{prefix}{sid}/days/{day}", json=body, headers=headers
+                ).raise_for_status()
+
+        for prefix in prefixes.values():  # warm both paths
+            batch(prefix, 30)
+        profiler = None
+        if args.profile:
+            from pyinstrument import Profiler
+
+            profiler = {name: Profiler(interval=0.0002) for name in prefixes}
+        for rnd in range(args.rounds):
+            for name, prefix in prefixes.items():
+                if profiler is not None:
+                    profiler[name].start()
+                db0, cpu0, wall0 = database_cpu(url), time.process_time(), time.perf_counter()
+                batch(prefix, args.writes)
+                cpu1, wall1, db1 = time.process_time(), time.perf_counter(), database_cpu(url)
+                if profiler is not None:
+                    profiler[name].stop()
+                r = {"engine": engine, "endpoint": name, "round": rnd, "writes": args.writes,
+                     "cpu_ms_per_write": (cpu1 - cpu0) * 1e3 / args.writes,
+                     "wall_ms_per_write": (wall1 - wall0) * 1e3 / args.writes}  # fmt: skip
+                if db0 is not None and db1 is not None:
+                    r["database_cpu_ms_per_write"] = (db1 - db0) * 1e3 / args.writes
+                results.append(r)
+                print(f"  {engine:8s} round {rnd} {name:15s} CPU {r['cpu_ms_per_write']:5.2f} ms/write"
+                      + (f" (database {r['database_cpu_ms_per_write']:4.2f})"
+                         if "database_cpu_ms_per_write" in r else ""), flush=True)  # fmt: skip
+        if profiler is not None:
+            for name, p in profiler.items():
+                print(f"\n=== {engine} {name} ===")
+                print(p.output_text(unicode=False, color=False, show_all=False))
+    app.state.engine.dispose()
+    return results
+
+
+def summarise(results: list[dict[str, Any]], engines: list[str]) -> list[tuple[Any, ...]]:
+    rows = []
+    for engine in engines:
+        runs = [r for r in results if r["engine"] == engine]
+        if not runs:
+            continue
+
+        def mean(name: str, key: str, runs: list[dict[str, Any]] = runs) -> float:
+            xs = [r.get(key, 0.0) for r in runs if r["endpoint"] == name]
+            return sum(xs) / len(xs)
+
+        plain = mean("plain_write", "cpu_ms_per_write")
+        rec = mean("recommendation", "cpu_ms_per_write")
+        dplain = mean("plain_write", "database_cpu_ms_per_write")
+        drec = mean("recommendation", "database_cpu_ms_per_write")
+        rows.append((engine, plain, rec, rec - plain, dplain, drec,
+                     (plain + dplain) / (rec + drec)))  # fmt: skip
+    return rows
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--writes", type=int, default=300, help="writes per batch")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--engines", nargs="+", default=["sqlite", "postgres"],
+                    choices=["sqlite", "postgres"])  # fmt: skip
+    ap.add_argument("--subjects", type=int, default=64)
+    ap.add_argument("--history-days", type=int, default=60)
+    ap.add_argument("--postgres", default=os.environ.get("BENCH_POSTGRES_URL", DEFAULT_POSTGRES))
+    ap.add_argument("--profile", action="store_true", help="print a pyinstrument profile of each")
+    args = ap.parse_args()
+    results: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory(prefix="bodycomp-write-") as tmp:
+        for engine in args.engines:
+            if engine == "sqlite":
+                results += run_engine(engine, f"sqlite:///{tmp}/bench.db", args)
+                continue
+            created = fresh_postgres(args.postgres)
+            if created is None:
+                continue
+            url, name = created
+            try:
+                results += run_engine(engine, url, args)
+            finally:
+                drop_database(args.postgres, name)
+    rows = summarise(results, args.engines)
+    print(f"\n{args.rounds} rounds of {args.writes} writes each way, {args.subjects} subjects x "
+          f"{args.history_days} days, one request at a time in process")  # fmt: skip
+    print(table(["engine", "plain CPU ms", "rec CPU ms", "rec extra ms", "plain database ms",
+                 "rec database ms", "plain / rec (all CPU)"], rows))  # fmt: skip
+    print(f"wrote {write_json('write_path', {'settings': vars(args), 'runs': results})}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
