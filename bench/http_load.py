@@ -1,8 +1,8 @@
 """HTTP: the recommendation path (PUT a day, the response carries the next recommendation)
 against a plain write of the same row, loaded by wrk, on SQLite and PostgreSQL.
 
-    python bench/http_load.py [--duration 10] [--connections 16 64] [--engines sqlite postgres]
-                              [--workers 2] [--subjects 64] [--history-days 60] [--rounds 2]
+    python bench/http_load.py [--duration 5] [--connections 16 64] [--engines sqlite postgres]
+                              [--workers 2] [--subjects 64] [--history-days 60] [--rounds 6]
 
 Needs ``wrk`` on the PATH (Debian: ``apt-get install -y wrk``; without it the bench says so and
 exits 0) and, for PostgreSQL, a server reachable as ``--postgres`` (default
@@ -20,7 +20,10 @@ re-estimation and the recommendation. Each wrk request picks one of ``--subjects
 random (each with ``--history-days`` logged days) and rewrites its latest day with a new random
 weight, so every recommendation-path request re-runs the observer and issues a new
 recommendation. The two endpoints run alternately, ``--rounds`` times, at each connection count;
-the ratio compares adjacent runs. A run whose connections fell lopsided between the workers
+the order turns each round (plain first, then the recommendation first), and a round's ratio
+compares its two runs. The machine's speed drifts by a third within a minute, so the table gives
+the median of the rounds' ratios and of the recommendation runs' p99 (the JSON keeps every run,
+and the worst p99 beside the median). A run whose connections fell lopsided between the workers
 (``MAX_BUSIEST_SHARE``) is discarded, kept in the JSON, and run again. Each run also records the server's CPU per request (both
 workers, all threads, from ``/proc``; and their event loops alone), on PostgreSQL the CPU of the
 database server per request (all of its processes on this machine), and how wrk's connections
@@ -39,6 +42,7 @@ import json
 import os
 import shutil
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -354,7 +358,8 @@ def run_engine(engine: str, url: str, args: argparse.Namespace, tmp: Path) -> li
             wrk(port, path, 4, 2)
         for conns in args.connections:
             for rnd in range(args.rounds):
-                for name, path in scripts.items():
+                order = list(scripts.items())
+                for name, path in order if rnd % 2 == 0 else order[::-1]:
                     for attempt in range(REDRAWS + 1):
                         cpu0, loop0 = server_cpu(server.pid)
                         db0 = database_cpu(url)
@@ -420,32 +425,35 @@ def summarise(
                 ratios.append(pair["recommendation"]["rps"] / base if base else float("nan"))
             rec = [r for r in runs if r["endpoint"] == "recommendation"]
             pw = [r for r in runs if r["endpoint"] == "plain_write"]
-            ratio = sum(ratios) / len(ratios)
-            p99 = max(r["p99_us"] for r in rec) / 1e3
+            ratio = statistics.median(ratios)
+            p99 = statistics.median(r["p99_us"] for r in rec) / 1e3
+            worst = max(r["p99_us"] for r in rec) / 1e3
             errors = sum(r["errors"] for r in runs)
             ok = ratio >= TARGET_RATIO and errors == 0 and (conns != 16 or p99 <= TARGET_P99_MS)
             cpu = [sum(r.get("cpu_ms_per_request", float("nan")) for r in rs) / len(rs)
                    for rs in (pw, rec)]  # fmt: skip
             rows.append((engine, conns, sum(r["rps"] for r in pw) / len(pw),
                          sum(r["rps"] for r in rec) / len(rec), ratio,
-                         max(r["p99_us"] for r in pw) / 1e3, p99, errors, "yes" if ok else "NO",
+                         statistics.median(r["p99_us"] for r in pw) / 1e3, p99, worst, errors,
+                         "yes" if ok else "NO",
                          cpu[0], cpu[1]))  # fmt: skip
             summary.append({"engine": engine, "connections": conns, "ratio": ratio,
                             "ratios_by_round": ratios, "recommendation_p99_ms": p99,
+                            "recommendation_p99_ms_worst": worst,
                             "errors": errors, "meets_targets": ok})  # fmt: skip
     return rows, summary
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--duration", type=int, default=10, help="seconds per wrk run")
+    ap.add_argument("--duration", type=int, default=5, help="seconds per wrk run")
     ap.add_argument("--connections", type=int, nargs="+", default=[16, 64])
     ap.add_argument("--engines", nargs="+", default=["sqlite", "postgres"],
                     choices=["sqlite", "postgres"])  # fmt: skip
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--subjects", type=int, default=64)
     ap.add_argument("--history-days", type=int, default=60)
-    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--rounds", type=int, default=6)
     ap.add_argument("--postgres", default=os.environ.get("BENCH_POSTGRES_URL", DEFAULT_POSTGRES))
     ap.add_argument("--replot", action="store_true",
                     help="only redraw bench/results/http.png from bench/results/http.json")  # fmt: skip
@@ -477,8 +485,8 @@ def main() -> int:
     rows, summary = summarise(results, args.engines, args.connections, args.rounds)
     print(f"\n{args.workers} workers, wrk -t1, {args.duration} s a run, {args.rounds} rounds, "
           f"{args.subjects} subjects x {args.history_days} days")  # fmt: skip
-    print(table(["engine", "conns", "plain req/s", "rec req/s", "rec/plain", "plain p99 ms",
-                 "rec p99 ms", "errors", "targets", "plain CPU ms/req", "rec CPU ms/req"],
+    print(table(["engine", "conns", "plain req/s", "rec req/s", "rec/plain (median)",
+                 "plain p99 ms (median)", "rec p99 ms (median)", "rec p99 ms (worst)", "errors", "targets", "plain CPU ms/req", "rec CPU ms/req"],
                 rows))  # fmt: skip
     path = write_json("http", {"settings": vars(args), "summary": summary, "runs": results,
                                "targets": {"ratio": TARGET_RATIO, "p99_ms_at_16": TARGET_P99_MS}})  # fmt: skip

@@ -1,7 +1,7 @@
 """The day write's CPU in one process, without a network or a load tool: the recommendation path
 (``PUT /v1/subjects/{id}/days/{day}``) against the bench's plain write of the same row.
 
-    python bench/write_path.py [--writes 300] [--rounds 3] [--engines sqlite postgres]
+    python bench/write_path.py [--writes 50] [--rounds 20] [--engines sqlite postgres]
                                [--subjects 64] [--history-days 60] [--profile]
 
 The app is the one ``bench/http_load.py`` serves (the product app plus its plain-write route),
@@ -9,7 +9,8 @@ called through the ASGI test client in this process, one request at a time, so w
 the CPU that a request costs the server (``time.process_time``, all threads) and, on PostgreSQL,
 the database server's (``http_load.database_cpu``: run nothing else against it). Batches of
 each endpoint alternate, ``--rounds`` times; the ratio is of CPU per write, compared within the
-run. This is what bounds the HTTP comparison on PostgreSQL (CPU-bound on 2 cores), and what
+run: short batches, many rounds, and the median of the rounds' ratios, because this machine's
+speed drifts by a third within a minute. This is what bounds the HTTP comparison on PostgreSQL (CPU-bound on 2 cores), and what
 ``--profile`` (pyinstrument, text to stdout) breaks down. ``--postgres`` as in ``http_load``;
 an unreachable server skips that engine with a message. Writes ``bench/results/write_path.json``.
 """
@@ -19,6 +20,7 @@ from __future__ import annotations
 import argparse
 import os
 import random
+import statistics
 import sys
 import tempfile
 import time
@@ -113,9 +115,10 @@ def run_engine(engine: str, url: str, args: argparse.Namespace) -> list[dict[str
                 if db0 is not None and db1 is not None:
                     r["database_cpu_ms_per_write"] = (db1 - db0) * 1e3 / args.writes
                 results.append(r)
-                print(f"  {engine:8s} round {rnd} {name:15s} CPU {r['cpu_ms_per_write']:5.2f} ms/write"
-                      + (f" (database {r['database_cpu_ms_per_write']:4.2f})"
-                         if "database_cpu_ms_per_write" in r else ""), flush=True)  # fmt: skip
+                if rnd % 5 == 0 or rnd == args.rounds - 1:
+                    print(f"  {engine:8s} round {rnd} {name:15s} CPU {r['cpu_ms_per_write']:5.2f} ms/write"
+                          + (f" (database {r['database_cpu_ms_per_write']:4.2f})"
+                             if "database_cpu_ms_per_write" in r else ""), flush=True)  # fmt: skip
         if profiler is not None:
             for name, p in profiler.items():
                 print(f"\n=== {engine} {name} ===")
@@ -135,19 +138,25 @@ def summarise(results: list[dict[str, Any]], engines: list[str]) -> list[tuple[A
             xs = [r.get(key, 0.0) for r in runs if r["endpoint"] == name]
             return sum(xs) / len(xs)
 
+        by_round: dict[int, dict[str, float]] = {}
+        for r in runs:
+            total = r["cpu_ms_per_write"] + r.get("database_cpu_ms_per_write", 0.0)
+            by_round.setdefault(r["round"], {})[r["endpoint"]] = total
+        ratios = sorted(x["plain_write"] / x["recommendation"] for x in by_round.values())
+        median = statistics.median(ratios)
         plain = mean("plain_write", "cpu_ms_per_write")
         rec = mean("recommendation", "cpu_ms_per_write")
         dplain = mean("plain_write", "database_cpu_ms_per_write")
         drec = mean("recommendation", "database_cpu_ms_per_write")
-        rows.append((engine, plain, rec, rec - plain, dplain, drec,
-                     (plain + dplain) / (rec + drec)))  # fmt: skip
+        rows.append((engine, plain, rec, rec + drec - plain - dplain, dplain, drec, median,
+                     f"{ratios[len(ratios) // 4]:.3f}-{ratios[(3 * len(ratios)) // 4]:.3f}"))  # fmt: skip
     return rows
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--writes", type=int, default=300, help="writes per batch")
-    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--writes", type=int, default=50, help="writes per batch")
+    ap.add_argument("--rounds", type=int, default=20)
     ap.add_argument("--engines", nargs="+", default=["sqlite", "postgres"],
                     choices=["sqlite", "postgres"])  # fmt: skip
     ap.add_argument("--subjects", type=int, default=64)
@@ -172,8 +181,8 @@ def main() -> int:
     rows = summarise(results, args.engines)
     print(f"\n{args.rounds} rounds of {args.writes} writes each way, {args.subjects} subjects x "
           f"{args.history_days} days, one request at a time in process")  # fmt: skip
-    print(table(["engine", "plain CPU ms", "rec CPU ms", "rec extra ms", "plain database ms",
-                 "rec database ms", "plain / rec (all CPU)"], rows))  # fmt: skip
+    print(table(["engine", "plain CPU ms", "rec CPU ms", "rec extra ms (all CPU)", "plain database ms",
+                 "rec database ms", "plain / rec (all CPU, median)", "quartiles"], rows))  # fmt: skip
     print(f"wrote {write_json('write_path', {'settings': vars(args), 'runs': results})}")
     return 0
 
