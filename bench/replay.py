@@ -31,7 +31,13 @@ import numpy as np
 from common import MODEL, ROOT, History, interleaved, synthetic_history, table, write_json
 
 from app.core import _replay_kernel
-from app.core.observer import StateEstimate, replay, replay_arrays, replay_stepwise
+from app.core.observer import (
+    STEPWISE_MAX_DAYS,
+    StateEstimate,
+    replay,
+    replay_arrays,
+    replay_stepwise,
+)
 from app.core.parameters import ObserverGains
 
 TARGET_MS_PER_YEAR = 1.0
@@ -163,6 +169,31 @@ def main() -> int:
     )  # fmt: skip
     print("identical to the pure-Python estimates:",
           {k: c["estimates_identical"] for k, c in doc["cases"].items()})  # fmt: skip
+
+    # a day write replays from a stored morning over a day or two: where the kernel's fixed
+    # cost (arrays, dispatch) outweighs the days it saves; replay() switches at STEPWISE_MAX_DAYS
+    h = synthetic_history(365, seed=1)
+    full = replay(*args_of(h))
+    short_rows = []
+    for span in (1, 2, 3, 4, 6, 8):
+        first = 300
+        later = [log for log in h.logs if first <= log.day]
+        a = (MODEL, ObserverGains(), later, h.measurements, first + span, h.assumed, full[first])
+        t = interleaved(
+            {"stepwise": lambda a=a: replay_stepwise(*a),
+             "kernel": lambda a=a: replay_arrays(*a)},
+            rounds=args.rounds, number=200,
+        )  # fmt: skip
+        short_rows.append((span, t["stepwise"].best * 1e6, t["kernel"].best * 1e6,
+                           "stepwise" if span <= STEPWISE_MAX_DAYS else "kernel"))  # fmt: skip
+    print(
+        f"\nShort replays from a stored morning (us; replay() runs the stepwise loop up to "
+        f"{STEPWISE_MAX_DAYS} days; the kernel figure is replay_arrays, without the objects):"
+    )
+    print(table(["days", "stepwise us", "kernel us", "replay() runs"], short_rows))
+    doc["short_replays_us"] = [
+        {"days": d, "stepwise": s_, "kernel": k, "chosen": c} for d, s_, k, c in short_rows
+    ]
 
     fc = first_calls(args.first_call_runs)
     doc["first_call"] = fc
