@@ -32,13 +32,15 @@ test: lint typecheck unit
 paper: $(STAMP)
 	$(BIN)/python bench/paper.py
 
-# each bench prints its table and writes bench/results/NAME.json (http_load needs wrk)
+# each bench prints its table and writes bench/results/NAME.json (http_load needs wrk;
+# http_load and write_path use PostgreSQL at 127.0.0.1:5432 when it is there)
 bench: $(STAMP)
 	$(BIN)/python bench/replay.py
 	$(BIN)/python bench/cohort.py
 	$(BIN)/python bench/allocator.py
 	$(BIN)/python bench/startup.py
 	$(BIN)/python bench/http_load.py
+	$(BIN)/python bench/write_path.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -2,7 +2,7 @@
 (``PUT /v1/subjects/{id}/days/{day}``) against the bench's plain write of the same row.
 
     python bench/write_path.py [--writes 50] [--rounds 20] [--engines sqlite postgres]
-                               [--subjects 64] [--history-days 60] [--profile]
+                               [--subjects 64] [--history-days 60] [--breakdown]
 
 The app is the one ``bench/http_load.py`` serves (the product app plus its plain-write route),
 called through the ASGI test client in this process, one request at a time, so what is timed is
@@ -10,14 +10,16 @@ the CPU that a request costs the server (``time.process_time``, all threads) and
 the database server's (``http_load.database_cpu``: run nothing else against it). Batches of
 each endpoint alternate, ``--rounds`` times; the ratio is of CPU per write, compared within the
 run: short batches, many rounds, and the median of the rounds' ratios, because this machine's
-speed drifts by a third within a minute. This is what bounds the HTTP comparison on PostgreSQL (CPU-bound on 2 cores), and what
-``--profile`` (pyinstrument, text to stdout) breaks down. ``--postgres`` as in ``http_load``;
+speed drifts by a third within a minute. This is what bounds the HTTP comparison on PostgreSQL (CPU-bound on 2 cores). ``--breakdown``
+also times the steps of a write (``STEPS``: the app's worker thread's CPU inside each, per
+write; nested steps are counted in their callers too). ``--postgres`` as in ``http_load``;
 an unreachable server skips that engine with a message. Writes ``bench/results/write_path.json``.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import random
 import statistics
@@ -25,6 +27,7 @@ import sys
 import tempfile
 import time
 import uuid
+from collections import defaultdict
 from datetime import date, timedelta
 from pathlib import Path
 from typing import Any
@@ -95,20 +98,16 @@ def run_engine(engine: str, url: str, args: argparse.Namespace) -> list[dict[str
 
         for prefix in prefixes.values():  # warm both paths
             batch(prefix, 30)
-        profiler = None
-        if args.profile:
-            from pyinstrument import Profiler
-
-            profiler = {name: Profiler(interval=0.0002) for name in prefixes}
+        steps = Steps() if args.breakdown else None
         for rnd in range(args.rounds):
             for name, prefix in prefixes.items():
-                if profiler is not None:
-                    profiler[name].start()
+                if steps is not None:
+                    steps.endpoint = name
                 db0, cpu0, wall0 = database_cpu(url), time.process_time(), time.perf_counter()
                 batch(prefix, args.writes)
                 cpu1, wall1, db1 = time.process_time(), time.perf_counter(), database_cpu(url)
-                if profiler is not None:
-                    profiler[name].stop()
+                if steps is not None:
+                    steps.endpoint = None
                 r = {"engine": engine, "endpoint": name, "round": rnd, "writes": args.writes,
                      "cpu_ms_per_write": (cpu1 - cpu0) * 1e3 / args.writes,
                      "wall_ms_per_write": (wall1 - wall0) * 1e3 / args.writes}  # fmt: skip
@@ -119,23 +118,87 @@ def run_engine(engine: str, url: str, args: argparse.Namespace) -> list[dict[str
                     print(f"  {engine:8s} round {rnd} {name:15s} CPU {r['cpu_ms_per_write']:5.2f} ms/write"
                           + (f" (database {r['database_cpu_ms_per_write']:4.2f})"
                              if "database_cpu_ms_per_write" in r else ""), flush=True)  # fmt: skip
-        if profiler is not None:
-            for name, p in profiler.items():
-                print(f"\n=== {engine} {name} ===")
-                print(p.output_text(unicode=False, color=False, show_all=False))
+        if steps is not None:
+            writes = args.writes * args.rounds
+            rows = [(label, *(steps.cpu[(name, label)] * 1e3 / writes for name in prefixes))
+                    for label in steps.labels]  # fmt: skip
+            print(f"\n{engine}: CPU of the app's thread inside each step, ms per write")
+            print(table(["step", *prefixes], rows))
+            results.append({"engine": engine, "endpoint": "breakdown_ms_per_write",
+                            "steps": {name: {label: steps.cpu[(name, label)] * 1e3 / writes
+                                             for label in steps.labels} for name in prefixes}})  # fmt: skip
+            steps.close()
     app.state.engine.dispose()
     return results
+
+
+# (module, function) pairs timed by --breakdown; callers reach them through the module, so
+# replacing the module's attribute times every call
+STEPS = [
+    ("app.services.auth", "authenticate"),
+    ("app.db.repository", "get_subject"),
+    ("app.db.repository", "lock_subject_with_plan"),
+    ("app.db.repository", "day_window"),
+    ("app.db.repository", "day_window_and_start"),
+    ("app.services.estimation", "refresh"),
+    ("app.core.observer", "replay"),
+    ("app.services.estimation", "current_recommendation"),
+    ("app.core.advisor", "advise_from"),
+    ("app.db.repository", "issue_recommendation"),
+    ("app.db.repository", "upsert_estimates"),
+    ("sqlalchemy.orm", "Session.flush"),
+    ("sqlalchemy.orm", "Session.commit"),
+]
+
+
+class Steps:
+    """Wraps each of ``STEPS`` to add the calling thread's CPU time inside it to ``cpu`` under
+    (the current ``endpoint``, the step), while ``endpoint`` is set; ``close`` unwraps."""
+
+    def __init__(self) -> None:
+        import importlib
+
+        self.endpoint: str | None = None
+        self.cpu: dict[tuple[str | None, str], float] = defaultdict(float)
+        self.labels: list[str] = []
+        self._undo: list[tuple[Any, str, Any]] = []
+        for module_name, attr in STEPS:
+            owner: Any = importlib.import_module(module_name)
+            *path, name = attr.split(".")
+            for part in path:
+                owner = getattr(owner, part)
+            label = f"{module_name.rsplit('.', 1)[-1]}.{attr}"
+            original = getattr(owner, name)
+            setattr(owner, name, self._timed(original, label))
+            self._undo.append((owner, name, original))
+            self.labels.append(label)
+
+    def _timed(self, fn: Any, label: str) -> Any:
+        @functools.wraps(fn)
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            start = time.thread_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                if self.endpoint is not None:
+                    self.cpu[(self.endpoint, label)] += time.thread_time() - start
+
+        return timed
+
+    def close(self) -> None:
+        for owner, name, original in reversed(self._undo):
+            setattr(owner, name, original)
 
 
 def summarise(results: list[dict[str, Any]], engines: list[str]) -> list[tuple[Any, ...]]:
     rows = []
     for engine in engines:
-        runs = [r for r in results if r["engine"] == engine]
+        runs = [r for r in results if r["engine"] == engine and "cpu_ms_per_write" in r]
         if not runs:
             continue
 
         def mean(name: str, key: str, runs: list[dict[str, Any]] = runs) -> float:
-            xs = [r.get(key, 0.0) for r in runs if r["endpoint"] == name]
+            xs: list[float] = [r.get(key, 0.0) for r in runs if r["endpoint"] == name]
             return sum(xs) / len(xs)
 
         by_round: dict[int, dict[str, float]] = {}
@@ -162,7 +225,7 @@ def main() -> int:
     ap.add_argument("--subjects", type=int, default=64)
     ap.add_argument("--history-days", type=int, default=60)
     ap.add_argument("--postgres", default=os.environ.get("BENCH_POSTGRES_URL", DEFAULT_POSTGRES))
-    ap.add_argument("--profile", action="store_true", help="print a pyinstrument profile of each")
+    ap.add_argument("--breakdown", action="store_true", help="also time each step of a write")
     args = ap.parse_args()
     results: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="bodycomp-write-") as tmp:
