@@ -3,6 +3,7 @@ problem handlers. Nothing heavy happens at import time."""
 
 from __future__ import annotations
 
+import gc
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
@@ -58,10 +59,24 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     app.state.migration_heads = migrations.head_revisions()
     app.state.allocator = build_allocator()
     observer.warm_up()  # the replay kernel compiled or loaded from its cache before any request
+    freeze_startup_heap()
     try:
         yield
     finally:
+        gc.unfreeze()
         engine.dispose()
+
+
+def freeze_startup_heap() -> None:
+    """Collect, then move every object start-up made (the modules, the compiled allocator, the
+    kernel, the app) to the collector's permanent generation, for the life of the process.
+
+    They are about 200,000 objects, and a full collection walks every tracked object with the
+    worker's GIL held: 130-150 ms in which none of the worker's requests moves (decision 0011).
+    Frozen, a full collection walks only what requests have left behind. The lifespan unfreezes
+    them at shutdown."""
+    gc.collect()
+    gc.freeze()
 
 
 def _openapi(app: FastAPI) -> dict[str, Any]:

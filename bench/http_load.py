@@ -26,8 +26,9 @@ the median of the rounds' ratios and of the recommendation runs' p99 (the JSON k
 and the worst p99 beside the median). A run whose connections fell lopsided between the workers
 (``MAX_BUSIEST_SHARE``) is discarded, kept in the JSON, and run again. Each run also records the server's CPU per request (both
 workers, all threads, from ``/proc``; and their event loops alone), on PostgreSQL the CPU of the
-database server per request (all of its processes on this machine), and how wrk's connections
-were split across the workers.
+database server per request (all of its processes on this machine), how wrk's connections
+were split across the workers, and the workers' garbage collections (``collections``: the full
+ones in the run, the longest, and the younger generations' time per request; decision 0011).
 Writes ``bench/results/http.json``.
 
 Named ``http_load`` rather than ``http``: a script's folder comes first on ``sys.path``, and a
@@ -104,10 +105,58 @@ def plain_write(
 
 
 def create_bench_app(settings: Settings | None = None) -> FastAPI:
-    """The product app plus the bench-only plain-write route (uvicorn factory)."""
+    """The product app plus the bench-only plain-write route (uvicorn factory); with
+    ``$BENCH_GC_DIR`` set, each worker also records its garbage collections there."""
     app = create_app(settings)
     app.include_router(plain)
+    if folder := os.environ.get("BENCH_GC_DIR"):
+        record_collections(Path(folder))
     return app
+
+
+def record_collections(folder: Path) -> None:
+    """Time this process's garbage collections (``gc.callbacks``) and rewrite
+    ``folder/gc-PID.json`` twice a second: per generation the count and the seconds so far, and
+    each full collection as [wall-clock time, seconds]."""
+    import gc
+    import threading
+
+    counts, seconds, full = [0, 0, 0], [0.0, 0.0, 0.0], []
+    started = [0.0]
+
+    def timed(phase: str, info: dict[str, Any]) -> None:
+        if phase == "start":
+            started[0] = time.perf_counter()
+            return
+        took, generation = time.perf_counter() - started[0], info["generation"]
+        counts[generation] += 1
+        seconds[generation] += took
+        if generation == 2:
+            full.append([time.time(), took])
+
+    def write() -> None:
+        path = folder / f"gc-{os.getpid()}.json"
+        while True:
+            time.sleep(0.5)
+            doc = {"counts": counts, "seconds": seconds, "full": full}
+            path.with_suffix(".tmp").write_text(json.dumps(doc))
+            path.with_suffix(".tmp").replace(path)
+
+    folder.mkdir(parents=True, exist_ok=True)
+    gc.callbacks.append(timed)
+    threading.Thread(target=write, name="bench-gc", daemon=True).start()
+
+
+def gc_totals(folder: Path) -> dict[str, Any]:
+    """Every worker's collection record (``record_collections``), summed; full collections as
+    a list of [time, seconds]."""
+    total: dict[str, Any] = {"counts": [0, 0, 0], "seconds": [0.0, 0.0, 0.0], "full": []}
+    for path in folder.glob("gc-*.json"):
+        doc = json.loads(path.read_text())
+        for key in ("counts", "seconds"):
+            total[key] = [a + b for a, b in zip(total[key], doc[key], strict=True)]
+        total["full"] += doc["full"]
+    return total
 
 
 LUA = r"""
@@ -326,8 +375,9 @@ def drop_database(admin_url: str, name: str) -> None:
 
 
 def run_engine(engine: str, url: str, args: argparse.Namespace, tmp: Path) -> list[dict[str, Any]]:
+    gc_dir = tmp / f"{engine}-gc"
     env = {**os.environ, "DATABASE_URL": url, "APP_LOG_LEVEL": "WARNING", "OMP_NUM_THREADS": "1",
-           "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}  # fmt: skip
+           "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "BENCH_GC_DIR": str(gc_dir)}  # fmt: skip
     bodycomp = Path(sys.executable).with_name("bodycomp")
     token = subprocess.run([str(bodycomp), "create-token", "--role", "clinician"], env=env, cwd=tmp,
                            check=True, capture_output=True, text=True).stdout.strip()  # fmt: skip
@@ -363,10 +413,20 @@ def run_engine(engine: str, url: str, args: argparse.Namespace, tmp: Path) -> li
                     for attempt in range(REDRAWS + 1):
                         cpu0, loop0 = server_cpu(server.pid)
                         db0 = database_cpu(url)
+                        gc0, t0 = gc_totals(gc_dir), time.time()
                         r = wrk(port, path, conns, args.duration, server.pid)
                         cpu1, loop1 = server_cpu(server.pid)
                         db1 = database_cpu(url)
+                        time.sleep(0.6)  # the workers' next record
+                        gc1, t1 = gc_totals(gc_dir), time.time()
                         n = max(r["requests"], 1)
+                        full = [took for at, took in gc1["full"] if t0 <= at <= t1]
+                        young = sum(gc1["seconds"][:2]) - sum(gc0["seconds"][:2])
+                        r["collections"] = {
+                            "full": len(full), "full_longest_ms": max(full, default=0.0) * 1e3,
+                            "full_ms": sum(full) * 1e3, "young_ms_per_request": young * 1e3 / n,
+                            "counts": [b - a for a, b in zip(gc0["counts"], gc1["counts"], strict=True)],
+                        }  # fmt: skip
                         r.update(engine=engine, endpoint=name, connections=conns, round=rnd,
                                  cpu_ms_per_request=(cpu1 - cpu0) * 1e3 / n,
                                  event_loop_cpu_ms_per_request=(loop1 - loop0) * 1e3 / n)  # fmt: skip
@@ -388,7 +448,9 @@ def run_engine(engine: str, url: str, args: argparse.Namespace, tmp: Path) -> li
                         f"p99 {r['p99_us'] / 1e3:7.1f} ms  CPU {r['cpu_ms_per_request']:5.2f} "
                         f"ms/req (event loops {r['event_loop_cpu_ms_per_request']:5.2f}"
                         + ("" if db is None else f"; database {db:5.2f}")
-                        + f")  conns/worker {'/'.join(map(str, r['connections_per_worker']))}"
+                        + f")  full GCs {r['collections']['full']}"
+                        f" (longest {r['collections']['full_longest_ms']:.0f} ms)"
+                        f"  conns/worker {'/'.join(map(str, r['connections_per_worker']))}"
                         f" (busiest {r['busiest_worker_share'] or float('nan'):.2f})  "
                         f"errors {r['errors']}",
                         flush=True,

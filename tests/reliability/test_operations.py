@@ -5,6 +5,7 @@ audit record of every write, the CORS allow-list, and security headers on every 
 
 from __future__ import annotations
 
+import gc
 import json
 import logging
 from collections.abc import Callable, Iterator
@@ -410,3 +411,15 @@ def test_database_errors_never_carry_the_statement_values(tmp_path: Path) -> Non
             connection.execute(text("INSERT INTO t VALUES (:w)"), {"w": 987.654})
     engine.dispose()
     assert "987.654" not in str(raised.value)
+
+
+def test_the_lifespan_freezes_what_start_up_built_and_unfreezes_it_at_shutdown(
+    tmp_path: Path,
+) -> None:
+    """A full collection then skips the start-up heap (decision 0011)."""
+    app = create_app(Settings(database_url=f"sqlite:///{tmp_path / 'x.db'}"))
+    with TestClient(app) as client:
+        assert client.get("/healthz").status_code == 200
+        # the modules, the compiled allocator and the app: far more than a request leaves
+        assert gc.get_freeze_count() > 50_000
+    assert gc.get_freeze_count() == 0
