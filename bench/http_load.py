@@ -214,23 +214,34 @@ def call(port: int, method: str, path: str, token: str, body: Any) -> Any:
     return json.loads(data)
 
 
+def subject_payload(base: date) -> dict[str, Any]:
+    """A bench subject with its baseline on ``base``: 100 kg, steered to 70 kg in 500 days (so
+    most days saturate the allocator's bounds)."""
+    return {
+        "external_id": f"bench-{uuid.uuid4().hex[:8]}", "sex": "male", "birth_date": "1980-03-14",
+        "height_cm": 180.0,
+        "baseline": {"date": base.isoformat(), "weight_kg": 100.0, "fat_mass_kg": 30.0,
+                     "lean_mass_kg": 45.0, "ecf_kg": 25.0, "energy_intake_kcal": 3500.0,
+                     "activity_delta": 0.0},
+        "plan": {"output": "body_mass", "controller": "allocation_fl", "target_kg": 70.0,
+                 "target_date": (base + timedelta(days=500)).isoformat()},
+    }  # fmt: skip
+
+
+def logged_days(base: date, i: int, history: int) -> list[dict[str, Any]]:
+    """Subject ``i``'s ``history`` logged days from ``base``: a slow loss with a little scatter."""
+    return [{"date": (base + timedelta(days=k)).isoformat(), "weight_kg": 100.0 - 0.05 * k + 0.1 * ((i + k) % 3),
+             "energy_intake_kcal": 3000.0, "activity_delta": 5.0} for k in range(history)]  # fmt: skip
+
+
 def subjects(port: int, token: str, n: int, history: int) -> tuple[list[str], str, float]:
     base = date.today() - timedelta(days=history)
     ids = []
     for i in range(n):
-        payload = {
-            "external_id": f"bench-{uuid.uuid4().hex[:8]}", "sex": "male", "birth_date": "1980-03-14",
-            "height_cm": 180.0,
-            "baseline": {"date": base.isoformat(), "weight_kg": 100.0, "fat_mass_kg": 30.0,
-                         "lean_mass_kg": 45.0, "ecf_kg": 25.0, "energy_intake_kcal": 3500.0,
-                         "activity_delta": 0.0},
-            "plan": {"output": "body_mass", "controller": "allocation_fl", "target_kg": 70.0,
-                     "target_date": (base + timedelta(days=500)).isoformat()},
-        }  # fmt: skip
-        sid = call(port, "POST", "/v1/subjects", token, payload)["id"]
-        days = [{"date": (base + timedelta(days=k)).isoformat(), "weight_kg": 100.0 - 0.05 * k + 0.1 * ((i + k) % 3),
-                 "energy_intake_kcal": 3000.0, "activity_delta": 5.0} for k in range(history)]  # fmt: skip
-        call(port, "POST", f"/v1/subjects/{sid}/days", token, {"days": days})
+        sid = call(port, "POST", "/v1/subjects", token, subject_payload(base))["id"]
+        call(
+            port, "POST", f"/v1/subjects/{sid}/days", token, {"days": logged_days(base, i, history)}
+        )
         ids.append(sid)
     last = base + timedelta(days=history - 1)
     return ids, last.isoformat(), 100.0 - 0.05 * (history - 1)

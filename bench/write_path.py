@@ -26,7 +26,6 @@ import statistics
 import sys
 import tempfile
 import time
-import uuid
 from collections import defaultdict
 from datetime import date, timedelta
 from pathlib import Path
@@ -36,7 +35,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from common import table, write_json
 from fastapi.testclient import TestClient
-from http_load import DEFAULT_POSTGRES, create_bench_app, database_cpu, drop_database
+from http_load import (
+    DEFAULT_POSTGRES,
+    create_bench_app,
+    database_cpu,
+    drop_database,
+    logged_days,
+    subject_payload,
+)
 from http_load import postgres_database as fresh_postgres
 
 from app.db.migrations import upgrade_head
@@ -52,23 +58,11 @@ def seed(
     base = date.today() - timedelta(days=history)
     ids = []
     for i in range(n):
-        payload = {
-            "external_id": f"bench-{uuid.uuid4().hex[:8]}", "sex": "male", "birth_date": "1980-03-14",
-            "height_cm": 180.0,
-            "baseline": {"date": base.isoformat(), "weight_kg": 100.0, "fat_mass_kg": 30.0,
-                         "lean_mass_kg": 45.0, "ecf_kg": 25.0, "energy_intake_kcal": 3500.0,
-                         "activity_delta": 0.0},
-            "plan": {"output": "body_mass", "controller": "allocation_fl", "target_kg": 70.0,
-                     "target_date": (base + timedelta(days=500)).isoformat()},
-        }  # fmt: skip
-        r = client.post("/v1/subjects", json=payload, headers=headers)
+        r = client.post("/v1/subjects", json=subject_payload(base), headers=headers)
         r.raise_for_status()
         sid = r.json()["id"]
-        days = [{"date": (base + timedelta(days=k)).isoformat(), "weight_kg": 100.0 - 0.05 * k + 0.1 * ((i + k) % 3),
-                 "energy_intake_kcal": 3000.0, "activity_delta": 5.0} for k in range(history)]  # fmt: skip
-        client.post(
-            f"/v1/subjects/{sid}/days", json={"days": days}, headers=headers
-        ).raise_for_status()
+        days = {"days": logged_days(base, i, history)}
+        client.post(f"/v1/subjects/{sid}/days", json=days, headers=headers).raise_for_status()
         ids.append(sid)
     return ids, (base + timedelta(days=history - 1)).isoformat()
 
