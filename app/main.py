@@ -72,7 +72,7 @@ def freeze_startup_heap() -> None:
     kernel, the app) to the collector's permanent generation, for the life of the process.
 
     They are about 200,000 objects, and a full collection walks every tracked object with the
-    worker's GIL held: 130-150 ms in which none of the worker's requests moves (decision 0011).
+    worker's GIL held: 125-180 ms in which none of the worker's requests moves (decision 0011).
     Frozen, a full collection walks only what requests have left behind. The lifespan unfreezes
     them at shutdown."""
     gc.collect()

@@ -24,11 +24,12 @@ the order turns each round (plain first, then the recommendation first), and a r
 compares its two runs. The machine's speed drifts by a third within a minute, so the table gives
 the median of the rounds' ratios and of the recommendation runs' p99 (the JSON keeps every run,
 and the worst p99 beside the median). A run whose connections fell lopsided between the workers
-(``MAX_BUSIEST_SHARE``) is discarded, kept in the JSON, and run again. Each run also records the server's CPU per request (both
-workers, all threads, from ``/proc``; and their event loops alone), on PostgreSQL the CPU of the
-database server per request (all of its processes on this machine), how wrk's connections
-were split across the workers, and the workers' garbage collections (``collections``: the full
-ones in the run, the longest, and the younger generations' time per request; decision 0011).
+(``MAX_BUSIEST_SHARE``) is discarded, kept in the JSON, and run again. Each run also records the
+server's CPU per request (both workers, all threads, from ``/proc``; and their event loops
+alone), on PostgreSQL the CPU of the database server per request (all of its processes on this
+machine), how wrk's connections were split across the workers, and the workers' garbage
+collections (``collections``: the full ones in the run, the longest, and the younger
+generations' time per request; decision 0011).
 Writes ``bench/results/http.json``.
 
 Named ``http_load`` rather than ``http``: a script's folder comes first on ``sys.path``, and a

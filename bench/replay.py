@@ -174,10 +174,10 @@ def main() -> int:
     # cost (arrays, dispatch) outweighs the days it saves; replay() switches at STEPWISE_MAX_DAYS
     h = synthetic_history(365, seed=1)
     full = replay(*args_of(h))
+    first = 300
+    later = [log for log in h.logs if first <= log.day]
     short_rows = []
     for span in (1, 2, 3, 4, 6, 8):
-        first = 300
-        later = [log for log in h.logs if first <= log.day]
         a = (MODEL, ObserverGains(), later, h.measurements, first + span, h.assumed, full[first])
         t = interleaved(
             {"stepwise": lambda a=a: replay_stepwise(*a),

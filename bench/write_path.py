@@ -184,27 +184,28 @@ class Steps:
             setattr(owner, name, original)
 
 
+def _mean(runs: list[dict[str, Any]], endpoint: str, key: str) -> float:
+    """The mean of ``key`` over the runs of ``endpoint`` (0 where a run lacks it)."""
+    xs: list[float] = [r.get(key, 0.0) for r in runs if r["endpoint"] == endpoint]
+    return sum(xs) / len(xs)
+
+
 def summarise(results: list[dict[str, Any]], engines: list[str]) -> list[tuple[Any, ...]]:
     rows = []
     for engine in engines:
         runs = [r for r in results if r["engine"] == engine and "cpu_ms_per_write" in r]
         if not runs:
             continue
-
-        def mean(name: str, key: str, runs: list[dict[str, Any]] = runs) -> float:
-            xs: list[float] = [r.get(key, 0.0) for r in runs if r["endpoint"] == name]
-            return sum(xs) / len(xs)
-
         by_round: dict[int, dict[str, float]] = {}
         for r in runs:
             total = r["cpu_ms_per_write"] + r.get("database_cpu_ms_per_write", 0.0)
             by_round.setdefault(r["round"], {})[r["endpoint"]] = total
         ratios = sorted(x["plain_write"] / x["recommendation"] for x in by_round.values())
         median = statistics.median(ratios)
-        plain = mean("plain_write", "cpu_ms_per_write")
-        rec = mean("recommendation", "cpu_ms_per_write")
-        dplain = mean("plain_write", "database_cpu_ms_per_write")
-        drec = mean("recommendation", "database_cpu_ms_per_write")
+        plain = _mean(runs, "plain_write", "cpu_ms_per_write")
+        rec = _mean(runs, "recommendation", "cpu_ms_per_write")
+        dplain = _mean(runs, "plain_write", "database_cpu_ms_per_write")
+        drec = _mean(runs, "recommendation", "database_cpu_ms_per_write")
         rows.append((engine, plain, rec, rec + drec - plain - dplain, dplain, drec, median,
                      f"{ratios[len(ratios) // 4]:.3f}-{ratios[(3 * len(ratios)) // 4]:.3f}"))  # fmt: skip
     return rows
