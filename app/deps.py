@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+import inspect
 import uuid
 from collections.abc import AsyncIterator, Callable
 from contextlib import nullcontext
@@ -9,6 +11,7 @@ from typing import Annotated, Any, TypeVar
 
 from fastapi import Depends, Header, Path, Request
 from fastapi.responses import JSONResponse, Response
+from fastapi.routing import APIRoute
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from pydantic import BaseModel
 from sqlalchemy.orm import Session
@@ -17,7 +20,13 @@ from starlette.concurrency import run_in_threadpool
 from app.core.allocation import Allocator
 from app.db import repository
 from app.db.models import Principal, Subject
-from app.db.session import connection_slot, write_gate
+from app.db.session import (
+    connection_slot,
+    defer_write,
+    write_deferred,
+    write_gate,
+    write_phase,
+)
 from app.errors import Forbidden, NotFound, Unauthorized
 from app.services import auth
 from app.services.idempotency import Replay
@@ -54,9 +63,15 @@ def is_write(request: Request) -> bool:
 
 
 async def get_session(request: Request) -> AsyncIterator[Session]:
-    """One session per request. It first waits, in the event loop, for a connection slot,
-    and a write (see ``is_write``) before that for the write slot (SQLite); a write's session
-    is bound to the engine's write variant, so its first statement opens a write transaction.
+    """One session per request. It first waits, in the event loop, for a connection slot; a
+    write (see ``is_write``) is bound to the engine's write variant, so its first statement
+    opens a write transaction.
+
+    On SQLite a write also needs the write slot. Under a :class:`SessionRoute` its session
+    reads the caller and the subject first, bound to the read engine, and takes the slot only
+    when the endpoint starts (``defer_write``; decision 0012): the slot, which every write of
+    the database waits for, is not held while the dependencies run. Elsewhere it waits for the
+    slot first, before taking a connection slot.
 
     The use case commits; this only closes (rolling back anything uncommitted). Nothing here
     touches the database from the event loop: the first statement runs in the thread of the
@@ -64,9 +79,16 @@ async def get_session(request: Request) -> AsyncIterator[Session]:
     """
     writing = is_write(request)
     state = request.app.state
-    session: Session = state.sessionmaker(bind=state.write_engine if writing else state.engine)
+    sqlite = state.engine.dialect.name == "sqlite"
+    deferred = writing and sqlite and isinstance(request.scope.get("route"), SessionRoute)
+    session: Session = state.sessionmaker(
+        bind=state.write_engine if writing and not deferred else state.engine
+    )
+    if deferred:
+        defer_write(session, state.write_engine)
     # the write slot first: a writer queued behind another holds no connection slot
-    async with write_gate(session) if writing else nullcontext(), connection_slot(session):
+    gate = write_gate(session) if writing and not deferred else nullcontext()
+    async with gate, connection_slot(session):
         try:
             yield session
         finally:
@@ -74,6 +96,43 @@ async def get_session(request: Request) -> AsyncIterator[Session]:
                 await run_in_threadpool(session.close)  # inside the gate: it ends the transaction
             else:
                 session.close()
+
+
+def _in_thread(endpoint: Callable[..., Any]) -> Callable[..., Any]:
+    """``endpoint`` (a plain def) as the coroutine FastAPI awaits: run in a worker thread, as
+    FastAPI runs it, and for a session whose write slot ``get_session`` deferred, after taking
+    that slot in the event loop."""
+
+    @functools.wraps(endpoint)
+    async def run(**values: Any) -> Any:
+        session = next((v for v in values.values() if isinstance(v, Session)), None)
+        if session is None or not write_deferred(session):
+            return await run_in_threadpool(functools.partial(endpoint, **values))
+        async with write_phase(session) as begin:
+            return await run_in_threadpool(_write, session, begin, endpoint, values)
+
+    return run
+
+
+def _write(
+    session: Session, begin: Callable[[], None], endpoint: Callable[..., Any], values: Any
+) -> Any:
+    begin()
+    try:
+        return endpoint(**values)
+    except BaseException:
+        session.rollback()  # inside the write slot: the next writer finds the database free
+        raise
+
+
+class SessionRoute(APIRoute):
+    """The routes of this service: a plain-def endpoint runs as :func:`_in_thread` makes it
+    (decision 0012); a coroutine endpoint as given."""
+
+    def __init__(self, path: str, endpoint: Callable[..., Any], **kwargs: Any) -> None:
+        if not inspect.iscoroutinefunction(endpoint):
+            endpoint = _in_thread(endpoint)
+        super().__init__(path, endpoint, **kwargs)
 
 
 # async: they only read the app's state, and FastAPI runs a plain def in a worker thread

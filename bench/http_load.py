@@ -62,7 +62,7 @@ from fastapi.responses import Response
 
 from app.cli import connection_max_age
 from app.db import repository
-from app.deps import PrincipalDep, SessionDep, SubjectDep, model_response
+from app.deps import PrincipalDep, SessionDep, SessionRoute, SubjectDep, model_response
 from app.main import create_app
 from app.schemas.common import IsoDate
 from app.schemas.day import DayPut, DayRead
@@ -80,7 +80,7 @@ MAX_BUSIEST_SHARE = 0.75
 REDRAWS = 3
 DEFAULT_POSTGRES = "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"
 
-plain = APIRouter(prefix="/bench/subjects/{subject_id}/days")
+plain = APIRouter(prefix="/bench/subjects/{subject_id}/days", route_class=SessionRoute)
 
 
 @plain.put("/{day}", response_model=DayRead)

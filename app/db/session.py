@@ -294,6 +294,68 @@ def write_gate(session: Session) -> AbstractAsyncContextManager[Callable[[], Non
     return _released_on_commit(_gate_for(engine), session)
 
 
+# Session.info keys of a write request's session on SQLite while it reads its caller
+# (``defer_write``): the engine it writes with, and what waits for the write transaction
+_DEFERRED_WRITE = "bodycomp.deferred_write"
+_WHEN_WRITING = "bodycomp.when_writing"
+
+
+def defer_write(session: Session, write_engine: Engine) -> None:
+    """Let a write request's ``session`` (bound to the read engine) read first, and take the
+    write slot only when its use case starts (``write_phase``; decision 0012). Until then it
+    must not write: what it would write waits for the write transaction (``when_writing``)."""
+    session.info[_DEFERRED_WRITE] = write_engine
+    session.info[_WHEN_WRITING] = []
+
+
+def write_deferred(session: Session) -> bool:
+    """Whether ``session`` still has to take the write slot (``defer_write``)."""
+    return _DEFERRED_WRITE in session.info
+
+
+def when_writing(session: Session, action: Callable[[], None]) -> None:
+    """Run ``action`` (say, an ORM change) in ``session``'s write transaction: at once, or, while
+    the session still reads before taking the write slot, first thing in ``write_phase``."""
+    pending: list[Callable[[], None]] | None = session.info.get(_WHEN_WRITING)
+    if pending is None or not write_deferred(session):
+        action()
+    else:
+        pending.append(action)
+
+
+@asynccontextmanager
+async def write_phase(session: Session) -> AsyncIterator[Callable[[], None]]:
+    """In the event loop, wait for the write slot of a session that ``defer_write`` marked;
+    yields ``begin``, which the thread that runs the use case calls before its first
+    statement: it ends the read transaction (nothing to flush: reads only; the loaded objects
+    stay, ``expire_on_commit=False``), binds the session to the write engine, so its next
+    statement opens the write transaction (``BEGIN IMMEDIATE``), and runs what waited for it
+    (``when_writing``). The slot is given back when that transaction commits or, at the
+    latest, on exit."""
+    write_engine: Engine = session.info.pop(_DEFERRED_WRITE)
+    pending: list[Callable[[], None]] = session.info.pop(_WHEN_WRITING, [])
+    async with _gate_for(write_engine).hold() as release:
+
+        def on_commit(_: Session) -> None:
+            release()
+
+        def begin() -> None:
+            if session.new or session.dirty or session.deleted:
+                raise RuntimeError("a deferred write session changed data before its write slot")
+            if session.in_transaction():
+                session.commit()  # the read transaction's: before on_commit listens
+            session.bind = write_engine
+            event.listen(session, "after_commit", on_commit)
+            for action in pending:
+                action()
+
+        try:
+            yield begin
+        finally:
+            if event.contains(session, "after_commit", on_commit):
+                event.remove(session, "after_commit", on_commit)
+
+
 @asynccontextmanager
 async def _released_on_commit(
     gate: WriteGate, session: Session

@@ -16,6 +16,7 @@ from sqlalchemy.orm import Session
 from app.db import repository
 from app.db.base import utcnow
 from app.db.models import ApiToken, Principal, Subject
+from app.db.session import when_writing
 from app.errors import Conflict, NotFound, Unauthorized, ValidationProblem
 from app.schemas.token import (
     DeviceTokenCreate,
@@ -69,8 +70,9 @@ def created(token: ApiToken, principal: Principal, secret: str) -> TokenCreated:
 def authenticate(session: Session, secret: str, *, touch: bool) -> Principal:
     """The principal holding ``secret``; 401 when unknown, revoked or expired.
 
-    ``touch`` records ``last_used_at`` (at most once a minute); only write requests touch,
-    so a read never has to take the database's write lock. A request whose token row is
+    ``touch`` records ``last_used_at`` (at most once a minute) in the request's write
+    transaction; only write requests touch, so a read never has to take the database's write
+    lock. A request whose token row is
     being touched by another skips it rather than wait: every write of a busy device would
     otherwise queue behind that row lock.
     """
@@ -84,8 +86,13 @@ def authenticate(session: Session, secret: str, *, touch: bool) -> Principal:
     if token.expires_at is not None and token.expires_at <= now:
         raise Unauthorized("The bearer token has expired.")
     stale = token.last_used_at is None or now - token.last_used_at > LAST_USED_RESOLUTION
-    if touch and stale and repository.claim_token_row(session, token.id):
-        token.last_used_at = now
+    if touch and stale:
+
+        def record_use() -> None:
+            if repository.claim_token_row(session, token.id):
+                token.last_used_at = now
+
+        when_writing(session, record_use)  # in the write transaction (decision 0012)
     return principal
 
 

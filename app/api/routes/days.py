@@ -13,6 +13,7 @@ from app.deps import (
     OwnedSubjectDep,
     PrincipalDep,
     SessionDep,
+    SessionRoute,
     SubjectDep,
     get_principal,
     model_response,
@@ -24,7 +25,10 @@ from app.schemas.problem import AUTH, BODY, problems
 from app.services import idempotency, logs
 
 router = APIRouter(
-    prefix="/v1/subjects/{subject_id}/days", tags=["days"], dependencies=[Depends(get_principal)]
+    route_class=SessionRoute,
+    prefix="/v1/subjects/{subject_id}/days",
+    tags=["days"],
+    dependencies=[Depends(get_principal)],
 )
 DayPath = Annotated[IsoDate, Path(description="The calendar day (YYYY-MM-DD)")]
 

@@ -9,11 +9,11 @@ from pydantic import BaseModel
 from sqlalchemy.exc import SQLAlchemyError
 
 from app.db import migrations
-from app.deps import SessionDep
+from app.deps import SessionDep, SessionRoute
 from app.errors import NotReady
 from app.schemas.problem import problems
 
-router = APIRouter(tags=["health"])
+router = APIRouter(route_class=SessionRoute, tags=["health"])
 
 
 class Health(BaseModel):

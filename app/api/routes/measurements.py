@@ -13,6 +13,7 @@ from app.deps import (
     OwnedSubjectDep,
     PrincipalDep,
     SessionDep,
+    SessionRoute,
     SubjectDep,
     get_principal,
     replay_response,
@@ -22,6 +23,7 @@ from app.schemas.problem import AUTH, BODY, problems
 from app.services import idempotency, logs
 
 router = APIRouter(
+    route_class=SessionRoute,
     prefix="/v1/subjects/{subject_id}/measurements",
     tags=["measurements"],
     dependencies=[Depends(get_principal)],

@@ -12,6 +12,7 @@ from app.deps import (
     IdempotencyKey,
     OwnedSubjectDep,
     SessionDep,
+    SessionRoute,
     SettingsDep,
     get_principal,
     replay_response,
@@ -21,7 +22,12 @@ from app.schemas.problem import AUTH, BODY, problems
 from app.schemas.subject import SubjectCreate, SubjectRead, SubjectUpdate
 from app.services import idempotency, subjects
 
-router = APIRouter(prefix="/v1/subjects", tags=["subjects"], dependencies=[Depends(get_principal)])
+router = APIRouter(
+    route_class=SessionRoute,
+    prefix="/v1/subjects",
+    tags=["subjects"],
+    dependencies=[Depends(get_principal)],
+)
 IfMatch = Annotated[
     str | None,
     Header(alias="If-Match", max_length=200, description="The ETag from a GET of the subject"),

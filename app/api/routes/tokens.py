@@ -16,6 +16,7 @@ from app.deps import (
     OwnedSubjectDep,
     PrincipalDep,
     SessionDep,
+    SessionRoute,
     SettingsDep,
     get_principal,
     replay_response,
@@ -31,7 +32,9 @@ from app.schemas.token import (
 )
 from app.services import auth, idempotency
 
-router = APIRouter(prefix="/v1", tags=["auth"], dependencies=[Depends(get_principal)])
+router = APIRouter(
+    route_class=SessionRoute, prefix="/v1", tags=["auth"], dependencies=[Depends(get_principal)]
+)
 
 
 def _refuse_secret_replay(claim: idempotency.Claim | None) -> None:
