@@ -14,6 +14,7 @@ from fastapi.responses import JSONResponse, Response
 from fastapi.routing import APIRoute
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from pydantic import BaseModel
+from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
@@ -41,6 +42,7 @@ bearer_scheme = HTTPBearer(
 
 
 F = TypeVar("F", bound=Callable[..., Any])
+T = TypeVar("T")
 
 
 def writes(endpoint: F) -> F:
@@ -151,7 +153,28 @@ SettingsDep = Annotated[Settings, Depends(get_settings)]
 AllocatorDep = Annotated[Allocator, Depends(get_allocator)]
 
 
-def get_principal(
+async def _read(request: Request, session: Session, read: Callable[..., T], *args: Any) -> T:
+    """Run a dependency's reads: in the event loop when ``session`` reads SQLite (a read or a
+    deferred write, ``get_session``), in a worker thread otherwise (decision 0012).
+
+    An SQLite read in WAL mode never waits for a lock and has no network to wait on; it costs
+    less CPU than the hand-off to a worker thread and back, which under load is most of what a
+    dependency costs. A session bound to the write engine (its first statement takes the write
+    lock) or to PostgreSQL (a network round trip, a pool that may reconnect) stays in a thread.
+    """
+    engine: Engine = request.app.state.engine
+    if session.bind is engine and engine.dialect.name == "sqlite":
+        return read(*args)
+    return await run_in_threadpool(read, *args)
+
+
+def _principal(request: Request, session: Session, secret: str) -> Principal:
+    principal = auth.authenticate(session, secret, touch=is_write(request))
+    request.state.principal_id = str(principal.id)
+    return principal
+
+
+async def get_principal(
     request: Request,
     session: SessionDep,
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer_scheme)],
@@ -159,9 +182,7 @@ def get_principal(
     """The caller; 401 when the token is missing, unknown, expired or revoked."""
     if credentials is None:
         raise Unauthorized("A bearer token is required.", error=None)
-    principal = auth.authenticate(session, credentials.credentials, touch=is_write(request))
-    request.state.principal_id = str(principal.id)
-    return principal
+    return await _read(request, session, _principal, request, session, credentials.credentials)
 
 
 PrincipalDep = Annotated[Principal, Depends(get_principal)]
@@ -184,22 +205,21 @@ ClinicianDep = Annotated[Principal, Depends(get_clinician)]
 SubjectId = Annotated[uuid.UUID, Path(description="The subject's id")]
 
 
-def get_owned_subject(
-    subject_id: SubjectId, session: SessionDep, clinician: ClinicianDep
-) -> Subject:
-    """A live subject of the calling clinician; anything else is 404 (never 403)."""
+def _owned_subject(session: Session, subject_id: uuid.UUID, clinician: Principal) -> Subject:
     subject = repository.get_subject(session, subject_id)
     if subject is None or subject.owner_id != clinician.id:
         raise NotFound("No such subject.")
     return subject
 
 
-def get_accessible_subject(
-    subject_id: SubjectId, session: SessionDep, principal: PrincipalDep
+async def get_owned_subject(
+    request: Request, subject_id: SubjectId, session: SessionDep, clinician: ClinicianDep
 ) -> Subject:
-    """A live subject the caller may log for and read: its clinician's, or its own device's."""
-    if principal.role == "admin":
-        raise Forbidden("Admins manage principals and tokens, not subjects.")
+    """A live subject of the calling clinician; anything else is 404 (never 403)."""
+    return await _read(request, session, _owned_subject, session, subject_id, clinician)
+
+
+def _accessible_subject(session: Session, subject_id: uuid.UUID, principal: Principal) -> Subject:
     subject = repository.get_subject(session, subject_id)
     allowed = subject is not None and (
         (principal.role == "clinician" and subject.owner_id == principal.id)
@@ -208,6 +228,15 @@ def get_accessible_subject(
     if subject is None or not allowed:
         raise NotFound("No such subject.")
     return subject
+
+
+async def get_accessible_subject(
+    request: Request, subject_id: SubjectId, session: SessionDep, principal: PrincipalDep
+) -> Subject:
+    """A live subject the caller may log for and read: its clinician's, or its own device's."""
+    if principal.role == "admin":
+        raise Forbidden("Admins manage principals and tokens, not subjects.")
+    return await _read(request, session, _accessible_subject, session, subject_id, principal)
 
 
 OwnedSubjectDep = Annotated[Subject, Depends(get_owned_subject)]

@@ -14,7 +14,9 @@ the event loop and an ``flock`` across uvicorn workers) hands the lock over at o
 writer's transaction commits (SQLite's own lock is what keeps writes atomic; the gate only
 queues writers fairly, so building the response after the commit need not hold it). A writer
 that gives the lock file back writes a byte to a FIFO beside it, which the other workers'
-waiting writers watch in their event loops (decision 0009).
+waiting writers watch in their event loops (decision 0009). A write request's session first
+reads its caller and subject with the read engine and takes the slot only when its use case
+starts (``defer_write``, ``write_phase``; decision 0012).
 """
 
 from __future__ import annotations
