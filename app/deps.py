@@ -169,9 +169,29 @@ async def _read(request: Request, session: Session, read: Callable[..., T], *arg
 
 
 def _principal(request: Request, session: Session, secret: str) -> Principal:
+    """The caller and, on a route under ``/subjects/{subject_id}``, that subject (read in the
+    same hand-off, for the subject dependencies: ``_path_subject``)."""
     principal = auth.authenticate(session, secret, touch=is_write(request))
     request.state.principal_id = str(principal.id)
+    raw = request.path_params.get("subject_id")
+    if raw is not None and principal.role != "admin":
+        try:
+            subject_id = uuid.UUID(str(raw))
+        except ValueError:
+            return principal  # the path parameter's validation answers 422
+        request.state.path_subject = (subject_id, repository.get_subject(session, subject_id))
     return principal
+
+
+async def _path_subject(
+    request: Request, session: Session, subject_id: uuid.UUID
+) -> Subject | None:
+    """The live subject ``subject_id``: as ``_principal`` read it, or read now."""
+    found = getattr(request.state, "path_subject", None)
+    if found is not None and found[0] == subject_id:
+        subject: Subject | None = found[1]
+        return subject
+    return await _read(request, session, repository.get_subject, session, subject_id)
 
 
 async def get_principal(
@@ -205,27 +225,12 @@ ClinicianDep = Annotated[Principal, Depends(get_clinician)]
 SubjectId = Annotated[uuid.UUID, Path(description="The subject's id")]
 
 
-def _owned_subject(session: Session, subject_id: uuid.UUID, clinician: Principal) -> Subject:
-    subject = repository.get_subject(session, subject_id)
-    if subject is None or subject.owner_id != clinician.id:
-        raise NotFound("No such subject.")
-    return subject
-
-
 async def get_owned_subject(
     request: Request, subject_id: SubjectId, session: SessionDep, clinician: ClinicianDep
 ) -> Subject:
     """A live subject of the calling clinician; anything else is 404 (never 403)."""
-    return await _read(request, session, _owned_subject, session, subject_id, clinician)
-
-
-def _accessible_subject(session: Session, subject_id: uuid.UUID, principal: Principal) -> Subject:
-    subject = repository.get_subject(session, subject_id)
-    allowed = subject is not None and (
-        (principal.role == "clinician" and subject.owner_id == principal.id)
-        or (principal.role == "device" and principal.subject_id == subject.id)
-    )
-    if subject is None or not allowed:
+    subject = await _path_subject(request, session, subject_id)
+    if subject is None or subject.owner_id != clinician.id:
         raise NotFound("No such subject.")
     return subject
 
@@ -236,7 +241,14 @@ async def get_accessible_subject(
     """A live subject the caller may log for and read: its clinician's, or its own device's."""
     if principal.role == "admin":
         raise Forbidden("Admins manage principals and tokens, not subjects.")
-    return await _read(request, session, _accessible_subject, session, subject_id, principal)
+    subject = await _path_subject(request, session, subject_id)
+    allowed = subject is not None and (
+        (principal.role == "clinician" and subject.owner_id == principal.id)
+        or (principal.role == "device" and principal.subject_id == subject.id)
+    )
+    if subject is None or not allowed:
+        raise NotFound("No such subject.")
+    return subject
 
 
 OwnedSubjectDep = Annotated[Subject, Depends(get_owned_subject)]

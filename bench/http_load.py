@@ -12,11 +12,10 @@ message. It installs nothing.
 
 The server is the product app under uvicorn (``--workers`` processes, access log off, log level
 ``$BENCH_SERVER_LOG_LEVEL`` or warning, the connection age limit ``bodycomp serve`` sets; its
-log is kept when not empty) with one
-bench-only route mounted by :func:`create_bench_app` and nowhere else:
-``PUT /bench/subjects/{id}/days/{day}`` stores the day exactly as the product's ``PUT`` does
-(same auth, subject lock, validation, merge, jump check, audit row, one commit) but skips the
-re-estimation and the recommendation. Each wrk request picks one of ``--subjects`` subjects at
+log is kept when not empty) with one bench-only route mounted by :func:`create_bench_app` and
+nowhere else: ``PUT /bench/subjects/{id}/days/{day}`` stores the day exactly as the product's
+``PUT`` does (same route class, auth, subject lock, validation, merge, jump check, audit row,
+one commit) but skips the re-estimation and the recommendation. Each wrk request picks one of ``--subjects`` subjects at
 random (each with ``--history-days`` logged days) and rewrites its latest day with a new random
 weight, so every recommendation-path request re-runs the observer and issues a new
 recommendation. The two endpoints run alternately, ``--rounds`` times, at each connection count;

@@ -18,6 +18,7 @@ from fastapi.routing import APIRoute
 from fastapi.testclient import TestClient
 from sqlalchemy import event, select
 
+from app import deps
 from app.db.migrations import upgrade_head
 from app.db.models import ApiToken, Principal
 from app.db.session import (
@@ -221,3 +222,26 @@ def test_an_action_waiting_for_the_write_transaction_runs_in_it(tmp_path: Path) 
     asyncio.run(main())
     engine.dispose()
     assert seen == [True, True]
+
+
+def test_the_caller_and_the_paths_subject_are_read_in_one_hand_off(
+    client: TestClient,
+    clinician_token: str,
+    subject: dict[str, Any],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Under the tests' session (bound to a connection: the thread path, as on PostgreSQL) a
+    subject route hands off to a worker thread twice: the caller with the path's subject, then
+    the endpoint (it was three: the subject had its own)."""
+    calls: list[str] = []
+    real = deps.run_in_threadpool
+
+    async def counted(func: Any, *args: Any, **kwargs: Any) -> Any:
+        calls.append(getattr(func, "__name__", type(func).__name__))
+        return await real(func, *args, **kwargs)
+
+    monkeypatch.setattr(deps, "run_in_threadpool", counted)
+    response = client.get(f"/v1/subjects/{subject['id']}/days", headers=bearer(clinician_token))
+    assert response.status_code == 200, response.text
+    assert calls[0] == "_principal"
+    assert len(calls) == 2, calls
