@@ -17,6 +17,7 @@ import pytest
 from fastapi.routing import APIRoute
 from fastapi.testclient import TestClient
 from sqlalchemy import event, select
+from sqlalchemy.orm import Session
 
 from app import deps
 from app.db.migrations import upgrade_head
@@ -182,45 +183,48 @@ def test_every_route_of_the_app_is_a_session_route(tmp_path: Path) -> None:
     assert [r.path for r in routes if not isinstance(r, SessionRoute)] == []
 
 
-def test_a_deferred_session_that_changed_data_before_its_slot_is_refused(
-    tmp_path: Path,
-) -> None:
+@pytest.fixture
+def deferred(tmp_path: Path) -> Iterator[tuple[Any, Session]]:
+    """An engine on a SQLite file and a session of it marked by ``defer_write``."""
     engine = build_engine(f"sqlite:///{tmp_path}/d.db")
-    make = build_sessionmaker(engine)
+    session = build_sessionmaker(engine)(bind=engine)
+    defer_write(session, write_engine(engine))
+    yield engine, session
+    session.close()
+    engine.dispose()
+
+
+def test_a_deferred_session_that_changed_data_before_its_slot_is_refused(
+    deferred: tuple[Any, Session],
+) -> None:
+    _, session = deferred
     ran: list[str] = []
+    when_writing(session, lambda: ran.append("deferred"))
+    assert ran == []  # waits for the write transaction
+    session.add(Principal(name="early", role="clinician"))
 
     async def main() -> None:
-        session = make(bind=engine)
-        defer_write(session, write_engine(engine))
-        when_writing(session, lambda: ran.append("deferred"))
-        assert ran == []  # waits for the write transaction
-        session.add(Principal(name="early", role="clinician"))
         async with write_phase(session) as begin:
             with pytest.raises(RuntimeError, match="before its write slot"):
                 begin()
-        session.close()
 
     asyncio.run(main())
-    engine.dispose()
     assert ran == []
 
 
-def test_an_action_waiting_for_the_write_transaction_runs_in_it(tmp_path: Path) -> None:
-    engine = build_engine(f"sqlite:///{tmp_path}/w.db")
-    make = build_sessionmaker(engine)
+def test_an_action_waiting_for_the_write_transaction_runs_in_it(
+    deferred: tuple[Any, Session],
+) -> None:
+    engine, session = deferred
     seen: list[bool] = []
+    when_writing(session, lambda: seen.append(session.bind is not engine))
 
     async def main() -> None:
-        session = make(bind=engine)
-        defer_write(session, write_engine(engine))
-        when_writing(session, lambda: seen.append(session.bind is not engine))
         async with write_phase(session) as begin:
             await asyncio.to_thread(begin)
-        when_writing(session, lambda: seen.append(True))  # no longer deferred: at once
-        session.close()
 
     asyncio.run(main())
-    engine.dispose()
+    when_writing(session, lambda: seen.append(True))  # no longer deferred: at once
     assert seen == [True, True]
 
 
