@@ -76,8 +76,9 @@ async def get_session(request: Request) -> AsyncIterator[Session]:
     slot first, before taking a connection slot.
 
     The use case commits; this only closes (rolling back anything uncommitted). Nothing here
-    touches the database from the event loop: the first statement runs in the thread of the
-    first dependency that needs one, and a session that committed holds no connection any more.
+    touches the database: the first statement runs where the first dependency that needs the
+    database runs its reads (``_read``), and a session that committed holds no connection any
+    more.
     """
     writing = is_write(request)
     state = request.app.state
@@ -122,9 +123,11 @@ def _write(
     begin()
     try:
         return endpoint(**values)
-    except BaseException:
-        session.rollback()  # inside the write slot: the next writer finds the database free
-        raise
+    finally:
+        # failed, or answered without committing (an idempotent replay): end the transaction
+        # inside the write slot, so that the next writer finds the database free
+        if session.in_transaction():
+            session.rollback()
 
 
 class SessionRoute(APIRoute):

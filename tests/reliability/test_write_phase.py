@@ -20,6 +20,7 @@ from sqlalchemy import event, select
 from sqlalchemy.orm import Session
 
 from app import deps
+from app.db import session as db_session_module
 from app.db.migrations import upgrade_head
 from app.db.models import ApiToken, Principal
 from app.db.session import (
@@ -162,6 +163,38 @@ def test_sqlite_dependencies_read_in_the_event_loop_and_the_endpoint_in_a_thread
     assert selects[1] not in workers
     assert writes
     assert set(writes) <= workers  # the use case runs in a worker thread
+
+
+def test_a_write_that_does_not_commit_ends_its_transaction_inside_the_write_slot(
+    served: tuple[TestClient, str, Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An idempotent replay answers without committing: its write transaction is rolled back
+    before the slot is given back, so the next writer never waits on SQLite's lock."""
+    client, token, _ = served
+    sid = _subject(client, token)
+    body = {"days": [{"date": today().isoformat(), **DAY}]}
+    headers = {**bearer(token), "Idempotency-Key": "phase-replay"}
+    first = client.post(f"/v1/subjects/{sid}/days", json=body, headers=headers)
+    assert first.status_code == 200, first.text
+    order: list[str] = []
+    real = db_session_module._Release.__call__
+
+    def release(self: Any) -> None:
+        if not self._done:
+            order.append("release")
+        real(self)
+
+    def rolled_back(_: Session) -> None:
+        order.append("rollback")
+
+    monkeypatch.setattr(db_session_module._Release, "__call__", release)
+    event.listen(Session, "after_rollback", rolled_back)
+    try:
+        replay = client.post(f"/v1/subjects/{sid}/days", json=body, headers=headers)
+    finally:
+        event.remove(Session, "after_rollback", rolled_back)
+    assert replay.headers.get("idempotent-replayed") == "true"
+    assert order == ["rollback", "release"]
 
 
 def _api_routes(routes: Any) -> Iterator[APIRoute]:
