@@ -89,14 +89,17 @@ async def get_session(request: Request) -> AsyncIterator[Session]:
     )
     if deferred:
         defer_write(session, state.write_engine)
-    # the write slot first: a writer queued behind another holds no connection slot
+    # an undeferred write waits for the write slot first: queued behind another writer, it
+    # holds no connection slot
     gate = write_gate(session) if writing and not deferred else nullcontext()
     async with gate, connection_slot(session):
         try:
             yield session
         finally:
             if session.in_transaction():  # not committed: the rollback is a database call
-                await run_in_threadpool(session.close)  # inside the gate: it ends the transaction
+                # inside the gate if it waited for one: it ends the transaction (a deferred
+                # write's is a read here: ``_write`` ended its write transaction in the slot)
+                await run_in_threadpool(session.close)
             else:
                 session.close()
 

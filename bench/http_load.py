@@ -15,10 +15,10 @@ The server is the product app under uvicorn (``--workers`` processes, access log
 log is kept when not empty) with one bench-only route mounted by :func:`create_bench_app` and
 nowhere else: ``PUT /bench/subjects/{id}/days/{day}`` stores the day exactly as the product's
 ``PUT`` does (same route class, auth, subject lock, validation, merge, jump check, audit row,
-one commit) but skips the re-estimation and the recommendation. Each wrk request picks one of ``--subjects`` subjects at
-random (each with ``--history-days`` logged days) and rewrites its latest day with a new random
-weight, so every recommendation-path request re-runs the observer and issues a new
-recommendation. The two endpoints run alternately, ``--rounds`` times, at each connection count;
+one commit) but skips the re-estimation and the recommendation. Each wrk request picks one of
+``--subjects`` subjects at random (each with ``--history-days`` logged days) and rewrites its
+latest day with a new random weight, so every recommendation-path request re-runs the observer
+and issues a new recommendation. The two endpoints run alternately, ``--rounds`` times, at each connection count;
 the order turns each round (plain first, then the recommendation first), and a round's ratio
 compares its two runs. The machine's speed drifts by a third within a minute, so the table gives
 the median of the rounds' ratios and of the recommendation runs' p99 (the JSON keeps every run,

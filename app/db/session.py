@@ -296,18 +296,17 @@ def write_gate(session: Session) -> AbstractAsyncContextManager[Callable[[], Non
     return _released_on_commit(_gate_for(engine), session)
 
 
-# Session.info keys of a write request's session on SQLite while it reads its caller
-# (``defer_write``): the engine it writes with, and what waits for the write transaction
+# Session.info key of a write request's session on SQLite while it reads its caller
+# (``defer_write``): the engine it will write with, and the actions waiting for the write
+# transaction (``when_writing``)
 _DEFERRED_WRITE = "bodycomp.deferred_write"
-_WHEN_WRITING = "bodycomp.when_writing"
 
 
 def defer_write(session: Session, write_engine: Engine) -> None:
     """Let a write request's ``session`` (bound to the read engine) read first, and take the
     write slot only when its use case starts (``write_phase``; decision 0012). Until then it
     must not write: what it would write waits for the write transaction (``when_writing``)."""
-    session.info[_DEFERRED_WRITE] = write_engine
-    session.info[_WHEN_WRITING] = []
+    session.info[_DEFERRED_WRITE] = (write_engine, [])
 
 
 def write_deferred(session: Session) -> bool:
@@ -318,11 +317,11 @@ def write_deferred(session: Session) -> bool:
 def when_writing(session: Session, action: Callable[[], None]) -> None:
     """Run ``action`` (say, an ORM change) in ``session``'s write transaction: at once, or, while
     the session still reads before taking the write slot, first thing in ``write_phase``."""
-    pending: list[Callable[[], None]] | None = session.info.get(_WHEN_WRITING)
-    if pending is None or not write_deferred(session):
+    deferred: tuple[Engine, list[Callable[[], None]]] | None = session.info.get(_DEFERRED_WRITE)
+    if deferred is None:
         action()
     else:
-        pending.append(action)
+        deferred[1].append(action)
 
 
 @asynccontextmanager
@@ -334,8 +333,7 @@ async def write_phase(session: Session) -> AsyncIterator[Callable[[], None]]:
     statement opens the write transaction (``BEGIN IMMEDIATE``), and runs what waited for it
     (``when_writing``). The slot is given back when that transaction commits or, at the
     latest, on exit."""
-    write_engine: Engine = session.info.pop(_DEFERRED_WRITE)
-    pending: list[Callable[[], None]] = session.info.pop(_WHEN_WRITING, [])
+    write_engine, pending = session.info.pop(_DEFERRED_WRITE)
     async with _gate_for(write_engine).hold() as release:
 
         def on_commit(_: Session) -> None:

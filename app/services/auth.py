@@ -72,9 +72,8 @@ def authenticate(session: Session, secret: str, *, touch: bool) -> Principal:
 
     ``touch`` records ``last_used_at`` (at most once a minute) in the request's write
     transaction; only write requests touch, so a read never has to take the database's write
-    lock. A request whose token row is
-    being touched by another skips it rather than wait: every write of a busy device would
-    otherwise queue behind that row lock.
+    lock. A request whose token row is being touched by another skips it rather than wait:
+    every write of a busy device would otherwise queue behind that row lock.
     """
     found = repository.token_by_hash(session, hash_secret(secret))
     if found is None:
