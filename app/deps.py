@@ -56,6 +56,14 @@ def writes(endpoint: F) -> F:
     return endpoint
 
 
+def writes_after_reading(endpoint: F) -> F:
+    """Mark a write endpoint whose use case reads before it writes and, on SQLite, takes the
+    write slot itself (``app.db.session.start_writing``; decision 0013): its session reads
+    until then, and a request that fails before it never waits for the slot."""
+    endpoint.takes_write_slot_itself = True  # type: ignore[attr-defined]
+    return endpoint
+
+
 def is_write(request: Request) -> bool:
     """Whether the request's session opens a write transaction."""
     if request.method not in SAFE_METHODS:
@@ -107,23 +115,27 @@ async def get_session(request: Request) -> AsyncIterator[Session]:
 def _in_thread(endpoint: Callable[..., Any]) -> Callable[..., Any]:
     """``endpoint`` (a plain def) as the coroutine FastAPI awaits: run in a worker thread, as
     FastAPI runs it, and for a session whose write slot ``get_session`` deferred, after taking
-    that slot in the event loop."""
+    that slot in the event loop, or, for an endpoint marked :func:`writes_after_reading`, with
+    the slot left to its use case."""
+    late = bool(getattr(endpoint, "takes_write_slot_itself", False))
 
     @functools.wraps(endpoint)
     async def run(**values: Any) -> Any:
         session = next((v for v in values.values() if isinstance(v, Session)), None)
         if session is None or not write_deferred(session):
             return await run_in_threadpool(functools.partial(endpoint, **values))
-        async with write_phase(session) as begin:
-            return await run_in_threadpool(_write, session, begin, endpoint, values)
+        async with write_phase(session, now=not late) as begin:
+            first = None if late else begin
+            return await run_in_threadpool(_write, session, first, endpoint, values)
 
     return run
 
 
 def _write(
-    session: Session, begin: Callable[[], None], endpoint: Callable[..., Any], values: Any
+    session: Session, begin: Callable[[], None] | None, endpoint: Callable[..., Any], values: Any
 ) -> Any:
-    begin()
+    if begin is not None:
+        begin()
     try:
         return endpoint(**values)
     finally:

@@ -58,10 +58,20 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import RESULTS, table, write_json
 from fastapi import APIRouter, FastAPI
 from fastapi.responses import Response
+from sqlalchemy.orm import Session
 
 from app.cli import connection_max_age
 from app.db import repository
-from app.deps import PrincipalDep, SessionDep, SessionRoute, SubjectDep, model_response
+from app.db.models import Principal, Subject
+from app.db.session import reads_before_writing, start_writing
+from app.deps import (
+    PrincipalDep,
+    SessionDep,
+    SessionRoute,
+    SubjectDep,
+    model_response,
+    writes_after_reading,
+)
 from app.main import create_app
 from app.schemas.common import IsoDate
 from app.schemas.day import DayPut, DayRead
@@ -83,20 +93,46 @@ plain = APIRouter(prefix="/bench/subjects/{subject_id}/days", route_class=Sessio
 
 
 @plain.put("/{day}", response_model=DayRead)
+@writes_after_reading
 def plain_write(
     day: IsoDate, payload: DayPut, subject: SubjectDep, principal: PrincipalDep, session: SessionDep
 ) -> Response:
-    """Bench only: the product's day upsert without re-estimation or recommendation."""
+    """Bench only: the product's day upsert without re-estimation or recommendation; on SQLite
+    prepared from a read and stored holding the write slot if the subject is unchanged, as the
+    product's (``logs.put_day``, decision 0013)."""
+    if reads_before_writing(session):
+        seen = subject.revision  # read in this read transaction (``deps``)
+        ahead = _plain_values(session, subject, day, payload)
+        start_writing(session)
+        if repository.claim_revision(session, subject, seen):
+            return _store_plain(session, principal, subject, day, *ahead)
     logs._lock(session, subject)
+    return _store_plain(
+        session, principal, subject, day, *_plain_values(session, subject, day, payload)
+    )
+
+
+def _plain_values(
+    session: Session, subject: Subject, day: date, payload: DayPut
+) -> tuple[Any, dict[str, Any]]:
+    """The product's checks and merge of a day write: the stored row and the merged values."""
     logs.check_date(subject, day, ["path", "date"])
-    window = repository.day_window(
+    window = repository.day_window_rows(
         session, subject.id, day - timedelta(days=1), day + timedelta(days=1)
     )  # the product's read of the day window, without the replay's start rows beside it
     rows = {row.date: row for row in window}
     days = {d: logs._values(row) for d, row in rows.items()}
     days[day] = logs._merge(days.get(day, logs._values(None)), payload)
     logs._check_jumps(subject, days, {day: ["body"]})
-    row = logs._store(session, subject, rows, day, days[day])
+    return rows.get(day), days[day]
+
+
+def _store_plain(
+    session: Session, principal: Principal, subject: Subject, day: date, stored: Any,
+    values: dict[str, Any],
+) -> Response:  # fmt: skip
+    rows = {} if stored is None else {day: repository.attached_day_log(session, subject.id, stored)}
+    row = logs._store(session, subject, rows, day, values)
     session.flush()
     repository.add_audit(session, principal.id, "day.put", subject.id, {"date": day.isoformat()})
     session.commit()

@@ -116,7 +116,8 @@ def run_engine(engine: str, url: str, args: argparse.Namespace) -> list[dict[str
             writes = args.writes * args.rounds
             rows = [(label, *(steps.cpu[(name, label)] * 1e3 / writes for name in prefixes))
                     for label in steps.labels]  # fmt: skip
-            print(f"\n{engine}: CPU of the app's thread inside each step, ms per write")
+            print(f"\n{engine}: CPU of the app's thread inside each step, ms per write "
+                  f"(the write slot: wall time)")  # fmt: skip
             print(table(["step", *prefixes], rows))
             results.append({"engine": engine, "endpoint": "breakdown_ms_per_write",
                             "steps": {name: {label: steps.cpu[(name, label)] * 1e3 / writes
@@ -131,18 +132,24 @@ def run_engine(engine: str, url: str, args: argparse.Namespace) -> list[dict[str
 STEPS = [
     ("app.services.auth", "authenticate"),
     ("app.db.repository", "get_subject"),
+    ("app.db.repository", "current_plan"),
     ("app.db.repository", "lock_subject_with_plan"),
-    ("app.db.repository", "day_window"),
-    ("app.db.repository", "day_window_and_start"),
+    ("app.db.repository", "day_window_rows"),
+    ("app.db.repository", "day_window_rows_and_start"),
     ("app.services.estimation", "refresh"),
     ("app.core.observer", "replay"),
-    ("app.services.estimation", "current_recommendation"),
+    ("app.services.estimation", "advise"),
     ("app.core.advisor", "advise_from"),
+    ("app.db.repository", "claim_revision"),
+    ("app.services.estimation", "issue"),
     ("app.db.repository", "issue_recommendation"),
     ("app.db.repository", "upsert_estimates"),
     ("sqlalchemy.orm", "Session.flush"),
     ("sqlalchemy.orm", "Session.commit"),
 ]
+
+
+SLOT = "write slot held (wall, SQLite)"
 
 
 class Steps:
@@ -166,6 +173,29 @@ class Steps:
             setattr(owner, name, self._timed(original, label))
             self._undo.append((owner, name, original))
             self.labels.append(label)
+        self._time_the_write_slot()
+
+    def _time_the_write_slot(self) -> None:
+        """Add the wall time from taking SQLite's write slot to giving it back (``_Release``
+        made, then called the first time) under ``SLOT``."""
+        from app.db import session as db_session
+
+        release = db_session._Release
+        made, called = release.__init__, release.__call__
+        steps = self
+
+        def init(r: Any, *args: Any) -> None:
+            made(r, *args)
+            r.bench_taken = time.perf_counter()
+
+        def call(r: Any) -> None:
+            if not r._done and steps.endpoint is not None:
+                steps.cpu[(steps.endpoint, SLOT)] += time.perf_counter() - r.bench_taken
+            called(r)
+
+        release.__init__, release.__call__ = init, call  # type: ignore[method-assign]
+        self._undo += [(release, "__init__", made), (release, "__call__", called)]
+        self.labels.append(SLOT)
 
     def _timed(self, fn: Any, label: str) -> Any:
         @functools.wraps(fn)

@@ -21,10 +21,12 @@ from sqlalchemy import (
     null,
     select,
     union_all,
+    update,
 )
 from sqlalchemy.dialects.postgresql import insert as pg_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session, aliased, make_transient_to_detached
+from sqlalchemy.orm.attributes import set_committed_value
 
 from app.db.models import (
     ApiToken,
@@ -42,11 +44,16 @@ from app.db.prepared import Prepared
 
 
 def lock_subject_with_plan(session: Session, subject: Subject) -> Plan | None:
-    """Take the subject's write lock (as :func:`lock_subject`), re-read its row into ``subject``
-    and read its current plan, in one statement. Returns the plan (None without one); raises
-    LookupError if the row is gone."""
+    """Take the subject's write lock (as :func:`lock_subject`), then re-read its row into
+    ``subject`` and read its current plan, in one statement. Returns the plan (None without
+    one); raises LookupError if the row is gone."""
+    if session.get_bind().dialect.name == "postgresql":  # the lock in the same statement
+        statement = _LOCK_WITH_PLAN
+    else:
+        lock_subject(session, subject.id)
+        statement = _WITH_PLAN
     row = session.execute(
-        _LOCK_WITH_PLAN, {"sid": subject.id}, execution_options={"populate_existing": True}
+        statement, {"sid": subject.id}, execution_options={"populate_existing": True}
     ).first()
     if row is None:
         raise LookupError("no such subject")
@@ -55,13 +62,24 @@ def lock_subject_with_plan(session: Session, subject: Subject) -> Plan | None:
 
 
 def lock_subject(session: Session, subject_id: uuid.UUID) -> None:
-    """Take the per-subject write lock for the rest of the transaction.
+    """Take the per-subject write lock for the rest of the transaction and bump the subject's
+    ``revision``, in one ``UPDATE``: on PostgreSQL it locks the row; SQLite has no row locks,
+    and there the write transaction's ``BEGIN IMMEDIATE`` already serialises writers. Every
+    write of a subject's data takes this lock, so an unchanged revision means unchanged data
+    (:func:`claim_revision`)."""
+    session.connection().execute(_BUMP, {"sid": subject_id})
 
-    PostgreSQL: ``SELECT ... FOR UPDATE`` on the subject row. SQLite has no row locks (the
-    clause compiles to nothing); there the write transaction's ``BEGIN IMMEDIATE`` already
-    serialises writers.
-    """
-    session.execute(select(Subject.id).where(Subject.id == subject_id).with_for_update())
+
+def claim_revision(session: Session, subject: Subject, seen: int) -> bool:
+    """Take the subject's write lock (as :func:`lock_subject`) if its revision is still ``seen``
+    and it is not deleted: then nothing of the subject was written since the read that saw
+    ``seen``, and a write prepared from that read may be stored (decision 0013). Returns
+    whether it was; ``subject.revision`` follows the bump."""
+    claimed = session.connection().execute(_CLAIM, {"sid": subject.id, "seen": seen}).rowcount
+    if claimed == 1:
+        set_committed_value(subject, "revision", seen + 1)
+        return True
+    return False
 
 
 # principals and tokens
@@ -456,11 +474,36 @@ _LATEST_PLAN_VERSION = (
     .correlate(Subject)
     .scalar_subquery()
 )
-_LOCK_WITH_PLAN = (
+_WITH_PLAN = (
     select(Subject, Plan)
     .outerjoin(Plan, (Plan.subject_id == Subject.id) & (Plan.version == _LATEST_PLAN_VERSION))
     .where(Subject.id == _SID)
-    .with_for_update(of=Subject)
+)
+_SUBJECTS = Subject.__table__
+assert isinstance(_SUBJECTS, Table)
+_BUMP = update(_SUBJECTS).where(_SUBJECTS.c.id == _SID).values(revision=_SUBJECTS.c.revision + 1)
+# PostgreSQL: the bump (which locks the row) as a data-modifying CTE, the subject's row as it
+# returns it (with the new revision) and its current plan: one statement
+_BUMPED = _BUMP.returning(*_SUBJECTS.c).cte("bumped")
+_BUMPED_SUBJECT = aliased(Subject, _BUMPED)
+_LOCK_WITH_PLAN = select(_BUMPED_SUBJECT, Plan).outerjoin(
+    Plan,
+    (Plan.subject_id == _BUMPED_SUBJECT.id)
+    & (
+        Plan.version
+        == select(func.max(_OTHER_PLAN.version))
+        .where(_OTHER_PLAN.subject_id == _BUMPED_SUBJECT.id)
+        .scalar_subquery()
+    ),
+)
+_CLAIM = (
+    update(_SUBJECTS)
+    .where(
+        _SUBJECTS.c.id == _SID,
+        _SUBJECTS.c.revision == bindparam("seen"),
+        _SUBJECTS.c.deleted_at.is_(None),
+    )
+    .values(revision=_SUBJECTS.c.revision + 1)
 )
 _NEWEST_VERSION = (
     select(func.max(Recommendation.version))
@@ -580,9 +623,15 @@ def _start_parts(rows: Sequence[Any]) -> tuple[list[Any], Any | None, list[Any]]
 def day_window(session: Session, subject_id: uuid.UUID, first: date, last: date) -> list[DayLog]:
     """The day logs of [first, last] in date order, as :func:`list_days` but through a prepared
     statement (a day write's read; the logs are attached to the session as if loaded)."""
+    rows = day_window_rows(session, subject_id, first, last)
+    return [attached_day_log(session, subject_id, r) for r in rows]
+
+
+def day_window_rows(session: Session, subject_id: uuid.UUID, first: date, last: date) -> list[Any]:
+    """As :func:`day_window`, as column rows (nothing attached; :func:`attached_day_log` makes
+    one a persistent object)."""
     values = {"sid": subject_id, "first": first, "last": last}
-    rows = _DAY_WINDOW_SORTED.rows(session.connection(), values)
-    return [_attached_day_log(session, subject_id, r) for r in rows]
+    return list(_DAY_WINDOW_SORTED.rows(session.connection(), values))
 
 
 def day_window_and_start(
@@ -590,13 +639,20 @@ def day_window_and_start(
 ) -> tuple[list[DayLog], tuple[list[Any], Any | None, list[Any]]]:
     """In one statement: :func:`day_window` of [first, last] and :func:`window_start_rows` for
     ``days``."""
+    rows, start = day_window_rows_and_start(session, subject_id, first, last, days)
+    return [attached_day_log(session, subject_id, r) for r in rows], start
+
+
+def day_window_rows_and_start(
+    session: Session, subject_id: uuid.UUID, first: date, last: date, days: Sequence[date]
+) -> tuple[list[Any], tuple[list[Any], Any | None, list[Any]]]:
+    """As :func:`day_window_and_start`, the logs as column rows (nothing attached)."""
     values = {**_start_values(subject_id, days), "first": first, "last": last}
     rows = _DAY_WINDOW_START_SORTED.rows(session.connection(), values)
-    logs = [_attached_day_log(session, subject_id, r) for r in rows if r.kind == _DAY_KIND]
-    return logs, _start_parts(rows)
+    return [r for r in rows if r.kind == _DAY_KIND], _start_parts(rows)
 
 
-def _attached_day_log(session: Session, subject_id: uuid.UUID, row: Any) -> DayLog:
+def attached_day_log(session: Session, subject_id: uuid.UUID, row: Any) -> DayLog:
     """The day log of a column row as a persistent object of ``session`` (no second query):
     the session's own copy if it has one, else a new one attached as if loaded."""
     key = Session.identity_key(DayLog, (subject_id, row.date))

@@ -16,7 +16,8 @@ queues writers fairly, so building the response after the commit need not hold i
 that gives the lock file back writes a byte to a FIFO beside it, which the other workers'
 waiting writers watch in their event loops (decision 0009). A write request's session first
 reads its caller and subject with the read engine and takes the slot only when its use case
-starts (``defer_write``, ``write_phase``; decision 0012).
+starts (``defer_write``, ``write_phase``; decision 0012), or, for a use case that reads before
+it writes, when it starts writing (``start_writing``; decision 0013).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from contextlib import AbstractAsyncContextManager, asynccontextmanager, nullcon
 from pathlib import Path
 from typing import Any
 
+import anyio.from_thread
 from sqlalchemy import Connection, Engine, create_engine, event
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -111,7 +113,9 @@ def build_engine(url: str, *, echo: bool = False) -> Engine:
 
 def build_sessionmaker(engine: Engine) -> sessionmaker[Session]:
     """Sessions that keep loaded values after commit (responses are built after the commit)."""
-    return sessionmaker(bind=engine, expire_on_commit=False)
+    maker = sessionmaker(bind=engine, expire_on_commit=False)
+    event.listen(maker, "before_flush", _refuse_early_flush)
+    return maker
 
 
 def write_engine(engine: Engine) -> Engine:
@@ -151,10 +155,9 @@ class WriteGate:
                 weakref.finalize(self, os.close, self._wake)
         return self._fd
 
-    @asynccontextmanager
-    async def hold(self) -> AsyncIterator[Callable[[], None]]:
-        """Hold the write slot; yields a release function that may be called earlier, from any
-        thread (say, when the transaction commits), and is called on exit otherwise."""
+    async def acquire(self) -> _Release:
+        """Wait for the write slot; returns the function that gives it back (once, from any
+        thread: say, when the transaction commits)."""
         deadline = time.monotonic() + self.timeout_s
         queued = self._queue.locked()
         try:
@@ -183,7 +186,13 @@ class WriteGate:
         except BaseException:
             self._queue.release()
             raise
-        release = _Release(self._queue, fd, self._wake, asyncio.get_running_loop())
+        return _Release(self._queue, fd, self._wake, asyncio.get_running_loop())
+
+    @asynccontextmanager
+    async def hold(self) -> AsyncIterator[Callable[[], None]]:
+        """Hold the write slot; yields a release function that may be called earlier, from any
+        thread (say, when the transaction commits), and is called on exit otherwise."""
+        release = await self.acquire()
         try:
             yield release
         finally:
@@ -324,36 +333,81 @@ def when_writing(session: Session, action: Callable[[], None]) -> None:
         deferred[1].append(action)
 
 
+# Session.info key of a session in ``write_phase(now=False)``: its use case reads first and
+# takes the write slot itself (``start_writing``; decision 0013)
+_LATE_BEGIN = "bodycomp.late_begin"
+
+
+def reads_before_writing(session: Session) -> bool:
+    """Whether ``session``'s use case reads before it has the write slot, and takes the slot
+    with :func:`start_writing` (decision 0013). Until then it must not write."""
+    return _LATE_BEGIN in session.info
+
+
+def start_writing(session: Session) -> bool:
+    """Take the write slot now, from the use case's thread, for a session that
+    :func:`reads_before_writing`; True when it did: the session is then in a new (write)
+    transaction, where what it read earlier may have changed. False when the session already
+    writes (PostgreSQL, or a slot taken before the use case started)."""
+    begin: Callable[[], None] | None = session.info.pop(_LATE_BEGIN, None)
+    if begin is None:
+        return False
+    begin()
+    return True
+
+
+def _refuse_early_flush(session: Session, *_: Any) -> None:
+    if _LATE_BEGIN in session.info:
+        raise RuntimeError("a session that reads before writing flushed before start_writing")
+
+
 @asynccontextmanager
-async def write_phase(session: Session) -> AsyncIterator[Callable[[], None]]:
-    """In the event loop, wait for the write slot of a session that ``defer_write`` marked;
-    yields ``begin``, which the thread that runs the use case calls before its first
-    statement: it ends the read transaction (nothing to flush: reads only; the loaded objects
-    stay, ``expire_on_commit=False``), binds the session to the write engine, so its next
-    statement opens the write transaction (``BEGIN IMMEDIATE``), and runs what waited for it
-    (``when_writing``). The slot is given back when that transaction commits or, at the
-    latest, on exit."""
+async def write_phase(session: Session, *, now: bool = True) -> AsyncIterator[Callable[[], None]]:
+    """The write slot of a session that ``defer_write`` marked; yields ``begin``, which the
+    thread that runs the use case calls before its first write: it ends the read transaction
+    (nothing to flush: reads only; the loaded objects stay, ``expire_on_commit=False``), binds
+    the session to the write engine, so its next statement opens the write transaction
+    (``BEGIN IMMEDIATE``), and runs what waited for it (``when_writing``).
+
+    ``now``: wait for the slot here, in the event loop, before yielding (decision 0012).
+    Otherwise the use case reads first and calls ``begin`` through :func:`start_writing`
+    when it is ready to write, and ``begin`` waits for the slot from its thread (decision
+    0013); a use case that never calls it never takes the slot. The slot is given back when
+    the write transaction commits or, at the latest, on exit."""
     write_engine, pending = session.info.pop(_DEFERRED_WRITE)
-    async with _gate_for(write_engine).hold() as release:
+    gate = _gate_for(write_engine)
+    held: list[Callable[[], None]] = []
 
-        def on_commit(_: Session) -> None:
-            release()
+    async def take() -> None:
+        held.append(await gate.acquire())
 
-        def begin() -> None:
-            if session.new or session.dirty or session.deleted:
-                raise RuntimeError("a deferred write session changed data before its write slot")
-            if session.in_transaction():
-                session.commit()  # the read transaction's: before on_commit listens
-            session.bind = write_engine
-            event.listen(session, "after_commit", on_commit)
-            for action in pending:
-                action()
+    def on_commit(_: Session) -> None:
+        held[0]()
 
-        try:
-            yield begin
-        finally:
-            if event.contains(session, "after_commit", on_commit):
-                event.remove(session, "after_commit", on_commit)
+    def begin() -> None:
+        if not held:
+            anyio.from_thread.run(take)
+        if session.new or session.dirty or session.deleted:
+            raise RuntimeError("a deferred write session changed data before its write slot")
+        if session.in_transaction():
+            session.commit()  # the read transaction's: before on_commit listens
+        session.bind = write_engine
+        event.listen(session, "after_commit", on_commit)
+        for action in pending:
+            action()
+
+    try:
+        if now:
+            await take()
+        else:
+            session.info[_LATE_BEGIN] = begin
+        yield begin
+    finally:
+        session.info.pop(_LATE_BEGIN, None)
+        if event.contains(session, "after_commit", on_commit):
+            event.remove(session, "after_commit", on_commit)
+        if held:
+            held[0]()
 
 
 @asynccontextmanager

@@ -234,8 +234,11 @@ class Window:
     previous_inputs: tuple[float, float]  # what drove the day before the advised one
     last_weighed: int | None  # the latest weighed morning on or before the advised one
     # estimate rows the replay has not stored yet (``refresh(defer_store=True)``): the
-    # recommendation's insert stores them, or :func:`store_pending` does
+    # recommendation's insert stores them, or :func:`store_pending` does, after dropping the
+    # subject's stored estimates from ``drop_from`` (subject id, date) on (a replay from the
+    # baseline, or a shorter history)
     pending: list[dict[str, Any]] = field(default_factory=list)
+    drop_from: tuple[uuid.UUID, date] | None = None
 
     @property
     def advised_day(self) -> int:
@@ -250,7 +253,7 @@ def refresh(
     session: Session,
     subject: models.Subject,
     from_date: date,
-    known_logs: tuple[date, date, Sequence[models.DayLog]] | None = None,
+    known_logs: tuple[date, date, Sequence[Any]] | None = None,
     plan: models.Plan | Literal["load"] | None = "load",
     defer_store: bool = False,
     start_rows: tuple[Sequence[Any], Any | None, Sequence[Any]] | None = None,
@@ -261,11 +264,13 @@ def refresh(
     replay resumes from the stored estimate (and controller memory) of the day before
     ``from_date``, reading only the history from there on; a stored row without a memory (from
     before it was kept) means a replay from the baseline. ``known_logs`` = (first, last, rows):
-    the caller's flushed day logs of [first, last], which spare reading them again when they are
-    all the logs from the replay's first day on; ``plan``, the current plan when the caller has
-    just read it under the subject's lock. Returns what the replay computed, for
-    :func:`current_recommendation` in the same transaction. ``defer_store``: leave the rows
-    that replace stored ones in ``Window.pending`` for the recommendation's insert to store
+    the caller's day logs of [first, last] as they are to be stored (ORM rows or anything with
+    their attributes; stored or not yet), which spare reading them again when they are all the
+    logs from the replay's first day on, and otherwise stand in for the stored ones of their
+    span; ``plan``, the current plan when the caller has just read it. Returns what the replay
+    computed, for :func:`current_recommendation` in the same transaction. ``defer_store``:
+    write nothing; leave the rows that replace stored ones in ``Window.pending`` (and what to
+    drop first in ``Window.drop_from``) for the recommendation's insert to store
     (:func:`day_response_extras` stores them in every case). ``start_rows``: what
     ``repository.window_start_rows`` gives for :func:`start_dates` of this plan and
     ``from_date``, when the caller read it with its own rows.
@@ -309,6 +314,12 @@ def refresh(
         log_rows = [r for r in known_logs[2] if r.date >= from_day_date]
     else:
         log_rows = repository.day_input_rows(session, subject.id, from_day_date)
+        if known_logs is not None:  # the caller's logs of their span stand for the stored
+            span_first, span_last, known = known_logs
+            outside = [r for r in log_rows if not span_first <= r.date <= span_last]
+            starts = from_day_date or subject.baseline_date
+            inside = [r for r in known if r.date >= starts]
+            log_rows = sorted([*outside, *inside], key=lambda r: r.date)
     if measurement_rows is None:
         measurement_rows = repository.measurement_rows(session, subject.id)
     measurements = core_measurements(subject, measurement_rows)
@@ -357,13 +368,19 @@ def refresh(
         for e, m in zip(estimates, memories, strict=True)
     ]
     pending: list[dict[str, Any]] = []  # rows left for the recommendation's insert to store
+    drop_from: date | None = None
     if start is None:
-        repository.delete_estimates_from(session, subject.id, subject.baseline_date)
-        session.execute(insert(models.Estimate), rows_new)
+        if defer_store:
+            pending, drop_from = rows_new, subject.baseline_date
+        else:
+            repository.delete_estimates_from(session, subject.id, subject.baseline_date)
+            session.execute(insert(models.Estimate), rows_new)
     else:
         if stored_last is not None and stored_last > date_of(subject, advised):
             # logs are never deleted, so this is not expected; stay consistent if it happens
-            repository.delete_estimates_after(session, subject.id, date_of(subject, advised))
+            drop_from = date_of(subject, advised + 1)
+            if not defer_store:
+                repository.delete_estimates_from(session, subject.id, drop_from)
         # the start morning is stored as it is replayed unless its memory was recomputed
         unchanged = estimates[0] == start and memories[0] == stored_memory
         changed = rows_new[1:] if unchanged else rows_new
@@ -378,7 +395,8 @@ def refresh(
         today.delta if today is not None and today.delta is not None else fallback[1],
     )
     last_weighed = _last_weighed(session, subject, estimates)
-    return Window(plan, model, spec, estimates, memories, previous, last_weighed, pending)
+    drop = None if drop_from is None or not defer_store else (subject.id, drop_from)
+    return Window(plan, model, spec, estimates, memories, previous, last_weighed, pending, drop)
 
 
 def start_dates(subject: models.Subject, plan: models.Plan | None, from_date: date) -> list[date]:
@@ -397,9 +415,17 @@ def start_dates(subject: models.Subject, plan: models.Plan | None, from_date: da
 
 def store_pending(session: Session, window: Window) -> None:
     """Store the estimate rows a deferred replay left in ``window`` (if any)."""
+    _drop(session, window)
     if window.pending:
         repository.upsert_estimates(session, window.pending)
         window.pending = []
+
+
+def _drop(session: Session, window: Window) -> None:
+    """Drop the stored estimates a deferred replay replaces (``Window.drop_from``)."""
+    if window.drop_from is not None:
+        repository.delete_estimates_from(session, *window.drop_from)
+        window.drop_from = None
 
 
 def _needs_carry(rows: Sequence[Any]) -> bool:
@@ -424,7 +450,12 @@ def _last_weighed(
     weighed = [e.day for e in estimates if e.measured_weight is not None]
     if weighed:
         return weighed[-1]
-    found = repository.last_weighed_date(session, subject.id, date_of(subject, estimates[-1].day))
+    # none of them weighed: the latest weighed morning is before them (read from before the
+    # first, where a write prepared ahead of storing its logs changed nothing)
+    if estimates[0].day == 0:
+        return None
+    before = date_of(subject, estimates[0].day - 1)
+    found = repository.last_weighed_date(session, subject.id, before)
     return None if found is None else day_index(subject, found)
 
 
@@ -547,6 +578,12 @@ def current_recommendation(
     lock and commit."""
     if window is None:
         window = _window_from_store(session, subject)
+    return issue(session, subject, advise(subject, allocator, window), window)
+
+
+def advise(subject: models.Subject, allocator: Allocator | None, window: Window) -> dict[str, Any]:
+    """The column values of the recommendation for the day after ``window``'s advised morning,
+    computed without the database (:func:`issue` stores them); LookupError without a plan."""
     plan, spec = window.plan, window.spec
     if plan is None or spec is None:
         raise LookupError("subject has no plan")
@@ -595,6 +632,17 @@ def current_recommendation(
         "model_version": MODEL_VERSION,
         "issued_at": utcnow(),
     }
+    return values
+
+
+def issue(
+    session: Session, subject: models.Subject, values: dict[str, Any], window: Window
+) -> dict[str, Any]:
+    """Store the recommendation :func:`advise` computed from ``window`` (with the estimates
+    ``window`` left to store), or find the stored record that stands for the same inputs; its
+    public shape. Callers hold the subject's write lock and commit."""
+    day = values["date"]
+    _drop(session, window)
     version = repository.issue_recommendation(session, values, window.pending)
     window.pending = []
     if version is None:  # the newest record already stands for these inputs
@@ -627,7 +675,7 @@ def _fingerprint(plan: models.Plan, spec: advisor.PlanSpec, inputs: advisor.Advi
 
 def estimate_dict(row: models.Estimate) -> dict[str, Any]:
     """The public shape of a stored estimate."""
-    return _estimate_view(row.date, _estimate(row.date, row))
+    return estimate_view(row.date, _estimate(row.date, row))
 
 
 # the stored columns a recommendation's public shape is made of
@@ -676,7 +724,7 @@ def day_response_extras(
     (``window``: what the write's replay computed)."""
     est = None if window is None else window.estimate_on(day_index(subject, day))
     if est is not None:
-        estimate: dict[str, Any] | None = _estimate_view(day, est)
+        estimate: dict[str, Any] | None = estimate_view(day, est)
     else:
         if window is not None:
             store_pending(session, window)  # before reading the store
@@ -691,5 +739,5 @@ def day_response_extras(
     return estimate, recommendation
 
 
-def _estimate_view(day: date, est: observer.StateEstimate) -> dict[str, Any]:
+def estimate_view(day: date, est: observer.StateEstimate) -> dict[str, Any]:
     return {"date": day.isoformat(), **_state_fields(est)}

@@ -7,6 +7,7 @@ Each write holds the subject's lock, re-runs the observer from the earliest chan
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from datetime import UTC, date, datetime, timedelta
 from typing import Any
 
@@ -16,6 +17,7 @@ from app.core.allocation import Allocator
 from app.db import repository
 from app.db.base import utcnow
 from app.db.models import DayLog, Measurement, Plan, Principal, Subject
+from app.db.session import reads_before_writing, start_writing
 from app.errors import Conflict, NotFound, ValidationProblem
 from app.schemas.day import (
     DAY_FIELDS,
@@ -164,25 +166,110 @@ def put_day(
     payload: DayPut,
     allocator: Allocator | None,
 ) -> DayWriteResponse:
-    """Upsert one day's log, re-estimate from that day, commit."""
+    """Upsert one day's log, re-estimate from that day, issue the next recommendation, commit.
+
+    A session that reads before it writes (SQLite's write slot; decision 0013) computes all of
+    it from a read first, and stores it holding the slot if the subject's revision is still the
+    one that read saw; if the subject was written meanwhile, it does it all again holding the
+    lock. Elsewhere it takes the lock first."""
+    if reads_before_writing(session):
+        # the subject was read in this read transaction (``deps``): its revision dates the read
+        seen = subject.revision
+        plan = repository.current_plan(session, subject.id)
+        ahead = _day_write(session, subject, plan, day, payload, allocator)
+        start_writing(session)
+        if repository.claim_revision(session, subject, seen):
+            return _store_day(session, principal, subject, ahead)
     plan = _lock(session, subject)
+    computed = _day_write(session, subject, plan, day, payload, allocator)
+    return _store_day(session, principal, subject, computed)
+
+
+@dataclass(slots=True)
+class _LogValues:
+    """A day's log as it is to be stored, for the replay before it is (a stand-in for the
+    ORM row: the date and the day fields)."""
+
+    date: date
+    weight_kg: float | None
+    energy_intake_kcal: float | None
+    carbohydrate_g: float | None
+    fat_g: float | None
+    protein_g: float | None
+    activity_delta: float | None
+    physical_activity_kcal: float | None
+    note: str | None
+
+
+@dataclass(slots=True)
+class _DayWrite:
+    """What a day write stores, computed before anything is: the stored row of the day (a
+    column row; None if new), its merged values, the replay and the next recommendation's
+    values (None without a plan)."""
+
+    day: date
+    stored: Any | None
+    values: Values
+    replayed: estimation.Window
+    advice: dict[str, Any] | None
+
+
+def _day_write(
+    session: Session,
+    subject: Subject,
+    plan: Plan | None,
+    day: date,
+    payload: DayPut,
+    allocator: Allocator | None,
+) -> _DayWrite:
+    """Validate the day against the stored window around it, merge it, replay and advise:
+    reads only."""
     check_date(subject, day, ["path", "date"])
     first, last = day - timedelta(days=1), day + timedelta(days=1)
-    window, start_rows = _day_window(session, subject, plan, first, last, day)
+    dates = estimation.start_dates(subject, plan, day)
+    if dates:
+        window, start_rows = repository.day_window_rows_and_start(
+            session, subject.id, first, last, dates
+        )
+    else:
+        window, start_rows = repository.day_window_rows(session, subject.id, first, last), None
     rows = {row.date: row for row in window}
     days = {d: _values(row) for d, row in rows.items()}
     days[day] = _merge(days.get(day, _values(None)), payload)
     _check_jumps(subject, days, {day: ["body"]})
-    row = _store(session, subject, rows, day, days[day])
-    session.flush()
-    repository.add_audit(session, principal.id, "day.put", subject.id, {"date": day.isoformat()})
-    known = (first, last, sorted(rows.values(), key=_date))
+    known = (first, last, [_LogValues(d, **days[d]) for d in sorted(days)])
     replayed = estimation.refresh(
         session, subject, day, known, plan, defer_store=True, start_rows=start_rows
     )
-    estimate, recommendation = estimation.day_response_extras(
-        session, subject, day, allocator, replayed
-    )
+    try:
+        advice = estimation.advise(subject, allocator, replayed)
+    except LookupError:  # no plan yet
+        advice = None
+    return _DayWrite(day, rows.get(day), days[day], replayed, advice)
+
+
+def _store_day(
+    session: Session, principal: Principal, subject: Subject, w: _DayWrite
+) -> DayWriteResponse:
+    """Store what :func:`_day_write` computed, holding the subject's lock, and commit."""
+    day = w.day
+    rows = {}
+    if w.stored is not None:
+        rows[day] = repository.attached_day_log(session, subject.id, w.stored)
+    row = _store(session, subject, rows, day, w.values)
+    session.flush()
+    repository.add_audit(session, principal.id, "day.put", subject.id, {"date": day.isoformat()})
+    recommendation = None
+    if w.advice is not None:
+        recommendation = estimation.issue(session, subject, w.advice, w.replayed)
+    else:
+        estimation.store_pending(session, w.replayed)
+    est = w.replayed.estimate_on(estimation.day_index(subject, day))
+    estimate = None
+    if est is not None:
+        estimate = estimation.estimate_view(day, est)
+    elif stored := repository.list_estimates(session, subject.id, day, day):
+        estimate = estimation.estimate_dict(stored[0])
     session.commit()
     # the answer is built after the commit, when SQLite's write slot is free again
     return DayWriteResponse(

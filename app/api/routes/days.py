@@ -18,6 +18,7 @@ from app.deps import (
     get_principal,
     model_response,
     replay_response,
+    writes_after_reading,
 )
 from app.schemas.common import IsoDate
 from app.schemas.day import DayBatch, DayBatchResponse, DayPut, DayRead, DayWriteResponse
@@ -39,6 +40,7 @@ DayPath = Annotated[IsoDate, Path(description="The calendar day (YYYY-MM-DD)")]
     response_model=DayWriteResponse,
     responses=problems(*AUTH, 404, *BODY),
 )
+@writes_after_reading
 def put_day(
     day: DayPath,
     payload: DayPut,
