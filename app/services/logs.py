@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, date, datetime, timedelta
+from types import SimpleNamespace
 from typing import Any
 
 from sqlalchemy.orm import Session
@@ -186,22 +187,6 @@ def put_day(
 
 
 @dataclass(slots=True)
-class _LogValues:
-    """A day's log as it is to be stored, for the replay before it is (a stand-in for the
-    ORM row: the date and the day fields)."""
-
-    date: date
-    weight_kg: float | None
-    energy_intake_kcal: float | None
-    carbohydrate_g: float | None
-    fat_g: float | None
-    protein_g: float | None
-    activity_delta: float | None
-    physical_activity_kcal: float | None
-    note: str | None
-
-
-@dataclass(slots=True)
 class _DayWrite:
     """What a day write stores, computed before anything is: the stored row of the day (a
     column row; None if new), its merged values, the replay and the next recommendation's
@@ -237,7 +222,8 @@ def _day_write(
     days = {d: _values(row) for d, row in rows.items()}
     days[day] = _merge(days.get(day, _values(None)), payload)
     _check_jumps(subject, days, {day: ["body"]})
-    known = (first, last, [_LogValues(d, **days[d]) for d in sorted(days)])
+    # the merged logs, standing in for the rows the replay would read once they are stored
+    known = (first, last, [SimpleNamespace(date=d, **days[d]) for d in sorted(days)])
     replayed = estimation.refresh(
         session, subject, day, known, plan, defer_store=True, start_rows=start_rows
     )

@@ -9,7 +9,6 @@ import asyncio
 import threading
 import time
 import uuid
-from collections.abc import Iterator
 from datetime import timedelta
 from pathlib import Path
 from typing import Any
@@ -32,25 +31,11 @@ from app.db.session import (
     write_engine,
     write_phase,
 )
-from app.main import create_app
-from app.services import auth, estimation, logs
-from app.settings import Settings
+from app.services import estimation, logs
 from tests.reliability.test_write_phase import _HeldSlot, _subject
 from tests.support import assert_problem, bearer, today
 
 DAY = {"weight_kg": 99.5, "energy_intake_kcal": 2500, "activity_delta": 5}
-
-
-@pytest.fixture
-def served(tmp_path: Path) -> Iterator[tuple[TestClient, str, Path]]:
-    """The app on a SQLite file (its own get_session), a clinician's token, the database."""
-    db = tmp_path / "prepared.db"
-    upgrade_head(f"sqlite:///{db}")
-    app = create_app(Settings(database_url=f"sqlite:///{db}"))
-    with TestClient(app) as client:
-        with app.state.sessionmaker(bind=app.state.engine) as session:
-            _, token = auth.create_token(session, "clinician", "prepared")
-        yield client, token, db
 
 
 def _revision(db: Path, sid: str) -> int:

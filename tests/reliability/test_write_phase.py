@@ -21,7 +21,6 @@ from sqlalchemy.orm import Session
 
 from app import deps
 from app.db import session as db_session_module
-from app.db.migrations import upgrade_head
 from app.db.models import ApiToken, Principal
 from app.db.session import (
     LOCK_FILE_SUFFIX,
@@ -34,24 +33,10 @@ from app.db.session import (
 )
 from app.deps import SessionRoute
 from app.main import create_app
-from app.services import auth
 from app.settings import Settings
 from tests.support import assert_problem, bearer, subject_payload, today
 
 DAY = {"weight_kg": 80.1, "energy_intake_kcal": 2500, "activity_delta": 5}
-
-
-@pytest.fixture
-def served(tmp_path: Path) -> Iterator[tuple[TestClient, str, Path]]:
-    """The app on a SQLite file (its own get_session, no test override), a clinician's
-    token and the database file."""
-    db = tmp_path / "phase.db"
-    upgrade_head(f"sqlite:///{db}")
-    app = create_app(Settings(database_url=f"sqlite:///{db}"))
-    with TestClient(app) as client:
-        with app.state.sessionmaker(bind=app.state.engine) as session:
-            _, token = auth.create_token(session, "clinician", "phase")
-        yield client, token, db
 
 
 def _subject(client: TestClient, token: str) -> str:
