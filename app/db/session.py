@@ -326,7 +326,9 @@ def write_deferred(session: Session) -> bool:
 def when_writing(session: Session, action: Callable[[], None]) -> None:
     """Run ``action`` (say, an ORM change) in ``session``'s write transaction: at once, or, while
     the session still reads before taking the write slot, first thing in ``write_phase``."""
-    deferred: tuple[Engine, list[Callable[[], None]]] | None = session.info.get(_DEFERRED_WRITE)
+    deferred: tuple[Any, list[Callable[[], None]]] | None = session.info.get(
+        _DEFERRED_WRITE, session.info.get(_LATE_BEGIN)
+    )
     if deferred is None:
         action()
     else:
@@ -334,7 +336,8 @@ def when_writing(session: Session, action: Callable[[], None]) -> None:
 
 
 # Session.info key of a session in ``write_phase(now=False)``: its use case reads first and
-# takes the write slot itself (``start_writing``; decision 0013)
+# takes the write slot itself (``start_writing``; decision 0013); the ``begin`` that does, and
+# the actions waiting for the write transaction
 _LATE_BEGIN = "bodycomp.late_begin"
 
 
@@ -349,10 +352,12 @@ def start_writing(session: Session) -> bool:
     :func:`reads_before_writing`; True when it did: the session is then in a new (write)
     transaction, where what it read earlier may have changed. False when the session already
     writes (PostgreSQL, or a slot taken before the use case started)."""
-    begin: Callable[[], None] | None = session.info.pop(_LATE_BEGIN, None)
-    if begin is None:
+    late: tuple[Callable[[], None], list[Callable[[], None]]] | None = session.info.pop(
+        _LATE_BEGIN, None
+    )
+    if late is None:
         return False
-    begin()
+    late[0]()
     return True
 
 
@@ -400,7 +405,7 @@ async def write_phase(session: Session, *, now: bool = True) -> AsyncIterator[Ca
         if now:
             await take()
         else:
-            session.info[_LATE_BEGIN] = begin
+            session.info[_LATE_BEGIN] = (begin, pending)
         yield begin
     finally:
         session.info.pop(_LATE_BEGIN, None)

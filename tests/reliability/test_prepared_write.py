@@ -28,6 +28,7 @@ from app.db.session import (
     defer_write,
     reads_before_writing,
     start_writing,
+    when_writing,
     write_engine,
     write_phase,
 )
@@ -190,11 +191,14 @@ def test_a_session_that_reads_first_may_not_flush_before_it_takes_the_slot(
 
     def use_case() -> None:
         assert reads_before_writing(session)
+        when_writing(session, lambda: outcome.append(f"writing: {session.bind is not engine}"))
+        assert outcome == []  # waits for the write transaction
         session.add(Principal(name="early", role="clinician"))
         with pytest.raises(RuntimeError, match="before start_writing"):
             session.flush()
         session.expunge_all()
         assert start_writing(session)  # waits for the slot from this thread, then writes
+        assert outcome == ["writing: True"]
         assert not reads_before_writing(session)
         assert not start_writing(session)  # already writing
         session.add(Principal(name="in time", role="clinician"))
@@ -207,7 +211,7 @@ def test_a_session_that_reads_first_may_not_flush_before_it_takes_the_slot(
 
     try:
         asyncio.run(main())
-        assert outcome == ["committed"]
+        assert outcome == ["writing: True", "committed"]
         names = session.scalars(select(Principal.name)).all()
         assert names == ["in time"]
     finally:
