@@ -31,6 +31,7 @@ import time
 import weakref
 from collections.abc import AsyncIterator, Callable
 from contextlib import AbstractAsyncContextManager, asynccontextmanager, nullcontext, suppress
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -305,46 +306,55 @@ def write_gate(session: Session) -> AbstractAsyncContextManager[Callable[[], Non
     return _released_on_commit(_gate_for(engine), session)
 
 
-# Session.info key of a write request's session on SQLite while it reads its caller
-# (``defer_write``): the engine it will write with, and the actions waiting for the write
-# transaction (``when_writing``)
-_DEFERRED_WRITE = "bodycomp.deferred_write"
+@dataclass(slots=True)
+class _Deferred:
+    """A write request's session on SQLite while it still reads (``defer_write``): the engine
+    it will write with, the actions waiting for its write transaction (``when_writing``) and,
+    while its use case reads before writing, the ``begin`` that use case calls
+    (``start_writing``; decision 0013)."""
+
+    engine: Engine
+    pending: list[Callable[[], None]] = field(default_factory=list)
+    begin: Callable[[], None] | None = None
+
+
+_DEFERRED_WRITE = "bodycomp.deferred_write"  # its Session.info key
 
 
 def defer_write(session: Session, write_engine: Engine) -> None:
     """Let a write request's ``session`` (bound to the read engine) read first, and take the
     write slot only when its use case starts (``write_phase``; decision 0012). Until then it
-    must not write: what it would write waits for the write transaction (``when_writing``)."""
-    session.info[_DEFERRED_WRITE] = (write_engine, [])
+    must not write: what it would write waits for the write transaction (``when_writing``),
+    and a flush is refused."""
+    session.info[_DEFERRED_WRITE] = _Deferred(write_engine)
+
+
+def _deferred(session: Session) -> _Deferred | None:
+    found: _Deferred | None = session.info.get(_DEFERRED_WRITE)
+    return found
 
 
 def write_deferred(session: Session) -> bool:
-    """Whether ``session`` still has to take the write slot (``defer_write``)."""
-    return _DEFERRED_WRITE in session.info
+    """Whether ``session`` still has to enter ``write_phase`` (``defer_write``)."""
+    deferred = _deferred(session)
+    return deferred is not None and deferred.begin is None
 
 
 def when_writing(session: Session, action: Callable[[], None]) -> None:
     """Run ``action`` (say, an ORM change) in ``session``'s write transaction: at once, or, while
-    the session still reads before taking the write slot, first thing in ``write_phase``."""
-    deferred: tuple[Any, list[Callable[[], None]]] | None = session.info.get(
-        _DEFERRED_WRITE, session.info.get(_LATE_BEGIN)
-    )
+    the session still reads before taking the write slot, first thing when it takes it."""
+    deferred = _deferred(session)
     if deferred is None:
         action()
     else:
-        deferred[1].append(action)
-
-
-# Session.info key of a session in ``write_phase(now=False)``: its use case reads first and
-# takes the write slot itself (``start_writing``; decision 0013); the ``begin`` that does, and
-# the actions waiting for the write transaction
-_LATE_BEGIN = "bodycomp.late_begin"
+        deferred.pending.append(action)
 
 
 def reads_before_writing(session: Session) -> bool:
     """Whether ``session``'s use case reads before it has the write slot, and takes the slot
     with :func:`start_writing` (decision 0013). Until then it must not write."""
-    return _LATE_BEGIN in session.info
+    deferred = _deferred(session)
+    return deferred is not None and deferred.begin is not None
 
 
 def start_writing(session: Session) -> bool:
@@ -352,18 +362,16 @@ def start_writing(session: Session) -> bool:
     :func:`reads_before_writing`; True when it did: the session is then in a new (write)
     transaction, where what it read earlier may have changed. False when the session already
     writes (PostgreSQL, or a slot taken before the use case started)."""
-    late: tuple[Callable[[], None], list[Callable[[], None]]] | None = session.info.pop(
-        _LATE_BEGIN, None
-    )
-    if late is None:
+    deferred = _deferred(session)
+    if deferred is None or deferred.begin is None:
         return False
-    late[0]()
+    deferred.begin()
     return True
 
 
 def _refuse_early_flush(session: Session, *_: Any) -> None:
-    if _LATE_BEGIN in session.info:
-        raise RuntimeError("a session that reads before writing flushed before start_writing")
+    if _DEFERRED_WRITE in session.info:
+        raise RuntimeError("a deferred write session flushed before its write slot")
 
 
 @asynccontextmanager
@@ -379,8 +387,8 @@ async def write_phase(session: Session, *, now: bool = True) -> AsyncIterator[Ca
     when it is ready to write, and ``begin`` waits for the slot from its thread (decision
     0013); a use case that never calls it never takes the slot. The slot is given back when
     the write transaction commits or, at the latest, on exit."""
-    write_engine, pending = session.info.pop(_DEFERRED_WRITE)
-    gate = _gate_for(write_engine)
+    deferred = session.info[_DEFERRED_WRITE]
+    gate = _gate_for(deferred.engine)
     held: list[Callable[[], None]] = []
 
     async def take() -> None:
@@ -394,21 +402,22 @@ async def write_phase(session: Session, *, now: bool = True) -> AsyncIterator[Ca
             anyio.from_thread.run(take)
         if session.new or session.dirty or session.deleted:
             raise RuntimeError("a deferred write session changed data before its write slot")
+        del session.info[_DEFERRED_WRITE]  # it writes from here on
         if session.in_transaction():
             session.commit()  # the read transaction's: before on_commit listens
-        session.bind = write_engine
+        session.bind = deferred.engine
         event.listen(session, "after_commit", on_commit)
-        for action in pending:
+        for action in deferred.pending:
             action()
 
     try:
         if now:
             await take()
         else:
-            session.info[_LATE_BEGIN] = (begin, pending)
+            deferred.begin = begin
         yield begin
     finally:
-        session.info.pop(_LATE_BEGIN, None)
+        session.info.pop(_DEFERRED_WRITE, None)
         if event.contains(session, "after_commit", on_commit):
             event.remove(session, "after_commit", on_commit)
         if held:

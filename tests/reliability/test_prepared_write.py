@@ -194,7 +194,7 @@ def test_a_session_that_reads_first_may_not_flush_before_it_takes_the_slot(
         when_writing(session, lambda: outcome.append(f"writing: {session.bind is not engine}"))
         assert outcome == []  # waits for the write transaction
         session.add(Principal(name="early", role="clinician"))
-        with pytest.raises(RuntimeError, match="before start_writing"):
+        with pytest.raises(RuntimeError, match="flushed before its write slot"):
             session.flush()
         session.expunge_all()
         assert start_writing(session)  # waits for the slot from this thread, then writes
