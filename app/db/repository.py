@@ -352,10 +352,6 @@ def estimate_rows(
     return session.execute(query.order_by(Estimate.date)).all()
 
 
-def delete_estimates_after(session: Session, subject_id: uuid.UUID, day: date) -> None:
-    session.execute(delete(Estimate).where(Estimate.subject_id == subject_id, Estimate.date > day))
-
-
 def last_logged_date(session: Session, subject_id: uuid.UUID) -> date | None:
     """The latest date with a day log or a measurement."""
     day = session.scalar(select(func.max(DayLog.date)).where(DayLog.subject_id == subject_id))
@@ -468,34 +464,29 @@ _LAST_WEIGHED = select(func.max(DayLog.date)).where(
     DayLog.subject_id == _SID, DayLog.date <= bindparam("day"), DayLog.weight_kg.is_not(None)
 )
 _OTHER_PLAN = aliased(Plan)
-_LATEST_PLAN_VERSION = (
-    select(func.max(_OTHER_PLAN.version))
-    .where(_OTHER_PLAN.subject_id == Subject.id)
-    .correlate(Subject)
-    .scalar_subquery()
-)
-_WITH_PLAN = (
-    select(Subject, Plan)
-    .outerjoin(Plan, (Plan.subject_id == Subject.id) & (Plan.version == _LATEST_PLAN_VERSION))
-    .where(Subject.id == _SID)
-)
+
+
+def _with_current_plan(subject: Any) -> Any:
+    """``subject`` (the entity, or an alias of it) with its current plan, outer-joined."""
+    latest = (
+        select(func.max(_OTHER_PLAN.version))
+        .where(_OTHER_PLAN.subject_id == subject.id)
+        .correlate(subject)
+        .scalar_subquery()
+    )
+    return select(subject, Plan).outerjoin(
+        Plan, (Plan.subject_id == subject.id) & (Plan.version == latest)
+    )
+
+
+_WITH_PLAN = _with_current_plan(Subject).where(Subject.id == _SID)
 _SUBJECTS = Subject.__table__
 assert isinstance(_SUBJECTS, Table)
 _BUMP = update(_SUBJECTS).where(_SUBJECTS.c.id == _SID).values(revision=_SUBJECTS.c.revision + 1)
 # PostgreSQL: the bump (which locks the row) as a data-modifying CTE, the subject's row as it
 # returns it (with the new revision) and its current plan: one statement
 _BUMPED = _BUMP.returning(*_SUBJECTS.c).cte("bumped")
-_BUMPED_SUBJECT = aliased(Subject, _BUMPED)
-_LOCK_WITH_PLAN = select(_BUMPED_SUBJECT, Plan).outerjoin(
-    Plan,
-    (Plan.subject_id == _BUMPED_SUBJECT.id)
-    & (
-        Plan.version
-        == select(func.max(_OTHER_PLAN.version))
-        .where(_OTHER_PLAN.subject_id == _BUMPED_SUBJECT.id)
-        .scalar_subquery()
-    ),
-)
+_LOCK_WITH_PLAN = _with_current_plan(aliased(Subject, _BUMPED))
 _CLAIM = (
     update(_SUBJECTS)
     .where(
@@ -620,33 +611,19 @@ def _start_parts(rows: Sequence[Any]) -> tuple[list[Any], Any | None, list[Any]]
     return on, last, measurements
 
 
-def day_window(session: Session, subject_id: uuid.UUID, first: date, last: date) -> list[DayLog]:
-    """The day logs of [first, last] in date order, as :func:`list_days` but through a prepared
-    statement (a day write's read; the logs are attached to the session as if loaded)."""
-    rows = day_window_rows(session, subject_id, first, last)
-    return [attached_day_log(session, subject_id, r) for r in rows]
-
-
 def day_window_rows(session: Session, subject_id: uuid.UUID, first: date, last: date) -> list[Any]:
-    """As :func:`day_window`, as column rows (nothing attached; :func:`attached_day_log` makes
-    one a persistent object)."""
+    """The day logs of [first, last] in date order, as :func:`list_days` but through a prepared
+    statement (a day write's read), as column rows: nothing is attached to the session
+    (:func:`attached_day_log` makes one a persistent object)."""
     values = {"sid": subject_id, "first": first, "last": last}
     return list(_DAY_WINDOW_SORTED.rows(session.connection(), values))
-
-
-def day_window_and_start(
-    session: Session, subject_id: uuid.UUID, first: date, last: date, days: Sequence[date]
-) -> tuple[list[DayLog], tuple[list[Any], Any | None, list[Any]]]:
-    """In one statement: :func:`day_window` of [first, last] and :func:`window_start_rows` for
-    ``days``."""
-    rows, start = day_window_rows_and_start(session, subject_id, first, last, days)
-    return [attached_day_log(session, subject_id, r) for r in rows], start
 
 
 def day_window_rows_and_start(
     session: Session, subject_id: uuid.UUID, first: date, last: date, days: Sequence[date]
 ) -> tuple[list[Any], tuple[list[Any], Any | None, list[Any]]]:
-    """As :func:`day_window_and_start`, the logs as column rows (nothing attached)."""
+    """In one statement: :func:`day_window_rows` of [first, last] and
+    :func:`window_start_rows` for ``days``."""
     values = {**_start_values(subject_id, days), "first": first, "last": last}
     rows = _DAY_WINDOW_START_SORTED.rows(session.connection(), values)
     return [r for r in rows if r.kind == _DAY_KIND], _start_parts(rows)

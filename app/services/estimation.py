@@ -367,27 +367,28 @@ def refresh(
         _to_row(subject.id, date_of(subject, e.day), e, m)
         for e, m in zip(estimates, memories, strict=True)
     ]
-    pending: list[dict[str, Any]] = []  # rows left for the recommendation's insert to store
-    drop_from: date | None = None
+    # what replaces the stored estimates: every row from the baseline on, or (resuming) the
+    # rows from the start morning on, with the stored ones after the advised day dropped
+    drop_from: date | None
     if start is None:
-        if defer_store:
-            pending, drop_from = rows_new, subject.baseline_date
-        else:
-            repository.delete_estimates_from(session, subject.id, subject.baseline_date)
-            session.execute(insert(models.Estimate), rows_new)
+        drop_from, replacing = subject.baseline_date, rows_new
     else:
-        if stored_last is not None and stored_last > date_of(subject, advised):
-            # logs are never deleted, so this is not expected; stay consistent if it happens
-            drop_from = date_of(subject, advised + 1)
-            if not defer_store:
-                repository.delete_estimates_from(session, subject.id, drop_from)
+        # logs are never deleted, so a shorter history is not expected; stay consistent
+        shorter = stored_last is not None and stored_last > date_of(subject, advised)
+        drop_from = date_of(subject, advised + 1) if shorter else None
         # the start morning is stored as it is replayed unless its memory was recomputed
         unchanged = estimates[0] == start and memories[0] == stored_memory
-        changed = rows_new[1:] if unchanged else rows_new
-        if defer_store:
-            pending = changed
+        replacing = rows_new[1:] if unchanged else rows_new
+    pending: list[dict[str, Any]] = []  # rows left for the recommendation's insert to store
+    if defer_store:
+        pending = replacing
+    else:
+        if drop_from is not None:
+            repository.delete_estimates_from(session, subject.id, drop_from)
+        if start is None:  # into an emptied history: a plain (batched) insert
+            session.execute(insert(models.Estimate), replacing)
         else:
-            repository.upsert_estimates(session, changed)
+            repository.upsert_estimates(session, replacing)
     today = by_day.get(advised - 1)
     fallback = assumed.get(advised - 1, (base.EI, base.delta))
     previous = (

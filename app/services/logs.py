@@ -130,13 +130,14 @@ def _store(
 
 def _day_window(
     session: Session, subject: Subject, plan: Plan | None, first: date, last: date, changed: date
-) -> tuple[Sequence[DayLog], tuple[Sequence[Any], Any | None, Sequence[Any]] | None]:
-    """The stored logs of [first, last] and, read in the same statement, the rows a replay
-    from ``changed`` starts from (None when it starts at the baseline)."""
+) -> tuple[Sequence[Any], tuple[Sequence[Any], Any | None, Sequence[Any]] | None]:
+    """The stored logs of [first, last] (column rows: ``repository.attached_day_log`` makes one
+    a persistent object) and, read in the same statement, the rows a replay from ``changed``
+    starts from (None when it starts at the baseline)."""
     dates = estimation.start_dates(subject, plan, changed)
     if not dates:
-        return repository.day_window(session, subject.id, first, last), None
-    return repository.day_window_and_start(session, subject.id, first, last, dates)
+        return repository.day_window_rows(session, subject.id, first, last), None
+    return repository.day_window_rows_and_start(session, subject.id, first, last, dates)
 
 
 def _date(row: DayLog) -> date:
@@ -211,13 +212,7 @@ def _day_write(
     reads only."""
     check_date(subject, day, ["path", "date"])
     first, last = day - timedelta(days=1), day + timedelta(days=1)
-    dates = estimation.start_dates(subject, plan, day)
-    if dates:
-        window, start_rows = repository.day_window_rows_and_start(
-            session, subject.id, first, last, dates
-        )
-    else:
-        window, start_rows = repository.day_window_rows(session, subject.id, first, last), None
+    window, start_rows = _day_window(session, subject, plan, first, last, day)
     rows = {row.date: row for row in window}
     days = {d: _values(row) for d, row in rows.items()}
     days[day] = _merge(days.get(day, _values(None)), payload)
@@ -287,7 +282,7 @@ def put_days(
     first, last = min(changed), max(changed)
     span = (first - timedelta(days=1), last + timedelta(days=1))
     window, start_rows = _day_window(session, subject, plan, *span, first)
-    rows = {row.date: row for row in window}
+    rows = {row.date: repository.attached_day_log(session, subject.id, row) for row in window}
     days = {d: _values(row) for d, row in rows.items()}
     for item in payload.days:
         days[item.date] = _merge(days.get(item.date, _values(None)), item)

@@ -114,8 +114,8 @@ def test_the_insert_stores_the_estimates_given_with_it(
 def test_the_day_window_read_with_the_start_rows_matches_the_plain_reads(
     client: Any, clinician_token: str, db_session: Session, subject: dict[str, Any]
 ) -> None:
-    """One statement gives the window's logs (persistent objects that an update goes through)
-    and exactly what window_start_rows gives."""
+    """One statement gives the window's logs (column rows that ``attached_day_log`` makes
+    persistent objects an update goes through) and exactly what window_start_rows gives."""
     sid = uuid.UUID(subject["id"])
     first = date.fromisoformat(subject["baseline"]["date"]) + timedelta(days=1)
     days = [
@@ -133,13 +133,17 @@ def test_the_day_window_read_with_the_start_rows_matches_the_plain_reads(
     lo, hi = first + timedelta(days=2), first + timedelta(days=4)
     starts = [first + timedelta(days=1), first - timedelta(days=1)]
 
-    logs, start = repository.day_window_and_start(db_session, sid, lo, hi, starts)
+    rows, start = repository.day_window_rows_and_start(db_session, sid, lo, hi, starts)
+    assert db_session.identity_map.keys() == set()  # column rows: nothing attached
+    logs = [repository.attached_day_log(db_session, sid, row) for row in rows]
 
     assert [(log.date, log.weight_kg, log.note) for log in logs] == [
         (first + timedelta(days=d), 99.0 - 0.1 * d, f"day {d}") for d in (2, 3, 4)
     ]
     assert _start_view(start) == _start_view(repository.window_start_rows(db_session, sid, starts))
-    assert repository.day_window(db_session, sid, lo, hi) == logs  # the session's own objects
+    again = repository.day_window_rows(db_session, sid, lo, hi)
+    # attached again: the session's own objects
+    assert [repository.attached_day_log(db_session, sid, r) for r in again] == logs
     logs[0].note = "changed"
     db_session.flush()
     db_session.expire_all()
