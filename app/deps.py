@@ -21,6 +21,7 @@ from starlette.concurrency import run_in_threadpool
 from app.core.allocation import Allocator
 from app.db import repository
 from app.db.models import Principal, Subject
+from app.db.repository import PlanAsRead
 from app.db.session import (
     connection_slot,
     defer_write,
@@ -62,6 +63,20 @@ def writes_after_reading(endpoint: F) -> F:
     until then, and a request that fails before it never waits for the slot."""
     endpoint.takes_write_slot_itself = True  # type: ignore[attr-defined]
     return endpoint
+
+
+def reads_current_plan(endpoint: F) -> F:
+    """Mark an endpoint whose use case needs the subject's current plan: where the session
+    reads before it writes (SQLite, a :func:`writes_after_reading` endpoint), the subject
+    dependency reads the plan with the subject, in one statement, for :data:`PlanAsReadDep`
+    (decision 0014)."""
+    endpoint.reads_current_plan = True  # type: ignore[attr-defined]
+    return endpoint
+
+
+def _wants_plan(request: Request, session: Session) -> bool:
+    endpoint = getattr(request.scope.get("route"), "endpoint", None)
+    return bool(getattr(endpoint, "reads_current_plan", False)) and write_deferred(session)
 
 
 def is_write(request: Request) -> bool:
@@ -197,7 +212,12 @@ def _principal(request: Request, session: Session, secret: str) -> Principal:
             subject_id = uuid.UUID(str(raw))
         except ValueError:
             return principal  # the path parameter's validation answers 422
-        request.state.path_subject = (subject_id, repository.get_subject(session, subject_id))
+        if _wants_plan(request, session):
+            subject, plan = repository.get_subject_with_plan(session, subject_id)
+            request.state.path_plan = (subject_id, plan)
+        else:
+            subject = repository.get_subject(session, subject_id)
+        request.state.path_subject = (subject_id, subject)
     return principal
 
 
@@ -271,6 +291,19 @@ async def get_accessible_subject(
 
 OwnedSubjectDep = Annotated[Subject, Depends(get_owned_subject)]
 SubjectDep = Annotated[Subject, Depends(get_accessible_subject)]
+
+
+async def get_plan_as_read(request: Request, subject: SubjectDep) -> PlanAsRead | None:
+    """The subject's current plan as the subject dependency read it with the subject (an
+    endpoint marked :func:`reads_current_plan`); None when it was not read so."""
+    found = getattr(request.state, "path_plan", None)
+    if found is not None and found[0] == subject.id:
+        plan: PlanAsRead | None = found[1]
+        return plan
+    return None
+
+
+PlanAsReadDep = Annotated[PlanAsRead | None, Depends(get_plan_as_read)]
 
 
 IdempotencyKey = Annotated[

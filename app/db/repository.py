@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import uuid
 from collections.abc import Sequence
+from dataclasses import dataclass
 from datetime import date
 from typing import Any
 
@@ -133,6 +134,25 @@ def get_subject(session: Session, subject_id: uuid.UUID) -> Subject | None:
     """The subject unless soft-deleted."""
     query = select(Subject).where(Subject.id == subject_id, Subject.deleted_at.is_(None))
     return session.scalars(query).first()
+
+
+@dataclass(frozen=True, slots=True)
+class PlanAsRead:
+    """A subject's current plan (None without one) as :func:`get_subject_with_plan` read it
+    with the subject's row: both from one snapshot, dated by the subject's ``revision``."""
+
+    plan: Plan | None
+
+
+def get_subject_with_plan(
+    session: Session, subject_id: uuid.UUID
+) -> tuple[Subject | None, PlanAsRead | None]:
+    """The subject unless soft-deleted, with its current plan, in one statement; (None, None)
+    without a live subject."""
+    row = session.execute(_LIVE_WITH_PLAN, {"sid": subject_id}).first()
+    if row is None:
+        return None, None
+    return row[0], PlanAsRead(row[1])
 
 
 def subject_by_external_id(
@@ -480,6 +500,7 @@ def _with_current_plan(subject: Any) -> Any:
 
 
 _WITH_PLAN = _with_current_plan(Subject).where(Subject.id == _SID)
+_LIVE_WITH_PLAN = _WITH_PLAN.where(Subject.deleted_at.is_(None))
 _SUBJECTS = Subject.__table__
 assert isinstance(_SUBJECTS, Table)
 _BUMP = update(_SUBJECTS).where(_SUBJECTS.c.id == _SID).values(revision=_SUBJECTS.c.revision + 1)

@@ -167,17 +167,22 @@ def put_day(
     day: date,
     payload: DayPut,
     allocator: Allocator | None,
+    plan_as_read: repository.PlanAsRead | None = None,
 ) -> DayWriteResponse:
     """Upsert one day's log, re-estimate from that day, issue the next recommendation, commit.
 
     A session that reads before it writes (SQLite's write slot; decision 0013) computes all of
     it from a read first, and stores it holding the slot if the subject's revision is still the
     one that read saw; if the subject was written meanwhile, it does it all again holding the
-    lock. Elsewhere it takes the lock first."""
+    lock. Elsewhere it takes the lock first. ``plan_as_read``: the current plan as read with
+    ``subject`` (``repository.get_subject_with_plan``), else it is read here."""
     if reads_before_writing(session):
         # the subject was read in this read transaction (``deps``): its revision dates the read
         seen = subject.revision
-        plan = repository.current_plan(session, subject.id)
+        if plan_as_read is None:
+            plan = repository.current_plan(session, subject.id)
+        else:
+            plan = plan_as_read.plan
         ahead = _day_write(session, subject, plan, day, payload, allocator)
         start_writing(session)
         if repository.claim_revision(session, subject, seen):

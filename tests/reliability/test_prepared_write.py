@@ -16,7 +16,7 @@ from typing import Any
 import anyio.to_thread
 import pytest
 from fastapi.testclient import TestClient
-from sqlalchemy import select
+from sqlalchemy import event, select
 from sqlalchemy.orm import Session
 
 from app.db import repository
@@ -34,7 +34,7 @@ from app.db.session import (
 )
 from app.services import estimation, logs
 from tests.reliability.test_write_phase import _HeldSlot, _subject
-from tests.support import assert_problem, bearer, today
+from tests.support import assert_problem, bearer, subject_payload, today
 
 DAY = {"weight_kg": 99.5, "energy_intake_kcal": 2500, "activity_delta": 5}
 
@@ -129,6 +129,63 @@ def test_a_write_that_lands_between_the_read_and_the_slot_is_not_lost(
     # what it answered is what a replay of the stored history gives
     estimates = client.get(f"/v1/subjects/{sid}/estimates", headers=bearer(token)).json()
     assert response.json()["estimate"] == next(e for e in estimates if e["date"] == day)
+
+
+def test_the_plan_is_read_with_the_subject_in_one_statement(
+    served: tuple[TestClient, str, Path],
+) -> None:
+    """On the deferred path the subject dependency reads the current plan with the subject
+    (decision 0014): no statement of the request reads the plans table on its own."""
+    client, token, _ = served
+    sid = _subject(client, token)
+    url = f"/v1/subjects/{sid}/days/{today().isoformat()}"
+    engine = client.app.state.engine  # type: ignore[attr-defined]
+    statements: list[str] = []
+
+    def record(conn: Any, cursor: Any, statement: str, *args: Any) -> None:
+        statements.append(" ".join(statement.split()))
+
+    event.listen(engine, "before_cursor_execute", record)
+    try:
+        response = client.put(url, json=DAY, headers=bearer(token))
+    finally:
+        event.remove(engine, "before_cursor_execute", record)
+    assert response.status_code == 200, response.text
+    assert response.json()["recommendation"] is not None
+    reading_plans = [s for s in statements if " plans" in s]
+    assert len(reading_plans) == 1, reading_plans
+    assert "FROM subjects" in reading_plans[0]
+    assert "LEFT OUTER JOIN plans" in reading_plans[0]
+
+
+def test_a_plan_set_between_the_read_and_the_slot_is_the_one_advised_with(
+    served: tuple[TestClient, str, Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A new plan version lands while a day write that read the old one waits for the slot:
+    the write is computed again with the new plan (its revision moved on)."""
+    client, token, _ = served
+    sid = _subject(client, token)
+    url = f"/v1/subjects/{sid}/days/{today().isoformat()}"
+    new_plan = {**subject_payload()["plan"], "controller": "tdc"}
+    real_start = logs.start_writing
+    calls = []
+
+    def start_meanwhile(session: Any) -> bool:
+        if not calls:
+            calls.append(1)
+            changed = client.patch(
+                f"/v1/subjects/{sid}", json={"plan": new_plan}, headers=bearer(token)
+            )
+            assert changed.status_code == 200, changed.text
+        return real_start(session)
+
+    monkeypatch.setattr(logs, "start_writing", start_meanwhile)
+    response = client.put(url, json=DAY, headers=bearer(token))
+    assert response.status_code == 200, response.text
+    assert calls == [1]
+    assert response.json()["recommendation"]["controller"] == "tdc"
+    subject = client.get(f"/v1/subjects/{sid}", headers=bearer(token)).json()
+    assert subject["plan"]["controller"] == "tdc"
 
 
 def test_every_write_of_a_subject_moves_its_revision_and_a_refused_one_does_not(

@@ -11,12 +11,14 @@ from app.deps import (
     AllocatorDep,
     IdempotencyKey,
     OwnedSubjectDep,
+    PlanAsReadDep,
     PrincipalDep,
     SessionDep,
     SessionRoute,
     SubjectDep,
     get_principal,
     model_response,
+    reads_current_plan,
     replay_response,
     writes_after_reading,
 )
@@ -41,6 +43,7 @@ DayPath = Annotated[IsoDate, Path(description="The calendar day (YYYY-MM-DD)")]
     responses=problems(*AUTH, 404, *BODY),
 )
 @writes_after_reading
+@reads_current_plan
 def put_day(
     day: DayPath,
     payload: DayPut,
@@ -48,10 +51,12 @@ def put_day(
     principal: PrincipalDep,
     session: SessionDep,
     allocator: AllocatorDep,
+    plan: PlanAsReadDep,
 ) -> Response:
     """Sent fields overwrite the stored day, absent ones are kept, so a retry is harmless.
     Re-estimates from that day; answers the day, its estimate and the next recommendation."""
-    return model_response(logs.put_day(session, principal, subject, day, payload, allocator))
+    answer = logs.put_day(session, principal, subject, day, payload, allocator, plan)
+    return model_response(answer)
 
 
 @router.post(
