@@ -101,12 +101,9 @@ def find_principal(session: Session, role: str, name: str) -> Principal | None:
 
 
 def token_by_hash(session: Session, token_hash: str) -> tuple[ApiToken, Principal] | None:
-    query = (
-        select(ApiToken, Principal)
-        .join(Principal, ApiToken.principal_id == Principal.id)
-        .where(ApiToken.token_hash == token_hash)
-    )
-    row = session.execute(query).first()
+    """The token with ``token_hash`` and its principal (every authenticated request reads it:
+    the statement is built once, ``_TOKEN_BY_HASH``)."""
+    row = session.execute(_TOKEN_BY_HASH, {"token_hash": token_hash}).first()
     return None if row is None else (row[0], row[1])
 
 
@@ -131,9 +128,8 @@ def get_token(session: Session, token_id: uuid.UUID) -> tuple[ApiToken, Principa
 
 
 def get_subject(session: Session, subject_id: uuid.UUID) -> Subject | None:
-    """The subject unless soft-deleted."""
-    query = select(Subject).where(Subject.id == subject_id, Subject.deleted_at.is_(None))
-    return session.scalars(query).first()
+    """The subject unless soft-deleted (read by every subject route: ``_LIVE_SUBJECT``)."""
+    return session.scalars(_LIVE_SUBJECT, {"sid": subject_id}).first()
 
 
 @dataclass(frozen=True, slots=True)
@@ -499,6 +495,14 @@ def _with_current_plan(subject: Any) -> Any:
     )
 
 
+# the statements every request runs are built once: building a select and its cache key
+# costs more than SQLite takes to run it (decision 0014)
+_TOKEN_BY_HASH = (
+    select(ApiToken, Principal)
+    .join(Principal, ApiToken.principal_id == Principal.id)
+    .where(ApiToken.token_hash == bindparam("token_hash"))
+)
+_LIVE_SUBJECT = select(Subject).where(Subject.id == _SID, Subject.deleted_at.is_(None))
 _WITH_PLAN = _with_current_plan(Subject).where(Subject.id == _SID)
 _LIVE_WITH_PLAN = _WITH_PLAN.where(Subject.deleted_at.is_(None))
 _SUBJECTS = Subject.__table__
