@@ -41,6 +41,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/startup.py
 	$(BIN)/python bench/http_load.py
 	$(BIN)/python bench/write_path.py
+	$(BIN)/python bench/request_reads.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
