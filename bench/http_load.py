@@ -105,17 +105,15 @@ def plain_write(
         ahead = _plain_values(session, subject, day, payload)
         start_writing(session)
         if repository.claim_revision(session, subject, seen):
-            return _store_plain(session, principal, subject, day, *ahead)
+            return _store_plain(session, principal, subject, day, ahead)
     logs._lock(session, subject)
     return _store_plain(
-        session, principal, subject, day, *_plain_values(session, subject, day, payload)
+        session, principal, subject, day, _plain_values(session, subject, day, payload)
     )
 
 
-def _plain_values(
-    session: Session, subject: Subject, day: date, payload: DayPut
-) -> tuple[Any, dict[str, Any]]:
-    """The product's checks and merge of a day write: the stored row and the merged values."""
+def _plain_values(session: Session, subject: Subject, day: date, payload: DayPut) -> dict[str, Any]:
+    """The product's checks and merge of a day write: the merged values."""
     logs.check_date(subject, day, ["path", "date"])
     window = repository.day_window_rows(
         session, subject.id, day - timedelta(days=1), day + timedelta(days=1)
@@ -124,16 +122,13 @@ def _plain_values(
     days = {d: logs._values(row) for d, row in rows.items()}
     days[day] = logs._merge(days.get(day, logs._values(None)), payload)
     logs._check_jumps(subject, days, {day: ["body"]})
-    return rows.get(day), days[day]
+    return days[day]
 
 
 def _store_plain(
-    session: Session, principal: Principal, subject: Subject, day: date, stored: Any,
-    values: dict[str, Any],
-) -> Response:  # fmt: skip
-    rows = {} if stored is None else {day: repository.attached_day_log(session, subject.id, stored)}
-    row = logs._store(session, subject, rows, day, values)
-    session.flush()
+    session: Session, principal: Principal, subject: Subject, day: date, values: dict[str, Any]
+) -> Response:
+    row = repository.store_day_log(session, subject.id, day, values)  # as the product's PUT
     repository.add_audit(session, principal.id, "day.put", subject.id, {"date": day.isoformat()})
     session.commit()
     # built after the commit and serialised as the product's PUT builds and serialises its answer

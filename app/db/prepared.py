@@ -118,6 +118,11 @@ class Prepared:
         found = self.rows(connection, values)
         return found[0][0] if found else None
 
+    def execute(self, connection: Connection, values: Mapping[str, Any]) -> None:
+        """Run once with ``values`` (no result)."""
+        c = self._compiled(connection)
+        connection.exec_driver_sql(c.sql, c.parameters(values))
+
     def execute_many(self, connection: Connection, rows: Sequence[Mapping[str, Any]]) -> None:
         """Run once per parameter set, as one ``executemany`` (no result)."""
         c = self._compiled(connection)

@@ -29,6 +29,7 @@ from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session, aliased, make_transient_to_detached
 from sqlalchemy.orm.attributes import set_committed_value
 
+from app.db.base import utcnow
 from app.db.models import (
     ApiToken,
     AuditEntry,
@@ -313,12 +314,19 @@ def add_audit(
     subject_id: uuid.UUID | None = None,
     detail: dict[str, Any] | None = None,
 ) -> None:
-    """Record a write; ``detail`` must hold ids and dates only, never health values."""
-    session.add(
-        AuditEntry(
-            principal_id=principal_id, action=action, subject_id=subject_id, detail=detail or {}
-        )
-    )
+    """Record a write; ``detail`` must hold ids and dates only, never health values. One
+    ``INSERT`` now, in the write transaction (after flushing what the session holds, which the
+    entry may refer to), not an ORM object for the commit's flush."""
+    session.flush()
+    values = {
+        "id": uuid.uuid4(),
+        "principal_id": principal_id,
+        "action": action,
+        "subject_id": subject_id,
+        "at": utcnow(),
+        "detail": detail or {},
+    }
+    _INSERT_AUDIT.execute(session.connection(), values)
 
 
 # column reads for the observer's replay: plain rows, no ORM entities (a year of history loads
@@ -578,20 +586,40 @@ def _issue_storing(rows: int) -> Prepared:
 _ISSUE_STORING = {n: _issue_storing(n) for n in range(1, MAX_ESTIMATES_WITH_ISSUE + 1)}
 
 
-def _upsert(dialect: str) -> Prepared:
-    table = Estimate.__table__
+def _upsert(table: Any, dialect: str, *, returning: bool = False) -> Prepared:
+    """``INSERT`` every column of ``table`` (keyed by subject and date), replacing the stored
+    row of the same key; with ``returning``, the stored row comes back."""
     assert isinstance(table, Table)
     stmt: Any = (pg_insert if dialect == "postgresql" else sqlite_insert)(table)
     keys = {"subject_id", "date"}
-    return Prepared(
-        stmt.on_conflict_do_update(
-            index_elements=[table.c.subject_id, table.c.date],
-            set_={c.name: stmt.excluded[c.name] for c in table.columns if c.name not in keys},
-        )
+    stmt = stmt.on_conflict_do_update(
+        index_elements=[table.c.subject_id, table.c.date],
+        set_={c.name: stmt.excluded[c.name] for c in table.columns if c.name not in keys},
     )
+    if returning:
+        return Prepared(stmt.returning(*table.columns), list(table.columns))
+    return Prepared(stmt)
 
 
-_UPSERT_ESTIMATES = {name: _upsert(name) for name in ("postgresql", "sqlite")}
+_DIALECTS = ("postgresql", "sqlite")
+_UPSERT_ESTIMATES = {name: _upsert(Estimate.__table__, name) for name in _DIALECTS}
+_UPSERT_DAY = {name: _upsert(DayLog.__table__, name, returning=True) for name in _DIALECTS}
+_INSERT_AUDIT = Prepared(insert(AuditEntry), [])
+_DAY_LOGGED = [c.name for c in _DAY_COLUMNS if c.name != "updated_at"]
+
+
+def store_day_log(
+    session: Session, subject_id: uuid.UUID, day: date, values: dict[str, Any]
+) -> Any:
+    """Store a day's log with ``values`` (every logged field, merged by the caller), replacing
+    the stored one, in one statement that returns the stored row (a column row; no
+    ORM object). For a use case that merged the day itself (``logs.put_day``)."""
+    if set(values) != set(_DAY_LOGGED):
+        raise ValueError(f"a day log is stored with every field: {sorted(_DAY_LOGGED)}")
+    params = dict(values)
+    params.update(subject_id=subject_id, date=day, updated_at=utcnow())
+    stored = _UPSERT_DAY[session.connection().dialect.name].rows(session.connection(), params)
+    return stored[0]
 
 
 def current_plan(session: Session, subject_id: uuid.UUID) -> Plan | None:

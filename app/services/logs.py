@@ -194,12 +194,10 @@ def put_day(
 
 @dataclass(slots=True)
 class _DayWrite:
-    """What a day write stores, computed before anything is: the stored row of the day (a
-    column row; None if new), its merged values, the replay and the next recommendation's
-    values (None without a plan)."""
+    """What a day write stores, computed before anything is: the day's merged values (every
+    field), the replay and the next recommendation's values (None without a plan)."""
 
     day: date
-    stored: Any | None
     values: Values
     replayed: estimation.Window
     advice: dict[str, Any] | None
@@ -231,7 +229,7 @@ def _day_write(
         advice = estimation.advise(subject, allocator, replayed)
     except LookupError:  # no plan yet
         advice = None
-    return _DayWrite(day, rows.get(day), days[day], replayed, advice)
+    return _DayWrite(day, days[day], replayed, advice)
 
 
 def _store_day(
@@ -239,11 +237,8 @@ def _store_day(
 ) -> DayWriteResponse:
     """Store what :func:`_day_write` computed, holding the subject's lock, and commit."""
     day = w.day
-    rows = {}
-    if w.stored is not None:
-        rows[day] = repository.attached_day_log(session, subject.id, w.stored)
-    row = _store(session, subject, rows, day, w.values)
-    session.flush()
+    # the merged values, every field: one upsert returning the stored row (decision 0015)
+    row = repository.store_day_log(session, subject.id, day, w.values)
     repository.add_audit(session, principal.id, "day.put", subject.id, {"date": day.isoformat()})
     recommendation = None
     if w.advice is not None:
