@@ -132,6 +132,7 @@ def run_engine(engine: str, url: str, args: argparse.Namespace) -> list[dict[str
 STEPS = [
     ("app.services.auth", "authenticate"),
     ("app.db.repository", "get_subject"),
+    ("app.db.repository", "get_subject_with_plan"),
     ("app.db.repository", "current_plan"),
     ("app.db.repository", "lock_subject_with_plan"),
     ("app.db.repository", "day_window_rows"),
@@ -144,6 +145,8 @@ STEPS = [
     ("app.services.estimation", "issue"),
     ("app.db.repository", "issue_recommendation"),
     ("app.db.repository", "upsert_estimates"),
+    ("app.db.repository", "store_day_log"),
+    ("app.db.repository", "add_audit"),
     ("sqlalchemy.orm", "Session.flush"),
     ("sqlalchemy.orm", "Session.commit"),
 ]
