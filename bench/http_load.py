@@ -612,7 +612,7 @@ def plot(rows: list[tuple[Any, ...]]) -> None:
         return
     labels = [f"{r[0]}\n{r[1]} conns" for r in rows]
     x = range(len(rows))
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 3.8))
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 4.4))
     ax.bar([i - 0.2 for i in x], [r[2] for r in rows], 0.4, label="plain write")
     ax.bar([i + 0.2 for i in x], [r[3] for r in rows], 0.4, label="with recommendation")
     for i, r in enumerate(rows):
@@ -620,7 +620,7 @@ def plot(rows: list[tuple[Any, ...]]) -> None:
     ax.set_xticks(list(x), labels)
     ax.set_ylabel("requests / s")
     ax.set_title(f"throughput (target: recommendation >= {TARGET_RATIO}x plain)")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2)
     ax2.bar([i - 0.2 for i in x], [r[5] for r in rows], 0.4, label="plain write")
     ax2.bar([i + 0.2 for i in x], [r[6] for r in rows], 0.4, label="with recommendation")
     ax2.axhline(TARGET_P99_MS, color="k", lw=0.8, ls="--", label="target at 16 conns")
@@ -628,7 +628,7 @@ def plot(rows: list[tuple[Any, ...]]) -> None:
     ax2.set_ylabel("p99 latency, ms")
     ax2.set_yscale("log")
     ax2.set_title("p99 latency")
-    ax2.legend(fontsize=8)
+    ax2.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=3)
     fig.tight_layout()
     out = RESULTS / "http.png"
     fig.savefig(out, dpi=110)
