@@ -74,17 +74,19 @@ def reads_current_plan(endpoint: F) -> F:
     return endpoint
 
 
-def _wants_plan(request: Request, session: Session) -> bool:
+def _marked(request: Request, mark: str) -> bool:
+    """Whether the request's endpoint carries ``mark`` (set by one of the markers above)."""
     endpoint = getattr(request.scope.get("route"), "endpoint", None)
-    return bool(getattr(endpoint, "reads_current_plan", False)) and write_deferred(session)
+    return bool(getattr(endpoint, mark, False))
+
+
+def _wants_plan(request: Request, session: Session) -> bool:
+    return _marked(request, "reads_current_plan") and write_deferred(session)
 
 
 def is_write(request: Request) -> bool:
     """Whether the request's session opens a write transaction."""
-    if request.method not in SAFE_METHODS:
-        return True
-    endpoint = getattr(request.scope.get("route"), "endpoint", None)
-    return bool(getattr(endpoint, "opens_write_transaction", False))
+    return request.method not in SAFE_METHODS or _marked(request, "opens_write_transaction")
 
 
 async def get_session(request: Request) -> AsyncIterator[Session]:

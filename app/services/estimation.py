@@ -271,7 +271,7 @@ def refresh(
     computed, for :func:`current_recommendation` in the same transaction. ``defer_store``:
     write nothing; leave the rows that replace stored ones in ``Window.pending`` (and what to
     drop first in ``Window.drop_from``) for the recommendation's insert to store
-    (:func:`day_response_extras` stores them in every case). ``start_rows``: what
+    (:func:`store_day_extras` stores them in every case). ``start_rows``: what
     ``repository.window_start_rows`` gives for :func:`start_dates` of this plan and
     ``from_date``, when the caller read it with its own rows.
     """
@@ -719,25 +719,45 @@ def day_response_extras(
     subject: models.Subject,
     day: date,
     allocator: Allocator | None,
-    window: Window | None = None,
+    window: Window,
 ) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
     """The stored estimate for ``day`` and the next recommendation, for a day write's response
-    (``window``: what the write's replay computed)."""
-    est = None if window is None else window.estimate_on(day_index(subject, day))
-    if est is not None:
-        estimate: dict[str, Any] | None = estimate_view(day, est)
-    else:
-        if window is not None:
-            store_pending(session, window)  # before reading the store
-        rows = repository.list_estimates(session, subject.id, day, day)
-        estimate = estimate_dict(rows[0]) if rows else None
+    (``window``: what the write's replay computed): :func:`advise_if_planned`, then
+    :func:`store_day_extras`."""
+    advice = advise_if_planned(subject, allocator, window)
+    return store_day_extras(session, subject, day, window, advice)
+
+
+def advise_if_planned(
+    subject: models.Subject, allocator: Allocator | None, window: Window
+) -> dict[str, Any] | None:
+    """:func:`advise`, or None when the subject has no plan yet."""
     try:
-        recommendation = current_recommendation(session, subject, allocator, window)
-    except LookupError:  # no plan yet
-        if window is not None:
-            store_pending(session, window)
-        return estimate, None
-    return estimate, recommendation
+        return advise(subject, allocator, window)
+    except LookupError:
+        return None
+
+
+def store_day_extras(
+    session: Session,
+    subject: models.Subject,
+    day: date,
+    window: Window,
+    advice: dict[str, Any] | None,
+) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
+    """Store what a day write's replay left in ``window`` with the recommendation ``advice``
+    (from :func:`advise`; None without a plan), and return the estimate for ``day`` and the
+    recommendation's public shape. Callers hold the subject's write lock and commit."""
+    recommendation = None
+    if advice is not None:
+        recommendation = issue(session, subject, advice, window)
+    else:
+        store_pending(session, window)
+    est = window.estimate_on(day_index(subject, day))
+    if est is not None:
+        return estimate_view(day, est), recommendation
+    rows = repository.list_estimates(session, subject.id, day, day)
+    return (estimate_dict(rows[0]) if rows else None), recommendation
 
 
 def estimate_view(day: date, est: observer.StateEstimate) -> dict[str, Any]:

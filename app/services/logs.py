@@ -225,10 +225,7 @@ def _day_write(
     replayed = estimation.refresh(
         session, subject, day, known, plan, defer_store=True, start_rows=start_rows
     )
-    try:
-        advice = estimation.advise(subject, allocator, replayed)
-    except LookupError:  # no plan yet
-        advice = None
+    advice = estimation.advise_if_planned(subject, allocator, replayed)
     return _DayWrite(day, days[day], replayed, advice)
 
 
@@ -240,17 +237,9 @@ def _store_day(
     # the merged values, every field: one upsert returning the stored row (decision 0015)
     row = repository.store_day_log(session, subject.id, day, w.values)
     repository.add_audit(session, principal.id, "day.put", subject.id, {"date": day.isoformat()})
-    recommendation = None
-    if w.advice is not None:
-        recommendation = estimation.issue(session, subject, w.advice, w.replayed)
-    else:
-        estimation.store_pending(session, w.replayed)
-    est = w.replayed.estimate_on(estimation.day_index(subject, day))
-    estimate = None
-    if est is not None:
-        estimate = estimation.estimate_view(day, est)
-    elif stored := repository.list_estimates(session, subject.id, day, day):
-        estimate = estimation.estimate_dict(stored[0])
+    estimate, recommendation = estimation.store_day_extras(
+        session, subject, day, w.replayed, w.advice
+    )
     session.commit()
     # the answer is built after the commit, when SQLite's write slot is free again
     return DayWriteResponse(
