@@ -35,6 +35,13 @@ def _serve(args: argparse.Namespace) -> int:
     from app.db import migrations
 
     settings = get_settings()
+    if args.workers > 1 and settings.database_url.startswith("sqlite"):
+        print(
+            "error: SQLite serves one process: run one worker, or use PostgreSQL "
+            "(DATABASE_URL=postgresql+psycopg://...) for several workers",
+            file=sys.stderr,
+        )
+        return 2
     logging.basicConfig(level=settings.log_level, format="%(message)s")
     if args.migrate:
         migrations.upgrade_head(settings.database_url)
@@ -100,7 +107,12 @@ def _add_service_commands(sub: argparse._SubParsersAction[argparse.ArgumentParse
     serve = sub.add_parser("serve", help="apply migrations, then serve the API with uvicorn")
     serve.add_argument("--host", default="127.0.0.1")
     serve.add_argument("--port", type=int, default=8000)
-    serve.add_argument("--workers", type=int, default=1)
+    serve.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="worker processes (default 1; more than one needs PostgreSQL)",
+    )
     serve.add_argument(
         "--connection-max-age",
         type=int,

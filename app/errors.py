@@ -20,7 +20,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app.core import errors as core_errors
-from app.db.session import DatabaseBusy
+from app.db.session import DatabaseBusy, SubjectGone
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
 REQUEST_ID_HEADER = "X-Request-ID"
@@ -337,6 +337,13 @@ async def database_busy_handler(request: Request, exc: Exception) -> JSONRespons
     )
 
 
+async def subject_gone_handler(request: Request, exc: Exception) -> JSONResponse:
+    """The subject was deleted while the request waited for its lock."""
+    return problem_response(
+        request, type_=NotFound.type, title=NotFound.title, status=404, detail="No such subject."
+    )
+
+
 async def unhandled_error_handler(request: Request, exc: Exception) -> JSONResponse:
     """Last resort: log the traceback, return a generic 500 that reveals nothing."""
     logger.error("unhandled %s on %s", type(exc).__name__, request.url.path, exc_info=exc)
@@ -390,5 +397,6 @@ def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(OperationalError, database_busy_handler)
     app.add_exception_handler(PoolTimeout, database_busy_handler)
     app.add_exception_handler(DatabaseBusy, database_busy_handler)
+    app.add_exception_handler(SubjectGone, subject_gone_handler)
     app.add_exception_handler(Exception, unhandled_error_handler)  # errors in middleware
     app.add_middleware(LastResortMiddleware)

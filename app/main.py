@@ -27,7 +27,7 @@ from app.api.routes import (
 from app.core import observer
 from app.core.allocation import Allocator
 from app.db import migrations
-from app.db.session import build_engine, build_sessionmaker, write_engine
+from app.db.session import Timeouts, build_engine, build_sessionmaker
 from app.errors import install_error_handlers
 from app.middleware import BodyLimitMiddleware, RequestContextMiddleware
 from app.schemas.problem import Problem
@@ -52,9 +52,14 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     """Engine, sessionmaker and allocator are built once here and disposed of at shutdown; the
     observer's compiled kernel is loaded here too."""
     settings: Settings = app.state.settings
-    engine = build_engine(settings.database_url, echo=settings.database_echo)
+    timeouts = Timeouts(
+        connect_s=settings.database_connect_timeout_s,
+        statement_ms=settings.database_statement_timeout_ms,
+        lock_ms=settings.database_lock_timeout_ms,
+        tcp_user_ms=settings.database_tcp_timeout_ms,
+    )
+    engine = build_engine(settings.database_url, echo=settings.database_echo, timeouts=timeouts)
     app.state.engine = engine
-    app.state.write_engine = write_engine(engine)
     app.state.sessionmaker = build_sessionmaker(engine)
     app.state.migration_heads = migrations.head_revisions()
     app.state.allocator = build_allocator()

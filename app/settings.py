@@ -19,6 +19,11 @@ class Settings(BaseSettings):
         validation_alias=AliasChoices("DATABASE_URL", "APP_DATABASE_URL"),
     )
     database_echo: bool = False
+    # PostgreSQL: how long a request waits for the database before it answers 503
+    database_connect_timeout_s: int = Field(default=3, ge=1)
+    database_statement_timeout_ms: int = Field(default=15_000, ge=1)
+    database_lock_timeout_ms: int = Field(default=10_000, ge=1)
+    database_tcp_timeout_ms: int = Field(default=4_000, ge=1)
     max_body_bytes: int = Field(default=1024 * 1024, ge=1)
     cors_origins: list[str] = Field(default_factory=list)
     page_size_max: int = Field(default=100, ge=1)

@@ -1,5 +1,10 @@
-"""Shared fixtures: one migrated database per engine and run, a rolled-back transaction per
-test, the app with its lifespan, and tokens for every role.
+"""Shared fixtures: one migrated database per engine and run, the app with its lifespan, and
+tokens for every role.
+
+API tests run the production path: every request opens its own session through the app's
+``get_session`` and writes through ``write_transaction``, as under ``bodycomp serve``. The test's
+own ``db_session`` (for set-up and for looking at what was stored) commits for real; every row
+is deleted after the test. Repository unit tests may use ``savepoint_session`` instead.
 
 Engines: SQLite always; PostgreSQL when BODYCOMP_TEST_POSTGRES_URL is set (skipped when it is
 not, failed when BODYCOMP_REQUIRE_POSTGRES=1 and the server is missing or unreachable). Each
@@ -19,15 +24,15 @@ from typing import Any
 import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
-from sqlalchemy import Engine, create_engine, select, text
+from sqlalchemy import Engine, create_engine, delete, select, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
 
+from app.db.base import Base
 from app.db.migrations import upgrade_head
 from app.db.models import ApiToken
 from app.db.session import build_engine
-from app.deps import get_session
 from app.main import create_app
 from app.services import auth
 from app.settings import Settings
@@ -107,8 +112,9 @@ def engine(database_url: str) -> Iterator[Engine]:
 
 
 @pytest.fixture
-def db_session(engine: Engine) -> Iterator[Session]:
-    """A session inside an outer transaction that is rolled back after the test.
+def savepoint_session(engine: Engine) -> Iterator[Session]:
+    """A session inside an outer transaction that is rolled back after the test (repository
+    unit tests only).
 
     Commits in the code under test only release a SAVEPOINT (on SQLite this needs the
     pysqlite recipe in app/db/session.py), so nothing outlives the test.
@@ -139,22 +145,49 @@ def running_client(app: FastAPI) -> Iterator[TestClient]:
         yield client
 
 
+def delete_all_rows(engine: Engine) -> None:
+    """Empty every table of the schema (children first)."""
+    with engine.begin() as connection:
+        if connection.dialect.name == "postgresql":
+            names = ", ".join(f'"{t.name}"' for t in Base.metadata.sorted_tables)
+            connection.execute(text(f"TRUNCATE {names}"))
+            return
+        connection.exec_driver_sql("PRAGMA defer_foreign_keys=ON")  # principals <-> subjects
+        for table in reversed(Base.metadata.sorted_tables):
+            connection.execute(delete(table))
+
+
 @pytest.fixture
-def client(app: FastAPI, running_client: TestClient, db_session: Session) -> Iterator[TestClient]:
-    """The client with every request's session bound to this test's transaction."""
+def db_session(running_client: TestClient, app: FastAPI) -> Iterator[Session]:
+    """A session of the app's own sessionmaker for set-up and inspection; it commits for real,
+    and every row is deleted after the test."""
+    session: Session = app.state.sessionmaker()
+    try:
+        yield session
+    finally:
+        session.close()
+        delete_all_rows(app.state.engine)
 
-    def session_override() -> Iterator[Session]:
-        try:
-            yield db_session
-        finally:
-            db_session.rollback()  # what closing a real session does to uncommitted work
 
-    app.dependency_overrides[get_session] = session_override
+@pytest.fixture
+def client(running_client: TestClient, db_session: Session) -> Iterator[TestClient]:
+    """The client of the app as served. Before each request the test's ``db_session`` commits
+    (so its set-up is visible to the request) and after it forgets what it loaded (so it reads
+    what the request stored)."""
+
+    def before(_: Any) -> None:
+        db_session.commit()
+
+    def after(_: Any) -> None:
+        db_session.expire_all()
+
     running_client.headers.clear()
+    hooks = running_client.event_hooks
+    running_client.event_hooks = {"request": [before], "response": [after]}
     try:
         yield running_client
     finally:
-        app.dependency_overrides.clear()
+        running_client.event_hooks = hooks
 
 
 # payloads and tokens

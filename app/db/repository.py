@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import uuid
 from collections.abc import Sequence
-from dataclasses import dataclass
 from datetime import date
 from typing import Any
 
@@ -27,7 +26,6 @@ from sqlalchemy import (
 from sqlalchemy.dialects.postgresql import insert as pg_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session, aliased, make_transient_to_detached
-from sqlalchemy.orm.attributes import set_committed_value
 
 from app.db.base import utcnow
 from app.db.models import (
@@ -66,22 +64,8 @@ def lock_subject_with_plan(session: Session, subject: Subject) -> Plan | None:
 def lock_subject(session: Session, subject_id: uuid.UUID) -> None:
     """Take the per-subject write lock for the rest of the transaction and bump the subject's
     ``revision``, in one ``UPDATE``: on PostgreSQL it locks the row; SQLite has no row locks,
-    and there the write transaction's ``BEGIN IMMEDIATE`` already serialises writers. Every
-    write of a subject's data takes this lock, so an unchanged revision means unchanged data
-    (:func:`claim_revision`)."""
+    and there the write transaction's ``BEGIN IMMEDIATE`` already serialises writers."""
     session.connection().execute(_BUMP, {"sid": subject_id})
-
-
-def claim_revision(session: Session, subject: Subject, seen: int) -> bool:
-    """Take the subject's write lock (as :func:`lock_subject`) if its revision is still ``seen``
-    and it is not deleted: then nothing of the subject was written since the read that saw
-    ``seen``, and a write prepared from that read may be stored (decision 0013). Returns
-    whether it was; ``subject.revision`` follows the bump."""
-    claimed = session.connection().execute(_CLAIM, {"sid": subject.id, "seen": seen}).rowcount
-    if claimed == 1:
-        set_committed_value(subject, "revision", seen + 1)
-        return True
-    return False
 
 
 # principals and tokens
@@ -131,25 +115,6 @@ def get_token(session: Session, token_id: uuid.UUID) -> tuple[ApiToken, Principa
 def get_subject(session: Session, subject_id: uuid.UUID) -> Subject | None:
     """The subject unless soft-deleted (read by every subject route: ``_LIVE_SUBJECT``)."""
     return session.scalars(_LIVE_SUBJECT, {"sid": subject_id}).first()
-
-
-@dataclass(frozen=True, slots=True)
-class PlanAsRead:
-    """A subject's current plan (None without one) as :func:`get_subject_with_plan` read it
-    with the subject's row: both from one snapshot, dated by the subject's ``revision``."""
-
-    plan: Plan | None
-
-
-def get_subject_with_plan(
-    session: Session, subject_id: uuid.UUID
-) -> tuple[Subject | None, PlanAsRead | None]:
-    """The subject unless soft-deleted, with its current plan, in one statement; (None, None)
-    without a live subject."""
-    row = session.execute(_LIVE_WITH_PLAN, {"sid": subject_id}).first()
-    if row is None:
-        return None, None
-    return row[0], PlanAsRead(row[1])
 
 
 def subject_by_external_id(
@@ -512,7 +477,6 @@ _TOKEN_BY_HASH = (
 )
 _LIVE_SUBJECT = select(Subject).where(Subject.id == _SID, Subject.deleted_at.is_(None))
 _WITH_PLAN = _with_current_plan(Subject).where(Subject.id == _SID)
-_LIVE_WITH_PLAN = _WITH_PLAN.where(Subject.deleted_at.is_(None))
 _SUBJECTS = Subject.__table__
 assert isinstance(_SUBJECTS, Table)
 _BUMP = update(_SUBJECTS).where(_SUBJECTS.c.id == _SID).values(revision=_SUBJECTS.c.revision + 1)
@@ -520,15 +484,6 @@ _BUMP = update(_SUBJECTS).where(_SUBJECTS.c.id == _SID).values(revision=_SUBJECT
 # returns it (with the new revision) and its current plan: one statement
 _BUMPED = _BUMP.returning(*_SUBJECTS.c).cte("bumped")
 _LOCK_WITH_PLAN = _with_current_plan(aliased(Subject, _BUMPED))
-_CLAIM = (
-    update(_SUBJECTS)
-    .where(
-        _SUBJECTS.c.id == _SID,
-        _SUBJECTS.c.revision == bindparam("seen"),
-        _SUBJECTS.c.deleted_at.is_(None),
-    )
-    .values(revision=_SUBJECTS.c.revision + 1)
-)
 _NEWEST_VERSION = (
     select(func.max(Recommendation.version))
     .where(Recommendation.subject_id == _SID, Recommendation.date == bindparam("day"))

@@ -16,8 +16,8 @@ from sqlalchemy.orm import Session
 from app.db import repository
 from app.db.base import utcnow
 from app.db.models import ApiToken, Principal, Subject
-from app.db.session import when_writing
-from app.errors import Conflict, NotFound, Unauthorized, ValidationProblem
+from app.db.session import write_transaction
+from app.errors import Conflict, NotFound, SecretAlreadyIssued, Unauthorized, ValidationProblem
 from app.schemas.token import (
     DeviceTokenCreate,
     PrincipalCreate,
@@ -70,10 +70,9 @@ def created(token: ApiToken, principal: Principal, secret: str) -> TokenCreated:
 def authenticate(session: Session, secret: str, *, touch: bool) -> Principal:
     """The principal holding ``secret``; 401 when unknown, revoked or expired.
 
-    ``touch`` records ``last_used_at`` (at most once a minute) in the request's write
-    transaction; only write requests touch, so a read never has to take the database's write
-    lock. A request whose token row is being touched by another skips it rather than wait:
-    every write of a busy device would otherwise queue behind that row lock.
+    ``touch`` records ``last_used_at`` (at most once a minute) in a short write transaction of
+    its own; only write requests touch, so a read never takes a write lock. A request whose
+    token row another transaction is touching skips it rather than wait.
     """
     found = repository.token_by_hash(session, hash_secret(secret))
     if found is None:
@@ -86,12 +85,9 @@ def authenticate(session: Session, secret: str, *, touch: bool) -> Principal:
         raise Unauthorized("The bearer token has expired.")
     stale = token.last_used_at is None or now - token.last_used_at > LAST_USED_RESOLUTION
     if touch and stale:
-
-        def record_use() -> None:
+        with write_transaction(session):
             if repository.claim_token_row(session, token.id):
                 token.last_used_at = now
-
-        when_writing(session, record_use)  # in the write transaction (decision 0012)
     return principal
 
 
@@ -104,17 +100,17 @@ def create_token(
     """
     if role not in ("admin", "clinician"):
         raise ValueError(f"role must be admin or clinician, got {role!r}")
-    principal = repository.find_principal(session, role, name)
-    if principal is None:
-        principal = Principal(name=name, role=role)
-        session.add(principal)
-        session.flush()
-        repository.add_audit(session, None, "principal.create", detail={"id": str(principal.id)})
-    token, secret = _issue(session, principal, lifetime)
-    repository.add_audit(
-        session, None, "token.create", detail={"id": str(token.id), "principal": str(principal.id)}
-    )
-    session.commit()
+    with write_transaction(session):
+        principal = repository.find_principal(session, role, name)
+        if principal is None:
+            principal = Principal(name=name, role=role)
+            session.add(principal)
+            session.flush()
+            detail = {"id": str(principal.id)}
+            repository.add_audit(session, None, "principal.create", detail=detail)
+        token, secret = _issue(session, principal, lifetime)
+        detail = {"id": str(token.id), "principal": str(principal.id)}
+        repository.add_audit(session, None, "token.create", detail=detail)
     return principal, secret
 
 
@@ -124,19 +120,35 @@ def _record_token(session: Session, claim: idempotency.Claim | None, view: Token
 
 
 def create_clinician(
-    session: Session, admin: Principal, payload: PrincipalCreate, claim: idempotency.Claim | None
-) -> PrincipalRead:
-    """A new clinician (names are unique among clinicians). Commits."""
-    if repository.find_principal(session, "clinician", payload.name) is not None:
-        raise Conflict(f"A clinician named {payload.name!r} already exists.")
-    principal = Principal(name=payload.name, role="clinician")
-    session.add(principal)
-    session.flush()
-    repository.add_audit(session, admin.id, "principal.create", detail={"id": str(principal.id)})
-    view = PrincipalRead.model_validate(principal)
-    idempotency.record(session, claim, 201, view)
-    session.commit()
+    session: Session, admin: Principal, payload: PrincipalCreate, key: str | None
+) -> PrincipalRead | idempotency.Replay:
+    """A new clinician (names are unique among clinicians). Commits; a retry with the same
+    ``key`` answers the stored response."""
+    with write_transaction(session):
+        claim = idempotency.claim(session, admin.id, None, key, "principals", payload)
+        if claim is not None and claim.replay is not None:
+            return claim.replay
+        if repository.find_principal(session, "clinician", payload.name) is not None:
+            raise Conflict(f"A clinician named {payload.name!r} already exists.")
+        principal = Principal(name=payload.name, role="clinician")
+        session.add(principal)
+        session.flush()
+        detail = {"id": str(principal.id)}
+        repository.add_audit(session, admin.id, "principal.create", detail=detail)
+        view = PrincipalRead.model_validate(principal)
+        idempotency.record(session, claim, 201, view)
     return view
+
+
+def _refuse_secret_replay(claim: idempotency.Claim | None) -> None:
+    if claim is not None and claim.replay is not None:
+        body = claim.replay.body
+        token_id = body.get("id") if isinstance(body, dict) else None
+        raise SecretAlreadyIssued(
+            "A token was already issued for this Idempotency-Key and its secret is shown only "
+            "once; revoke it and create a new one.",
+            token_id=token_id,
+        )
 
 
 def mint_token(
@@ -144,26 +156,29 @@ def mint_token(
     admin: Principal,
     payload: TokenCreate,
     default_days: int | None,
-    claim: idempotency.Claim | None,
+    key: str | None,
 ) -> TokenCreated:
     """An admin issues a token to an admin or clinician. Commits."""
-    principal = repository.get_principal(session, payload.principal_id)
-    if principal is None:
-        raise ValidationProblem.single(["body", "principal_id"], "no such principal")
-    if principal.role == "device":
-        raise ValidationProblem.single(
-            ["body", "principal_id"], "device tokens are minted by the subject's clinician"
+    with write_transaction(session):
+        claim = idempotency.claim(session, admin.id, None, key, "tokens", payload)
+        _refuse_secret_replay(claim)
+        principal = repository.get_principal(session, payload.principal_id)
+        if principal is None:
+            raise ValidationProblem.single(["body", "principal_id"], "no such principal")
+        if principal.role == "device":
+            raise ValidationProblem.single(
+                ["body", "principal_id"], "device tokens are minted by the subject's clinician"
+            )
+        lifetime = _lifetime(payload.expires_in_days, default_days)
+        token, secret = _issue(session, principal, lifetime)
+        repository.add_audit(
+            session,
+            admin.id,
+            "token.create",
+            detail={"id": str(token.id), "principal": str(principal.id)},
         )
-    token, secret = _issue(session, principal, _lifetime(payload.expires_in_days, default_days))
-    repository.add_audit(
-        session,
-        admin.id,
-        "token.create",
-        detail={"id": str(token.id), "principal": str(principal.id)},
-    )
-    view = created(token, principal, secret)
-    _record_token(session, claim, view)
-    session.commit()
+        view = created(token, principal, secret)
+        _record_token(session, claim, view)
     return view
 
 
@@ -173,25 +188,28 @@ def mint_device_token(
     subject: Subject,
     payload: DeviceTokenCreate,
     default_days: int | None,
-    claim: idempotency.Claim | None,
+    key: str | None,
 ) -> TokenCreated:
     """A new device principal bound to ``subject`` and its token. Commits."""
-    device = Principal(
-        name=payload.name, role="device", owner_id=clinician.id, subject_id=subject.id
-    )
-    session.add(device)
-    session.flush()
-    token, secret = _issue(session, device, _lifetime(payload.expires_in_days, default_days))
-    repository.add_audit(
-        session,
-        clinician.id,
-        "token.create",
-        subject.id,
-        {"id": str(token.id), "principal": str(device.id)},
-    )
-    view = created(token, device, secret)
-    _record_token(session, claim, view)
-    session.commit()
+    with write_transaction(session, subject):
+        claim = idempotency.claim(session, clinician.id, subject.id, key, "device-tokens", payload)
+        _refuse_secret_replay(claim)
+        device = Principal(
+            name=payload.name, role="device", owner_id=clinician.id, subject_id=subject.id
+        )
+        session.add(device)
+        session.flush()
+        lifetime = _lifetime(payload.expires_in_days, default_days)
+        token, secret = _issue(session, device, lifetime)
+        repository.add_audit(
+            session,
+            clinician.id,
+            "token.create",
+            subject.id,
+            {"id": str(token.id), "principal": str(device.id)},
+        )
+        view = created(token, device, secret)
+        _record_token(session, claim, view)
     return view
 
 
@@ -200,20 +218,20 @@ def revoke_token(session: Session, caller: Principal, token_id: uuid.UUID) -> No
 
     Anything else is 404, like a token that does not exist. Commits.
     """
-    found = repository.get_token(session, token_id)
-    if found is None:
-        raise NotFound("No such token.")
-    token, holder = found
-    allowed = (
-        caller.role == "admin"
-        or holder.id == caller.id
-        or (holder.role == "device" and holder.owner_id == caller.id)
-    )
-    if not allowed:
-        raise NotFound("No such token.")
-    if token.revoked_at is None:
-        token.revoked_at = utcnow()
-        repository.add_audit(
-            session, caller.id, "token.revoke", holder.subject_id, {"id": str(token.id)}
+    with write_transaction(session):
+        found = repository.get_token(session, token_id)
+        if found is None:
+            raise NotFound("No such token.")
+        token, holder = found
+        allowed = (
+            caller.role == "admin"
+            or holder.id == caller.id
+            or (holder.role == "device" and holder.owner_id == caller.id)
         )
-    session.commit()
+        if not allowed:
+            raise NotFound("No such token.")
+        if token.revoked_at is None:
+            token.revoked_at = utcnow()
+            repository.add_audit(
+                session, caller.id, "token.revoke", holder.subject_id, {"id": str(token.id)}
+            )

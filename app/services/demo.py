@@ -18,6 +18,7 @@ from app.schemas.day import DayPut
 from app.schemas.measurement import MeasurementCreate
 from app.schemas.subject import SubjectCreate
 from app.services import auth, logs, subjects
+from app.services.idempotency import Replay
 
 DEMO_DAYS = 120
 DEMO_DXA_DAYS = (0, 90)
@@ -63,8 +64,9 @@ def create_demo(session: Session, allocator: Allocator, days: int = DEMO_DAYS) -
     )
     owner = repository.get_principal(session, principal_id)
     assert owner is not None
-    view, _ = subjects.create_subject(session, owner, payload, None)
-    subject_id = view.id
+    created = subjects.create_subject(session, owner, payload, None)
+    assert not isinstance(created, Replay), "no Idempotency-Key, no replay"
+    subject_id = created[0].id
     # Day by day, as the phone app posts them: each write issues the next day's
     # recommendation, so the demo has a daily record of them.
     for k in range(days):

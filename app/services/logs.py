@@ -18,8 +18,8 @@ from app.core.allocation import Allocator
 from app.db import repository
 from app.db.base import utcnow
 from app.db.models import DayLog, Measurement, Plan, Principal, Subject
-from app.db.session import reads_before_writing, start_writing
-from app.errors import Conflict, NotFound, ValidationProblem
+from app.db.session import write_transaction
+from app.errors import Conflict, ValidationProblem
 from app.schemas.day import (
     DAY_FIELDS,
     DayBatch,
@@ -37,18 +37,6 @@ MAX_FUTURE_DAYS = 1
 MAX_DAILY_WEIGHT_CHANGE_KG = 5.0
 Loc = list[str | int]
 Values = dict[str, Any]
-
-
-def _lock(session: Session, subject: Subject) -> Plan | None:
-    """Take the subject's write lock and re-read it (it may have been deleted meanwhile) with its
-    current plan, in one statement; returns the plan."""
-    try:
-        plan = repository.lock_subject_with_plan(session, subject)
-    except LookupError as exc:
-        raise NotFound("No such subject.") from exc
-    if subject.deleted_at is not None:
-        raise NotFound("No such subject.")
-    return plan
 
 
 def today_utc() -> date:
@@ -167,29 +155,18 @@ def put_day(
     day: date,
     payload: DayPut,
     allocator: Allocator | None,
-    plan_as_read: repository.PlanAsRead | None = None,
 ) -> DayWriteResponse:
-    """Upsert one day's log, re-estimate from that day, issue the next recommendation, commit.
-
-    A session that reads before it writes (SQLite's write slot; decision 0013) computes all of
-    it from a read first, and stores it holding the slot if the subject's revision is still the
-    one that read saw; if the subject was written meanwhile, it does it all again holding the
-    lock. Elsewhere it takes the lock first. ``plan_as_read``: the current plan as read with
-    ``subject`` (``repository.get_subject_with_plan``), else it is read here."""
-    if reads_before_writing(session):
-        # the subject was read in this read transaction (``deps``): its revision dates the read
-        seen = subject.revision
-        if plan_as_read is None:
-            plan = repository.current_plan(session, subject.id)
-        else:
-            plan = plan_as_read.plan
-        ahead = _day_write(session, subject, plan, day, payload, allocator)
-        start_writing(session)
-        if repository.claim_revision(session, subject, seen):
-            return _store_day(session, principal, subject, ahead)
-    plan = _lock(session, subject)
-    computed = _day_write(session, subject, plan, day, payload, allocator)
-    return _store_day(session, principal, subject, computed)
+    """Upsert one day's log, re-estimate from that day, issue the next recommendation, commit."""
+    with write_transaction(session, subject) as plan:
+        computed = _day_write(session, subject, plan, day, payload, allocator)
+        row, estimate, recommendation = _store_day(session, principal, subject, computed)
+    return DayWriteResponse(
+        day=DayRead.model_validate(row),
+        estimate=None if estimate is None else EstimateRead.model_validate(estimate),
+        recommendation=None
+        if recommendation is None
+        else RecommendationRead.model_validate(recommendation),
+    )
 
 
 @dataclass(slots=True)
@@ -231,8 +208,9 @@ def _day_write(
 
 def _store_day(
     session: Session, principal: Principal, subject: Subject, w: _DayWrite
-) -> DayWriteResponse:
-    """Store what :func:`_day_write` computed, holding the subject's lock, and commit."""
+) -> tuple[Any, dict[str, Any] | None, dict[str, Any] | None]:
+    """Store what :func:`_day_write` computed: the day row, the audit entry, the estimates and
+    the recommendation."""
     day = w.day
     # the merged values, every field: one upsert returning the stored row (decision 0015)
     row = repository.store_day_log(session, subject.id, day, w.values)
@@ -240,15 +218,7 @@ def _store_day(
     estimate, recommendation = estimation.store_day_extras(
         session, subject, day, w.replayed, w.advice
     )
-    session.commit()
-    # the answer is built after the commit, when SQLite's write slot is free again
-    return DayWriteResponse(
-        day=DayRead.model_validate(row),
-        estimate=None if estimate is None else EstimateRead.model_validate(estimate),
-        recommendation=None
-        if recommendation is None
-        else RecommendationRead.model_validate(recommendation),
-    )
+    return row, estimate, recommendation
 
 
 def put_days(
@@ -257,10 +227,10 @@ def put_days(
     subject: Subject,
     payload: DayBatch,
     allocator: Allocator | None,
-    claim: idempotency.Claim | None,
-) -> DayBatchResponse:
-    """Upsert many days, all or nothing; re-estimate from the earliest, commit."""
-    plan = _lock(session, subject)
+    key: str | None,
+) -> DayBatchResponse | idempotency.Replay:
+    """Upsert many days, all or nothing; re-estimate from the earliest, commit. A retry with
+    the same ``key`` answers the stored response."""
     changed: dict[date, Loc] = {}
     for i, item in enumerate(payload.days):
         loc: Loc = ["body", "days", i]
@@ -268,6 +238,24 @@ def put_days(
         if item.date in changed:
             raise ValidationProblem.single([*loc, "date"], "appears more than once in the batch")
         changed[item.date] = loc
+    with write_transaction(session, subject) as plan:
+        claim = idempotency.claim(session, principal.id, subject.id, key, "days", payload)
+        if claim is not None and claim.replay is not None:
+            return claim.replay
+        result = _store_days(session, principal, subject, plan, payload, changed, allocator)
+        idempotency.record(session, claim, 200, result)
+    return result
+
+
+def _store_days(
+    session: Session,
+    principal: Principal,
+    subject: Subject,
+    plan: Plan | None,
+    payload: DayBatch,
+    changed: dict[date, Loc],
+    allocator: Allocator | None,
+) -> DayBatchResponse:
     first, last = min(changed), max(changed)
     span = (first - timedelta(days=1), last + timedelta(days=1))
     window, start_rows = _day_window(session, subject, plan, *span, first)
@@ -287,14 +275,11 @@ def put_days(
         session, subject, first, known, plan, defer_store=True, start_rows=start_rows
     )
     estimate, recommendation = _extras(session, subject, last, allocator, replayed)
-    result = DayBatchResponse(
+    return DayBatchResponse(
         days=[DayRead.model_validate(row) for row in stored],
         estimate=estimate,
         recommendation=recommendation,
     )
-    idempotency.record(session, claim, 200, result)
-    session.commit()
-    return result
 
 
 def list_days(
@@ -310,11 +295,27 @@ def add_measurement(
     subject: Subject,
     payload: MeasurementCreate,
     allocator: Allocator | None,
-    claim: idempotency.Claim | None,
-) -> MeasurementRead:
-    """Store a DXA result (one per date), re-estimate from its date, commit."""
-    plan = _lock(session, subject)
+    key: str | None,
+) -> MeasurementRead | idempotency.Replay:
+    """Store a DXA result (one per date), re-estimate from its date, commit. A retry with the
+    same ``key`` answers the stored response."""
     check_date(subject, payload.date, ["body", "date"])
+    with write_transaction(session, subject) as plan:
+        claim = idempotency.claim(session, principal.id, subject.id, key, "measurements", payload)
+        if claim is not None and claim.replay is not None:
+            return claim.replay
+        result = _store_measurement(session, principal, subject, plan, payload)
+        idempotency.record(session, claim, 201, result)
+    return result
+
+
+def _store_measurement(
+    session: Session,
+    principal: Principal,
+    subject: Subject,
+    plan: Plan | None,
+    payload: MeasurementCreate,
+) -> MeasurementRead:
     if repository.get_measurement_on(session, subject.id, payload.date, payload.method):
         raise Conflict(f"A {payload.method} result for {payload.date.isoformat()} already exists.")
     weight = repository.latest_weight_on_or_before(session, subject.id, payload.date)
@@ -339,10 +340,7 @@ def add_measurement(
         {"id": str(row.id), "date": payload.date.isoformat()},
     )  # fmt: skip
     estimation.refresh(session, subject, payload.date, plan=plan)
-    result = MeasurementRead.model_validate(row)
-    idempotency.record(session, claim, 201, result)
-    session.commit()
-    return result
+    return MeasurementRead.model_validate(row)
 
 
 def list_measurements(session: Session, subject: Subject) -> Sequence[MeasurementRead]:

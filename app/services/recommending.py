@@ -11,6 +11,7 @@ from app.core import advisor, model
 from app.core.allocation import Allocator
 from app.db import repository
 from app.db.models import Subject
+from app.db.session import write_transaction
 from app.errors import NotFound, ValidationProblem
 from app.schemas.estimate import EstimateRead, RecommendationRead, ReferencePoint
 from app.schemas.forecast import SubjectForecastRequest, SubjectForecastResponse
@@ -58,17 +59,14 @@ def reference(
 def current(session: Session, subject: Subject, allocator: Allocator) -> RecommendationRead:
     """The next day's recommendation: the stored record, or a new version issued and committed.
 
-    A read may issue a record, so its route opens a write transaction up front (``writes``)
-    and the subject's lock is taken here.
+    A read may issue a record, so it runs in a write transaction under the subject's lock.
     """
-    repository.lock_subject(session, subject.id)
-    try:
-        rec = estimation.current_recommendation(session, subject, allocator)
-    except LookupError as exc:
-        raise NotFound("The subject has no plan.") from exc
-    result = RecommendationRead.model_validate(rec)
-    session.commit()
-    return result
+    with write_transaction(session, subject):
+        try:
+            rec = estimation.current_recommendation(session, subject, allocator)
+        except LookupError as exc:
+            raise NotFound("The subject has no plan.") from exc
+    return RecommendationRead.model_validate(rec)
 
 
 def forecast(

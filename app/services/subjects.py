@@ -15,6 +15,7 @@ from app.core.trajectory import CubicReference
 from app.db import repository
 from app.db.base import utcnow
 from app.db.models import Plan, Principal, Subject
+from app.db.session import write_transaction
 from app.errors import Conflict, InvalidPlan, PreconditionFailed, ValidationProblem
 from app.schemas.common import Page
 from app.schemas.subject import (
@@ -180,12 +181,26 @@ def create_subject(
     session: Session,
     owner: Principal,
     payload: SubjectCreate,
-    claim: idempotency.Claim | None,
-) -> tuple[SubjectRead, str]:
-    """Store a subject (missing lean/ECF derived and marked) with plan version 1. Commits."""
+    key: str | None,
+) -> tuple[SubjectRead, str] | idempotency.Replay:
+    """Store a subject (missing lean/ECF derived and marked) with plan version 1. Commits; a
+    retry with the same ``key`` answers the stored response."""
     baseline = _baseline(payload)
     _check_birth_date(payload.birth_date, payload.baseline.date)
-    _check_external_id(session, owner.id, payload.external_id)
+    with write_transaction(session):
+        claim = idempotency.claim(session, owner.id, None, key, "subjects", payload)
+        if claim is not None and claim.replay is not None:
+            return claim.replay
+        _check_external_id(session, owner.id, payload.external_id)
+        subject, plan = _store_subject(session, owner, payload, baseline)
+        result = view(subject, plan)
+        idempotency.record(session, claim, 201, result)
+    return result, etag(subject, plan)
+
+
+def _store_subject(
+    session: Session, owner: Principal, payload: SubjectCreate, baseline: Baseline
+) -> tuple[Subject, Plan]:
     b = payload.baseline
     subject = Subject(
         owner_id=owner.id, external_id=payload.external_id, sex=payload.sex,
@@ -202,10 +217,7 @@ def create_subject(
     session.add(plan)
     session.flush()
     repository.add_audit(session, owner.id, "subject.create", subject.id, {"plan_version": 1})
-    result = view(subject, plan)
-    idempotency.record(session, claim, 201, result)
-    session.commit()
-    return result, etag(subject, plan)
+    return subject, plan
 
 
 def read_subject(session: Session, subject: Subject) -> tuple[SubjectRead, str]:
@@ -230,49 +242,49 @@ def update_subject(
     if_match: str | None,
 ) -> tuple[SubjectRead, str]:
     """Change descriptive fields and/or add a plan version, under If-Match. Commits."""
-    plan = repository.lock_subject_with_plan(session, subject)
-    assert plan is not None, "every subject is created with a plan"
-    check_if_match(if_match, etag(subject, plan))
-    fields = payload.model_fields_set
-    if "external_id" in fields and payload.external_id != subject.external_id:
-        _check_external_id(session, subject.owner_id, payload.external_id)
-        subject.external_id = payload.external_id
-    if "birth_date" in fields:
-        _check_birth_date(payload.birth_date, subject.baseline_date)
-        subject.birth_date = payload.birth_date
-    if "height_cm" in fields:
-        subject.height_cm = payload.height_cm
-    if payload.sex is not None:
-        subject.sex = payload.sex
-    detail: dict[str, object] = {"fields": sorted(fields)}
-    if payload.plan is not None:
-        # a new version starts today (the baseline day at the earliest) from the latest estimate
-        start = max(subject.baseline_date, datetime.now(UTC).date())
-        known = repository.list_estimates(session, subject.id, to_date=start)
-        weight = known[-1].weight_kg if known else subject.baseline_weight_kg
-        fat = known[-1].fat_mass_kg if known else subject.baseline_fat_mass_kg
-        y0 = weight if payload.plan.output == "body_mass" else fat
-        plan = _new_plan(subject, payload.plan, plan.version + 1, start, y0, weight)
-        session.add(plan)
-        detail["plan_version"] = plan.version
-    subject.updated_at = utcnow()
-    session.flush()
-    if payload.plan is not None:
-        # the estimates and the controller memories they carry depend on the plan: rebuild them
-        estimation.refresh(session, subject, subject.baseline_date)
-    repository.add_audit(session, principal.id, "subject.update", subject.id, detail)
-    session.commit()
+    with write_transaction(session, subject) as plan:
+        assert plan is not None, "every subject is created with a plan"
+        check_if_match(if_match, etag(subject, plan))
+        fields = payload.model_fields_set
+        if "external_id" in fields and payload.external_id != subject.external_id:
+            _check_external_id(session, subject.owner_id, payload.external_id)
+            subject.external_id = payload.external_id
+        if "birth_date" in fields:
+            _check_birth_date(payload.birth_date, subject.baseline_date)
+            subject.birth_date = payload.birth_date
+        if "height_cm" in fields:
+            subject.height_cm = payload.height_cm
+        if payload.sex is not None:
+            subject.sex = payload.sex
+        detail: dict[str, object] = {"fields": sorted(fields)}
+        if payload.plan is not None:
+            # a new version starts today (the baseline day at the earliest) from the latest
+            # estimate
+            start = max(subject.baseline_date, datetime.now(UTC).date())
+            known = repository.list_estimates(session, subject.id, to_date=start)
+            weight = known[-1].weight_kg if known else subject.baseline_weight_kg
+            fat = known[-1].fat_mass_kg if known else subject.baseline_fat_mass_kg
+            y0 = weight if payload.plan.output == "body_mass" else fat
+            plan = _new_plan(subject, payload.plan, plan.version + 1, start, y0, weight)
+            session.add(plan)
+            detail["plan_version"] = plan.version
+        subject.updated_at = utcnow()
+        session.flush()
+        if payload.plan is not None:
+            # the estimates and the controller memories they carry depend on the plan:
+            # rebuild them
+            estimation.refresh(session, subject, subject.baseline_date)
+        repository.add_audit(session, principal.id, "subject.update", subject.id, detail)
     return view(subject, plan), etag(subject, plan)
 
 
 def delete_subject(session: Session, principal: Principal, subject: Subject) -> None:
     """Hide the subject (soft delete: its health records are kept). Commits."""
-    repository.lock_subject(session, subject.id)
-    now = utcnow()
-    subject.deleted_at = now
-    subject.updated_at = now
-    repository.add_audit(session, principal.id, "subject.delete", subject.id)
-    session.commit()
+    with write_transaction(session, subject):
+        now = utcnow()
+        subject.deleted_at = now
+        subject.updated_at = now
+        repository.add_audit(session, principal.id, "subject.delete", subject.id)
 
 
 def plans_of(session: Session, subject: Subject) -> Sequence[Plan]:

@@ -78,6 +78,18 @@ def test_serve_migrates_then_runs_the_factory(
     assert (kwargs["host"], kwargs["port"]) == ("127.0.0.1", 8123)
 
 
+def test_serve_refuses_several_workers_on_sqlite(
+    database_file: str, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    calls: list[Any] = []
+    monkeypatch.setattr("uvicorn.run", lambda *a, **k: calls.append(k))
+    assert cli.main(["serve", "--no-migrate", "--workers", "2"]) == 2
+    assert calls == []
+    error = capsys.readouterr().err
+    assert error.startswith("error: SQLite serves one process")
+    assert "PostgreSQL" in error
+
+
 @pytest.mark.parametrize(
     ("argv", "expected"),
     [
@@ -90,6 +102,9 @@ def test_serve_migrates_then_runs_the_factory(
 def test_serve_limits_a_connections_age_with_several_workers(
     database_file: str, monkeypatch: pytest.MonkeyPatch, argv: list[str], expected: int | None
 ) -> None:
+    # several workers need PostgreSQL (nothing connects: uvicorn.run is replaced)
+    monkeypatch.setenv("DATABASE_URL", "postgresql+psycopg://nobody@127.0.0.1:1/none")
+    get_settings.cache_clear()
     calls: list[dict[str, Any]] = []
     monkeypatch.setattr("uvicorn.run", lambda *a, **k: calls.append(k))
     assert cli.main(["serve", "--no-migrate", *argv]) == 0

@@ -1,48 +1,79 @@
-"""Which requests open a write transaction (BEGIN IMMEDIATE on SQLite): every non-GET, and
-GET endpoints marked ``@writes``; plain reads stay deferred so they never block writers."""
+"""Who waits for whom: endpoints that store nothing never take a write lock, and a long
+forecast does not hold up another subject's write (decision 0016)."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import time
+import uuid
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
 
-import pytest
+from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
-from app.db.migrations import upgrade_head
-from app.db.session import IMMEDIATE
-from app.deps import SessionDep, writes
-from app.main import create_app
-from app.settings import Settings
+from app.db import repository
+from app.db.session import write_transaction
+from tests.support import bearer, today
+
+FORECASTS = 4  # in flight at once, each two years under the plan's controller
+READS = [
+    ("GET", ""),
+    ("GET", "/days"),
+    ("GET", "/estimates"),
+    ("GET", "/measurements"),
+    ("GET", "/recommendations"),
+    ("GET", "/reference"),
+    ("POST", "/forecast"),
+]
 
 
-@pytest.fixture(scope="module")
-def probe_client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
-    url = f"sqlite:///{tmp_path_factory.mktemp('tx') / 'tx.db'}"
-    upgrade_head(url)
-    app = create_app(Settings(database_url=url))
-
-    def mode(session: SessionDep) -> dict[str, bool]:
-        options = session.connection().get_execution_options()
-        return {"immediate": bool(options.get(IMMEDIATE, False))}
-
-    @writes
-    def marked(session: SessionDep) -> dict[str, bool]:
-        return mode(session)
-
-    app.get("/probe/read")(mode)
-    app.get("/probe/marked")(marked)
-    app.post("/probe/write")(mode)
-    with TestClient(app) as client:
-        yield client
-
-
-@pytest.mark.parametrize(
-    ("method", "path", "immediate"),
-    [("GET", "/probe/read", False), ("GET", "/probe/marked", True), ("POST", "/probe/write", True)],
-)
-def test_write_transactions(
-    probe_client: TestClient, method: str, path: str, immediate: bool
+def test_reads_and_forecasts_answer_while_a_write_holds_the_subject(
+    app: FastAPI, client: TestClient, clinician_token: str, subject: dict[str, Any]
 ) -> None:
-    response = probe_client.request(method, path)
+    """A write transaction on the subject is open (on SQLite it holds the process's turn to
+    write); every read and the forecast still answer at once."""
+    headers = bearer(clinician_token)
+    base = f"/v1/subjects/{subject['id']}"
+    with app.state.sessionmaker() as holder:
+        row = repository.get_subject(holder, uuid.UUID(subject["id"]))
+        assert row is not None
+        with write_transaction(holder, row):
+            for method, path in READS:
+                body = {"days": 30} if method == "POST" else None
+                started = time.monotonic()
+                response = client.request(method, base + path, json=body, headers=headers)
+                assert response.status_code == 200, (path, response.text)
+                assert time.monotonic() - started < 2.0, path
+
+
+def test_a_long_forecast_does_not_hold_up_another_subjects_write(
+    client: TestClient,
+    clinician_token: str,
+    subject: dict[str, Any],
+    make_subject: Any,
+) -> None:
+    headers = bearer(clinician_token)
+    other = make_subject(clinician_token)
+    url = f"/v1/subjects/{subject['id']}/forecast"
+
+    def forecast() -> float:
+        response = client.post(url, json={"days": 730}, headers=headers)
+        assert response.status_code == 200, response.text
+        return time.monotonic()
+
+    with ThreadPoolExecutor(FORECASTS) as pool:
+        started = time.monotonic()
+        running = [pool.submit(forecast) for _ in range(FORECASTS)]
+        time.sleep(0.2)  # the forecasts are under way
+        put_started = time.monotonic()
+        response = client.put(
+            f"/v1/subjects/{other['id']}/days/{today().isoformat()}",
+            json={"weight_kg": 99.5},
+            headers=headers,
+        )
+        answered = time.monotonic()
+        ended = max(f.result() for f in running)
     assert response.status_code == 200, response.text
-    assert response.json() == {"immediate": immediate}
+    assert answered - put_started < 1.0
+    # the write answered while forecasts were still in flight (else nothing was shown)
+    assert ended > answered, f"the forecasts took only {ended - started:.2f} s"

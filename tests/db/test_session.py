@@ -16,7 +16,12 @@ from sqlalchemy.orm import Session
 from app.db import repository
 from app.db.migrations import upgrade_head
 from app.db.models import DayLog, Principal, Recommendation, Subject
-from app.db.session import build_engine, build_sessionmaker, write_engine
+from app.db.session import (
+    DatabaseBusy,
+    build_engine,
+    build_sessionmaker,
+    write_transaction,
+)
 
 
 def _subject(session: Session) -> Subject:
@@ -64,27 +69,63 @@ def test_commit_inside_a_test_transaction_does_not_outlive_it(engine: Engine) ->
         assert fresh.scalar(select(Principal).where(Principal.name == name)) is None
 
 
-def test_savepoint_rollback_keeps_the_outer_work(db_session: Session) -> None:
-    db_session.add(Principal(name="kept", role="admin"))
-    db_session.flush()
-    with db_session.begin_nested() as nested:
-        db_session.add(Principal(name="dropped", role="admin"))
-        db_session.flush()
+def test_savepoint_rollback_keeps_the_outer_work(savepoint_session: Session) -> None:
+    savepoint_session.add(Principal(name="kept", role="admin"))
+    savepoint_session.flush()
+    with savepoint_session.begin_nested() as nested:
+        savepoint_session.add(Principal(name="dropped", role="admin"))
+        savepoint_session.flush()
         nested.rollback()
-    names = set(db_session.scalars(select(Principal.name)))
+    names = set(savepoint_session.scalars(select(Principal.name)))
     assert "kept" in names
     assert "dropped" not in names
 
 
-def test_sqlite_write_session_takes_the_write_lock_at_begin(
+def test_sqlite_write_transaction_takes_the_write_lock_at_begin(
     sqlite_engine: Engine, tmp_path: Path
 ) -> None:
-    with build_sessionmaker(sqlite_engine)(bind=write_engine(sqlite_engine)) as session:
-        session.execute(select(Principal)).all()  # a write session's first statement
+    with build_sessionmaker(sqlite_engine)() as session, write_transaction(session):
+        session.execute(select(Principal)).all()
         other = sqlite3.connect(tmp_path / "session.db", timeout=0, isolation_level=None)
         with pytest.raises(sqlite3.OperationalError, match="locked"):
             other.execute("BEGIN IMMEDIATE")
         other.close()
+
+
+def test_sqlite_writers_of_one_process_queue_on_one_lock(sqlite_engine: Engine) -> None:
+    """A second writer of the process waits for the first's commit, and gives up (503) after
+    its wait; sessions of two sessionmakers of one engine share the lock."""
+    first = build_sessionmaker(sqlite_engine)()
+    second = build_sessionmaker(sqlite_engine)()
+    try:
+        with write_transaction(first):
+            first.add(Principal(name="first", role="admin"))
+            with pytest.raises(DatabaseBusy), write_transaction(second, wait_s=0.05):
+                pass
+        with write_transaction(second):  # the first committed: its turn
+            second.add(Principal(name="second", role="admin"))
+        names = set(second.scalars(select(Principal.name)))
+        assert {"first", "second"} <= names
+    finally:
+        first.close()
+        second.close()
+
+
+def test_a_write_transaction_that_raises_stores_nothing(sqlite_engine: Engine) -> None:
+    maker = build_sessionmaker(sqlite_engine)
+    with maker() as session:
+
+        def fail() -> None:
+            with write_transaction(session):
+                session.add(Principal(name="never", role="admin"))
+                session.flush()
+                raise RuntimeError("boom")
+
+        with pytest.raises(RuntimeError):
+            fail()
+        assert session.scalar(select(Principal).where(Principal.name == "never")) is None
+        with write_transaction(session):  # the lock was given back
+            pass
 
 
 def test_sqlite_read_session_does_not_block_writers(sqlite_engine: Engine, tmp_path: Path) -> None:
@@ -122,20 +163,20 @@ def test_lock_subject_blocks_a_second_writer_on_postgres(engine: Engine) -> None
             cleanup.commit()
 
 
-def test_timestamps_come_back_in_utc(db_session: Session) -> None:
-    subject = _subject(db_session)
-    db_session.expire_all()
-    loaded = db_session.get(Subject, subject.id)
+def test_timestamps_come_back_in_utc(savepoint_session: Session) -> None:
+    subject = _subject(savepoint_session)
+    savepoint_session.expire_all()
+    loaded = savepoint_session.get(Subject, subject.id)
     assert loaded is not None
     assert loaded.created_at.tzinfo is not None
     assert loaded.created_at.utcoffset() == UTC.utcoffset(None)
 
 
-def test_naive_timestamps_are_refused(db_session: Session) -> None:
-    subject = _subject(db_session)
+def test_naive_timestamps_are_refused(savepoint_session: Session) -> None:
+    subject = _subject(savepoint_session)
     subject.updated_at = datetime(2026, 1, 1, 8, 0)
     with pytest.raises(StatementError, match="naive"):
-        db_session.flush()
+        savepoint_session.flush()
 
 
 @pytest.mark.parametrize(
@@ -146,23 +187,25 @@ def test_naive_timestamps_are_refused(db_session: Session) -> None:
         {"activity_delta": 1.0, "physical_activity_kcal": 100.0},
     ],
 )
-def test_check_constraints_are_the_last_line(db_session: Session, fields: dict[str, float]) -> None:
-    subject = _subject(db_session)
-    db_session.add(DayLog(subject_id=subject.id, date=date(2026, 1, 2), **fields))
+def test_check_constraints_are_the_last_line(
+    savepoint_session: Session, fields: dict[str, float]
+) -> None:
+    subject = _subject(savepoint_session)
+    savepoint_session.add(DayLog(subject_id=subject.id, date=date(2026, 1, 2), **fields))
     with pytest.raises(IntegrityError):
-        db_session.flush()
+        savepoint_session.flush()
 
 
-def test_issued_recommendations_cannot_be_updated(db_session: Session) -> None:
-    subject = _subject(db_session)
+def test_issued_recommendations_cannot_be_updated(savepoint_session: Session) -> None:
+    subject = _subject(savepoint_session)
     rec = Recommendation(
         subject_id=subject.id, date=date(2026, 1, 2), version=1, energy_intake_kcal=2500.0,
         activity_delta=2.0, physical_activity_kcal=160.0, reference_kg=79.9, output_kg=80.0,
         controller="tdc", status="ok", active_bounds=[], inputs_fingerprint="0" * 64, inputs={},
         model_version="test",
     )  # fmt: skip
-    db_session.add(rec)
-    db_session.flush()
+    savepoint_session.add(rec)
+    savepoint_session.flush()
     rec.energy_intake_kcal = 1000.0
     with pytest.raises(ValueError, match="immutable"):
-        db_session.flush()
+        savepoint_session.flush()

@@ -9,10 +9,9 @@ from typing import Final
 from fastapi import APIRouter
 from fastapi.responses import FileResponse, RedirectResponse
 
-from app.deps import SessionRoute
 from app.errors import NotFound
 
-router = APIRouter(route_class=SessionRoute, tags=["dashboard"], include_in_schema=False)
+router = APIRouter(tags=["dashboard"], include_in_schema=False)
 
 ROOT: Final = Path(__file__).resolve().parents[2] / "dashboard"
 MEDIA_TYPES: Final = {

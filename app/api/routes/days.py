@@ -11,24 +11,20 @@ from app.deps import (
     AllocatorDep,
     IdempotencyKey,
     OwnedSubjectDep,
-    PlanAsReadDep,
     PrincipalDep,
     SessionDep,
-    SessionRoute,
     SubjectDep,
     get_principal,
     model_response,
-    reads_current_plan,
     replay_response,
-    writes_after_reading,
 )
 from app.schemas.common import IsoDate
 from app.schemas.day import DayBatch, DayBatchResponse, DayPut, DayRead, DayWriteResponse
 from app.schemas.problem import AUTH, BODY, problems
-from app.services import idempotency, logs
+from app.services import logs
+from app.services.idempotency import Replay
 
 router = APIRouter(
-    route_class=SessionRoute,
     prefix="/v1/subjects/{subject_id}/days",
     tags=["days"],
     dependencies=[Depends(get_principal)],
@@ -42,8 +38,6 @@ DayPath = Annotated[IsoDate, Path(description="The calendar day (YYYY-MM-DD)")]
     response_model=DayWriteResponse,
     responses=problems(*AUTH, 404, *BODY),
 )
-@writes_after_reading
-@reads_current_plan
 def put_day(
     day: DayPath,
     payload: DayPut,
@@ -51,11 +45,10 @@ def put_day(
     principal: PrincipalDep,
     session: SessionDep,
     allocator: AllocatorDep,
-    plan: PlanAsReadDep,
 ) -> Response:
     """Sent fields overwrite the stored day, absent ones are kept, so a retry is harmless.
     Re-estimates from that day; answers the day, its estimate and the next recommendation."""
-    answer = logs.put_day(session, principal, subject, day, payload, allocator, plan)
+    answer = logs.put_day(session, principal, subject, day, payload, allocator)
     return model_response(answer)
 
 
@@ -74,10 +67,10 @@ def put_days(
     idempotency_key: IdempotencyKey = None,
 ) -> Response:
     """Each day is merged like a PUT; one invalid day rejects the whole batch."""
-    claim = idempotency.claim(session, principal.id, subject.id, idempotency_key, "days", payload)
-    if claim is not None and claim.replay is not None:
-        return replay_response(claim.replay)
-    return model_response(logs.put_days(session, principal, subject, payload, allocator, claim))
+    answer = logs.put_days(session, principal, subject, payload, allocator, idempotency_key)
+    if isinstance(answer, Replay):
+        return replay_response(answer)
+    return model_response(answer)
 
 
 @router.get(

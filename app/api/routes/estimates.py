@@ -7,14 +7,13 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, Query
 
-from app.deps import SessionDep, SessionRoute, SubjectDep, get_principal
+from app.deps import SessionDep, SubjectDep, get_principal
 from app.schemas.common import IsoDate
 from app.schemas.estimate import EstimateRead
 from app.schemas.problem import AUTH, problems
 from app.services import recommending
 
 router = APIRouter(
-    route_class=SessionRoute,
     prefix="/v1/subjects/{subject_id}/estimates",
     tags=["estimates"],
     dependencies=[Depends(get_principal)],

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends
 
-from app.deps import AllocatorDep, OwnedSubjectDep, SessionDep, SessionRoute, get_principal
+from app.deps import AllocatorDep, OwnedSubjectDep, SessionDep, get_principal
 from app.schemas.forecast import (
     ForecastRequest,
     ForecastResponse,
@@ -14,9 +14,7 @@ from app.schemas.forecast import (
 from app.schemas.problem import AUTH, BODY, problems
 from app.services import forecasting, recommending
 
-router = APIRouter(
-    route_class=SessionRoute, tags=["forecast"], dependencies=[Depends(get_principal)]
-)
+router = APIRouter(tags=["forecast"], dependencies=[Depends(get_principal)])
 
 
 @router.post(

@@ -13,17 +13,16 @@ from app.deps import (
     OwnedSubjectDep,
     PrincipalDep,
     SessionDep,
-    SessionRoute,
     SubjectDep,
     get_principal,
     replay_response,
 )
 from app.schemas.measurement import MeasurementCreate, MeasurementRead
 from app.schemas.problem import AUTH, BODY, problems
-from app.services import idempotency, logs
+from app.services import logs
+from app.services.idempotency import Replay
 
 router = APIRouter(
-    route_class=SessionRoute,
     prefix="/v1/subjects/{subject_id}/measurements",
     tags=["measurements"],
     dependencies=[Depends(get_principal)],
@@ -48,12 +47,9 @@ def create_measurement(
 ) -> MeasurementRead | JSONResponse:
     """One result per date; send an Idempotency-Key so a retry cannot store it twice.
     Re-estimates from the measurement's date."""
-    claim = idempotency.claim(
-        session, principal.id, subject.id, idempotency_key, "measurements", payload
-    )
-    if claim is not None and claim.replay is not None:
-        return replay_response(claim.replay)
-    created = logs.add_measurement(session, principal, subject, payload, allocator, claim)
+    created = logs.add_measurement(session, principal, subject, payload, allocator, idempotency_key)
+    if isinstance(created, Replay):
+        return replay_response(created)
     response.headers["Location"] = f"/v1/subjects/{subject.id}/measurements/{created.id}"
     return created
 

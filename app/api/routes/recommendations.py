@@ -7,14 +7,13 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, Query
 
-from app.deps import AllocatorDep, SessionDep, SessionRoute, SubjectDep, get_principal, writes
+from app.deps import AllocatorDep, SessionDep, SubjectDep, get_principal
 from app.schemas.common import IsoDate
 from app.schemas.estimate import RecommendationRead, ReferencePoint
 from app.schemas.problem import AUTH, problems
 from app.services import recommending
 
 router = APIRouter(
-    route_class=SessionRoute,
     prefix="/v1/subjects/{subject_id}",
     tags=["recommendations"],
     dependencies=[Depends(get_principal)],
@@ -27,7 +26,6 @@ router = APIRouter(
     response_model=RecommendationRead,
     responses=problems(*AUTH, 404, 422),
 )
-@writes
 def get_recommendation(
     subject: SubjectDep, session: SessionDep, allocator: AllocatorDep
 ) -> RecommendationRead:

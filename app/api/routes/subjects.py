@@ -12,7 +12,6 @@ from app.deps import (
     IdempotencyKey,
     OwnedSubjectDep,
     SessionDep,
-    SessionRoute,
     SettingsDep,
     get_principal,
     replay_response,
@@ -20,10 +19,10 @@ from app.deps import (
 from app.schemas.common import Page
 from app.schemas.problem import AUTH, BODY, problems
 from app.schemas.subject import SubjectCreate, SubjectRead, SubjectUpdate
-from app.services import idempotency, subjects
+from app.services import subjects
+from app.services.idempotency import Replay
 
 router = APIRouter(
-    route_class=SessionRoute,
     prefix="/v1/subjects",
     tags=["subjects"],
     dependencies=[Depends(get_principal)],
@@ -50,10 +49,10 @@ def create_subject(
     idempotency_key: IdempotencyKey = None,
 ) -> SubjectRead | JSONResponse:
     """Missing lean mass / ECF are derived from the weight and marked as derived."""
-    claim = idempotency.claim(session, clinician.id, None, idempotency_key, "subjects", payload)
-    if claim is not None and claim.replay is not None:
-        return replay_response(claim.replay)
-    created, tag = subjects.create_subject(session, clinician, payload, claim)
+    answer = subjects.create_subject(session, clinician, payload, idempotency_key)
+    if isinstance(answer, Replay):
+        return replay_response(answer)
+    created, tag = answer
     response.headers["Location"] = f"/v1/subjects/{created.id}"
     response.headers["ETag"] = tag
     return created

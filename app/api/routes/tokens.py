@@ -16,12 +16,10 @@ from app.deps import (
     OwnedSubjectDep,
     PrincipalDep,
     SessionDep,
-    SessionRoute,
     SettingsDep,
     get_principal,
     replay_response,
 )
-from app.errors import SecretAlreadyIssued
 from app.schemas.problem import AUTH, BODY, problems
 from app.schemas.token import (
     DeviceTokenCreate,
@@ -30,21 +28,10 @@ from app.schemas.token import (
     TokenCreate,
     TokenCreated,
 )
-from app.services import auth, idempotency
+from app.services import auth
+from app.services.idempotency import Replay
 
-router = APIRouter(
-    route_class=SessionRoute, prefix="/v1", tags=["auth"], dependencies=[Depends(get_principal)]
-)
-
-
-def _refuse_secret_replay(claim: idempotency.Claim | None) -> None:
-    if claim is not None and claim.replay is not None:
-        token_id = claim.replay.body.get("id") if isinstance(claim.replay.body, dict) else None
-        raise SecretAlreadyIssued(
-            "A token was already issued for this Idempotency-Key and its secret is shown only "
-            "once; revoke it and create a new one.",
-            token_id=token_id,
-        )
+router = APIRouter(prefix="/v1", tags=["auth"], dependencies=[Depends(get_principal)])
 
 
 @router.post(
@@ -61,10 +48,10 @@ def create_principal(
     idempotency_key: IdempotencyKey = None,
 ) -> PrincipalRead | JSONResponse:
     """Then give it a token with POST /v1/tokens."""
-    claim = idempotency.claim(session, admin.id, None, idempotency_key, "principals", payload)
-    if claim is not None and claim.replay is not None:
-        return replay_response(claim.replay)
-    return auth.create_clinician(session, admin, payload, claim)
+    answer = auth.create_clinician(session, admin, payload, idempotency_key)
+    if isinstance(answer, Replay):
+        return replay_response(answer)
+    return answer
 
 
 @router.post(
@@ -82,9 +69,8 @@ def create_token(
     idempotency_key: IdempotencyKey = None,
 ) -> TokenCreated:
     """The secret is in this response only; it is stored hashed."""
-    claim = idempotency.claim(session, admin.id, None, idempotency_key, "tokens", payload)
-    _refuse_secret_replay(claim)
-    return auth.mint_token(session, admin, payload, settings.token_lifetime_days, claim)
+    days = settings.token_lifetime_days
+    return auth.mint_token(session, admin, payload, days, idempotency_key)
 
 
 @router.post(
@@ -105,13 +91,8 @@ def create_device_token(
     """The device may log days and DXA for this subject and read its estimates and
     recommendations, nothing else. The secret is in this response only."""
     body = payload or DeviceTokenCreate()
-    claim = idempotency.claim(
-        session, clinician.id, subject.id, idempotency_key, "device-tokens", body
-    )
-    _refuse_secret_replay(claim)
-    return auth.mint_device_token(
-        session, clinician, subject, body, settings.token_lifetime_days, claim
-    )
+    days = settings.token_lifetime_days
+    return auth.mint_device_token(session, clinician, subject, body, days, idempotency_key)
 
 
 @router.delete(

@@ -1,0 +1,44 @@
+"""Readiness: the database answers, its schema is at the latest migration, and a write commits."""
+
+from __future__ import annotations
+
+from sqlalchemy import text
+from sqlalchemy.exc import SQLAlchemyError
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.db import migrations
+from app.db.session import DatabaseBusy, write_transaction
+
+# how long the write check waits for its turn to write (SQLite: another write in progress)
+WRITE_WAIT_S = 1.0
+# rewrites the one row Alembic keeps: a real write (a page on SQLite, a tuple on PostgreSQL)
+# that changes nothing
+_TOUCH = text("UPDATE alembic_version SET version_num = version_num")
+
+
+CHECKS = ("database", "migrations", "write")
+
+
+def check(maker: sessionmaker[Session], heads: frozenset[str], checks: dict[str, str]) -> None:
+    """Fill ``checks`` with each check's outcome as it ends, in the order of :data:`CHECKS`
+    (``ok`` or what failed); a check runs only when the ones before it passed. A caller that
+    stops waiting reads how far it got. A failure is a value here, never raised."""
+    with maker() as session:
+        try:
+            current = migrations.current_revisions(session.connection())
+        except SQLAlchemyError as exc:
+            checks["database"] = f"unreachable ({type(exc.__cause__ or exc).__name__})"
+            return
+        checks["database"] = "ok"
+        checks["migrations"] = "ok" if current == heads else "not at the latest migration"
+        if current != heads:
+            return
+        try:
+            with write_transaction(session, wait_s=WRITE_WAIT_S):
+                session.execute(_TOUCH)
+        except DatabaseBusy:
+            checks["write"] = "busy: another write holds the database"
+        except SQLAlchemyError as exc:
+            checks["write"] = f"failed ({type(exc.__cause__ or exc).__name__})"
+        else:
+            checks["write"] = "ok"
