@@ -8,9 +8,7 @@ from collections.abc import AsyncIterator
 from typing import Annotated
 
 from fastapi import Depends, Header, Path, Request
-from fastapi.responses import JSONResponse, Response
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
-from pydantic import BaseModel
 from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
@@ -21,7 +19,6 @@ from app.db.models import Principal, Subject
 from app.db.session import connection_slot
 from app.errors import Forbidden, NotFound, Unauthorized
 from app.services import auth
-from app.services.idempotency import Replay
 from app.settings import Settings
 
 logger = logging.getLogger("bodycomp.session")
@@ -34,8 +31,8 @@ bearer_scheme = HTTPBearer(
 
 
 async def get_session(request: Request) -> AsyncIterator[Session]:
-    """One session per request, opened once the process has a connection for it (waiting in
-    the event loop, not in a thread). The use case commits; this only closes."""
+    """One session per request, once the process has a connection for it (waited for in the
+    event loop). The use case commits; this only closes."""
     state = request.app.state
     async with connection_slot(state.engine):
         session: Session = state.sessionmaker()
@@ -57,7 +54,6 @@ def _close(session: Session) -> None:
         logger.warning("closing a session failed; its connection is discarded", exc_info=True)
 
 
-# async: they only read the app's state, and FastAPI runs a plain def in a worker thread
 async def get_settings(request: Request) -> Settings:
     settings: Settings = request.app.state.settings
     return settings
@@ -147,17 +143,3 @@ IdempotencyKey = Annotated[
         description="Retry-safe POST: the same key and body replay the stored response",
     ),
 ]
-
-
-def model_response(model: BaseModel, status_code: int = 200) -> Response:
-    """``model`` as its JSON response, serialised once, here. A route that returns the model
-    instead has FastAPI validate it against the response model again, in a worker thread for a
-    plain ``def``, before serialising it; the route keeps ``response_model`` for the docs."""
-    return Response(model.model_dump_json(), status_code=status_code, media_type="application/json")
-
-
-def replay_response(replay: Replay) -> JSONResponse:
-    """The stored response of an earlier request with the same Idempotency-Key."""
-    return JSONResponse(
-        replay.body, status_code=replay.status_code, headers={"Idempotent-Replayed": "true"}
-    )

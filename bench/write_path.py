@@ -1,19 +1,16 @@
-"""The day write's CPU in one process, without a network or a load tool: the recommendation path
-(``PUT /v1/subjects/{id}/days/{day}``) against the bench's plain write of the same row.
+"""The day write's CPU in one process, without a network or a load tool: the product's day
+``PUT`` (re-estimate and recommendation) against the floor's (``bench/floor_app.py``).
 
     python bench/write_path.py [--writes 50] [--rounds 20] [--engines sqlite postgres]
-                               [--subjects 64] [--history-days 60] [--breakdown]
+                               [--subjects 64] [--breakdown]
 
-The app is the one ``bench/http_load.py`` serves (the product app plus its plain-write route),
-called through the ASGI test client in this process, one request at a time, so what is timed is
-the CPU that a request costs the server (``time.process_time``, all threads) and, on PostgreSQL,
-the database server's (``http_load.database_cpu``: run nothing else against it). Batches of
-each endpoint alternate, ``--rounds`` times; the ratio is of CPU per write, compared within the
-run: short batches, many rounds, and the median of the rounds' ratios, because this machine's
-speed drifts by a third within a minute. This is what bounds the HTTP comparison on PostgreSQL (CPU-bound on 2 cores). ``--breakdown``
-also times the steps of a write (``STEPS``: the app's worker thread's CPU inside each, per
-write; nested steps are counted in their callers too). ``--postgres`` as in ``http_load``;
-an unreachable server skips that engine with a message. Writes ``bench/results/write_path.json``.
+Both apps run on one database through the ASGI test client in this process, one request at a
+time, each logging consecutive mornings of its own subjects (as ``bench/http_load.py`` does),
+so what is timed is the CPU a request costs the server (``time.process_time``, all threads).
+Batches of each app alternate, ``--rounds`` times; the table gives the median of the rounds'
+ratios. ``--breakdown`` also times the product's steps (``STEPS``: the app's worker thread's
+CPU inside each, per write; nested steps count in their callers too). An unreachable
+PostgreSQL skips that engine. Writes ``bench/results/write_path.json``.
 """
 
 from __future__ import annotations
@@ -27,103 +24,81 @@ import sys
 import tempfile
 import time
 from collections import defaultdict
-from datetime import date, timedelta
+from datetime import timedelta
 from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import floor_app
 from common import table, write_json
 from fastapi.testclient import TestClient
-from http_load import (
-    DEFAULT_POSTGRES,
-    create_bench_app,
-    database_cpu,
-    drop_database,
-    logged_days,
-    subject_payload,
-)
-from http_load import postgres_database as fresh_postgres
+from http_load import DEFAULT_POSTGRES, drop_database, next_days, postgres_database, seed_with
 
 from app.db.migrations import upgrade_head
+from app.main import create_app
 from app.services import auth
 from app.settings import Settings
 
-
-def seed(
-    client: TestClient, headers: dict[str, str], n: int, history: int
-) -> tuple[list[str], str]:
-    """``n`` subjects with ``history`` logged days each (as ``http_load.subjects`` makes them);
-    returns their ids and the last logged day."""
-    base = date.today() - timedelta(days=history)
-    ids = []
-    for i in range(n):
-        r = client.post("/v1/subjects", json=subject_payload(base), headers=headers)
-        r.raise_for_status()
-        sid = r.json()["id"]
-        days = {"days": logged_days(base, i, history)}
-        client.post(f"/v1/subjects/{sid}/days", json=days, headers=headers).raise_for_status()
-        ids.append(sid)
-    return ids, (base + timedelta(days=history - 1)).isoformat()
+APPS = {"product": "/v1/subjects/", "floor": "/floor/subjects/"}
 
 
 def run_engine(engine: str, url: str, args: argparse.Namespace) -> list[dict[str, Any]]:
     upgrade_head(url)
-    settings = Settings(database_url=url)
-    app = create_bench_app(settings)
+    os.environ["DATABASE_URL"] = url  # the floor reads it, as under uvicorn
+    product = create_app(Settings(database_url=url))
     rng = random.Random(7)
     results = []
-    with TestClient(app) as client:
-        with app.state.sessionmaker(bind=app.state.engine) as session:
+    with TestClient(product) as client, TestClient(floor_app.create_app()) as floor:
+        with product.state.sessionmaker() as session:
             _, token = auth.create_token(session, "clinician", "bench")
         headers = {"Authorization": f"Bearer {token}"}
-        ids, day = seed(client, headers, args.subjects, args.history_days)
-        trend = 100.0 - 0.05 * (args.history_days - 1)
-        prefixes = {"plain_write": "/bench/subjects/", "recommendation": "/v1/subjects/"}
+        client.headers.update(headers)
+        clients = {"product": client, "floor": floor}
+        subjects = {name: seed_with(client, args.subjects) for name in APPS}
+        days = {name: next_days(url, *subjects[name]) for name in APPS}
 
-        def batch(prefix: str, n: int) -> None:
+        def batch(name: str, n: int) -> None:
+            ids, base = subjects[name]
             for _ in range(n):
-                sid = rng.choice(ids)
-                body = {"weight_kg": round(trend + (rng.random() - 0.5) * 0.4, 3),
-                        "energy_intake_kcal": 3000, "activity_delta": 5}  # fmt: skip
-                client.put(
-                    f"{prefix}{sid}/days/{day}", json=body, headers=headers
+                i = rng.randrange(len(ids))
+                day = (base + timedelta(days=days[name][i])).isoformat()
+                days[name][i] += 1
+                body = {"weight_kg": round(95 + rng.random() * 0.4, 2),
+                        "energy_intake_kcal": 2900, "activity_delta": 4}  # fmt: skip
+                clients[name].put(
+                    f"{APPS[name]}{ids[i]}/days/{day}", json=body, headers=headers
                 ).raise_for_status()
 
-        for prefix in prefixes.values():  # warm both paths
-            batch(prefix, 30)
+        for name in APPS:  # warm both paths
+            batch(name, 30)
         steps = Steps() if args.breakdown else None
         for rnd in range(args.rounds):
-            for name, prefix in prefixes.items():
+            for name in APPS if rnd % 2 == 0 else list(APPS)[::-1]:
                 if steps is not None:
                     steps.endpoint = name
-                db0, cpu0, wall0 = database_cpu(url), time.process_time(), time.perf_counter()
-                batch(prefix, args.writes)
-                cpu1, wall1, db1 = time.process_time(), time.perf_counter(), database_cpu(url)
+                cpu0, wall0 = time.process_time(), time.perf_counter()
+                batch(name, args.writes)
+                cpu1, wall1 = time.process_time(), time.perf_counter()
                 if steps is not None:
                     steps.endpoint = None
-                r = {"engine": engine, "endpoint": name, "round": rnd, "writes": args.writes,
+                r = {"engine": engine, "app": name, "round": rnd, "writes": args.writes,
                      "cpu_ms_per_write": (cpu1 - cpu0) * 1e3 / args.writes,
                      "wall_ms_per_write": (wall1 - wall0) * 1e3 / args.writes}  # fmt: skip
-                if db0 is not None and db1 is not None:
-                    r["database_cpu_ms_per_write"] = (db1 - db0) * 1e3 / args.writes
                 results.append(r)
                 if rnd % 5 == 0 or rnd == args.rounds - 1:
-                    print(f"  {engine:8s} round {rnd} {name:15s} CPU {r['cpu_ms_per_write']:5.2f} ms/write"
-                          + (f" (database {r['database_cpu_ms_per_write']:4.2f})"
-                             if "database_cpu_ms_per_write" in r else ""), flush=True)  # fmt: skip
+                    print(f"  {engine:8s} round {rnd} {name:8s} CPU {r['cpu_ms_per_write']:5.2f} "
+                          f"ms/write, wall {r['wall_ms_per_write']:5.2f}", flush=True)  # fmt: skip
         if steps is not None:
             writes = args.writes * args.rounds
-            rows = [(label, *(steps.cpu[(name, label)] * 1e3 / writes for name in prefixes))
-                    for label in steps.labels]  # fmt: skip
-            print(f"\n{engine}: CPU of the app's thread inside each step, ms per write "
-                  f"(the write slot: wall time)")  # fmt: skip
-            print(table(["step", *prefixes], rows))
-            results.append({"engine": engine, "endpoint": "breakdown_ms_per_write",
-                            "steps": {name: {label: steps.cpu[(name, label)] * 1e3 / writes
-                                             for label in steps.labels} for name in prefixes}})  # fmt: skip
+            rows = [(label, steps.cpu[("product", label)] * 1e3 / writes) for label in steps.labels]
+            print(f"\n{engine}: CPU of the product's thread inside each step, ms per write")
+            print(table(["step", "product"], rows))
+            results.append({"engine": engine, "app": "breakdown_ms_per_write",
+                            "steps": {label: steps.cpu[("product", label)] * 1e3 / writes
+                                      for label in steps.labels}})  # fmt: skip
             steps.close()
-    app.state.engine.dispose()
+    product.state.engine.dispose()
     return results
 
 
@@ -132,8 +107,6 @@ def run_engine(engine: str, url: str, args: argparse.Namespace) -> list[dict[str
 STEPS = [
     ("app.services.auth", "authenticate"),
     ("app.db.repository", "get_subject"),
-    ("app.db.repository", "get_subject_with_plan"),
-    ("app.db.repository", "current_plan"),
     ("app.db.repository", "lock_subject_with_plan"),
     ("app.db.repository", "day_window_rows"),
     ("app.db.repository", "day_window_rows_and_start"),
@@ -141,7 +114,6 @@ STEPS = [
     ("app.core.observer", "replay"),
     ("app.services.estimation", "advise"),
     ("app.core.advisor", "advise_from"),
-    ("app.db.repository", "claim_revision"),
     ("app.services.estimation", "issue"),
     ("app.db.repository", "issue_recommendation"),
     ("app.db.repository", "upsert_estimates"),
@@ -150,9 +122,6 @@ STEPS = [
     ("sqlalchemy.orm", "Session.flush"),
     ("sqlalchemy.orm", "Session.commit"),
 ]
-
-
-SLOT = "write slot held (wall, SQLite)"
 
 
 class Steps:
@@ -176,29 +145,6 @@ class Steps:
             setattr(owner, name, self._timed(original, label))
             self._undo.append((owner, name, original))
             self.labels.append(label)
-        self._time_the_write_slot()
-
-    def _time_the_write_slot(self) -> None:
-        """Add the wall time from taking SQLite's write slot to giving it back (``_Release``
-        made, then called the first time) under ``SLOT``."""
-        from app.db import session as db_session
-
-        release = db_session._Release
-        made, called = release.__init__, release.__call__
-        steps = self
-
-        def init(r: Any, *args: Any) -> None:
-            made(r, *args)
-            r.bench_taken = time.perf_counter()
-
-        def call(r: Any) -> None:
-            if not r._done and steps.endpoint is not None:
-                steps.cpu[(steps.endpoint, SLOT)] += time.perf_counter() - r.bench_taken
-            called(r)
-
-        release.__init__, release.__call__ = init, call  # type: ignore[method-assign]
-        self._undo += [(release, "__init__", made), (release, "__call__", called)]
-        self.labels.append(SLOT)
 
     def _timed(self, fn: Any, label: str) -> Any:
         @functools.wraps(fn)
@@ -217,12 +163,6 @@ class Steps:
             setattr(owner, name, original)
 
 
-def _mean(runs: list[dict[str, Any]], endpoint: str, key: str) -> float:
-    """The mean of ``key`` over the runs of ``endpoint`` (0 where a run lacks it)."""
-    xs: list[float] = [r.get(key, 0.0) for r in runs if r["endpoint"] == endpoint]
-    return sum(xs) / len(xs)
-
-
 def summarise(results: list[dict[str, Any]], engines: list[str]) -> list[tuple[Any, ...]]:
     rows = []
     for engine in engines:
@@ -231,15 +171,14 @@ def summarise(results: list[dict[str, Any]], engines: list[str]) -> list[tuple[A
             continue
         by_round: dict[int, dict[str, float]] = {}
         for r in runs:
-            total = r["cpu_ms_per_write"] + r.get("database_cpu_ms_per_write", 0.0)
-            by_round.setdefault(r["round"], {})[r["endpoint"]] = total
-        ratios = sorted(x["plain_write"] / x["recommendation"] for x in by_round.values())
-        median = statistics.median(ratios)
-        plain = _mean(runs, "plain_write", "cpu_ms_per_write")
-        rec = _mean(runs, "recommendation", "cpu_ms_per_write")
-        dplain = _mean(runs, "plain_write", "database_cpu_ms_per_write")
-        drec = _mean(runs, "recommendation", "database_cpu_ms_per_write")
-        rows.append((engine, plain, rec, rec + drec - plain - dplain, dplain, drec, median,
+            by_round.setdefault(r["round"], {})[r["app"]] = r["cpu_ms_per_write"]
+        ratios = sorted(x["floor"] / x["product"] for x in by_round.values())
+
+        def med(app: str, rs: list[dict[str, Any]] = runs) -> float:
+            return statistics.median(r["cpu_ms_per_write"] for r in rs if r["app"] == app)
+
+        rows.append((engine, round(med("floor"), 2), round(med("product"), 2),
+                     round(med("product") - med("floor"), 2), round(statistics.median(ratios), 3),
                      f"{ratios[len(ratios) // 4]:.3f}-{ratios[(3 * len(ratios)) // 4]:.3f}"))  # fmt: skip
     return rows
 
@@ -251,7 +190,6 @@ def main() -> int:
     ap.add_argument("--engines", nargs="+", default=["sqlite", "postgres"],
                     choices=["sqlite", "postgres"])  # fmt: skip
     ap.add_argument("--subjects", type=int, default=64)
-    ap.add_argument("--history-days", type=int, default=60)
     ap.add_argument("--postgres", default=os.environ.get("BENCH_POSTGRES_URL", DEFAULT_POSTGRES))
     ap.add_argument("--breakdown", action="store_true", help="also time each step of a write")
     args = ap.parse_args()
@@ -261,19 +199,18 @@ def main() -> int:
             if engine == "sqlite":
                 results += run_engine(engine, f"sqlite:///{tmp}/bench.db", args)
                 continue
-            created = fresh_postgres(args.postgres)
-            if created is None:
+            url = postgres_database(args.postgres)
+            if url is None:
                 continue
-            url, name = created
             try:
                 results += run_engine(engine, url, args)
             finally:
-                drop_database(args.postgres, name)
+                drop_database(args.postgres, url)
     rows = summarise(results, args.engines)
-    print(f"\n{args.rounds} rounds of {args.writes} writes each way, {args.subjects} subjects x "
-          f"{args.history_days} days, one request at a time in process")  # fmt: skip
-    print(table(["engine", "plain CPU ms", "rec CPU ms", "rec extra ms (all CPU)", "plain database ms",
-                 "rec database ms", "plain / rec (all CPU, median)", "quartiles"], rows))  # fmt: skip
+    print(f"\n{args.rounds} rounds of {args.writes} writes each way, {args.subjects} subjects "
+          "each, one request at a time in process")  # fmt: skip
+    print(table(["engine", "floor CPU ms", "product CPU ms", "product extra ms",
+                 "floor / product (median)", "quartiles"], rows))  # fmt: skip
     print(f"wrote {write_json('write_path', {'settings': vars(args), 'runs': results})}")
     return 0
 

@@ -1,4 +1,5 @@
-"""64 concurrent clients against a real server (2 uvicorn workers) on SQLite and PostgreSQL.
+"""64 concurrent clients against real servers: SQLite with one worker, PostgreSQL as two
+separate one-worker servers on two ports (two hosts), the clients spread over them.
 
 Three phases per engine, each started behind a barrier so the clients really overlap:
 
@@ -154,9 +155,13 @@ def _send(
 
 
 def _run_clients(
-    clients: int, work: list[Any], act: Callable[[httpx.Client, Any], str | None], base_url: str
+    clients: int,
+    work: list[Any],
+    act: Callable[[httpx.Client, Any], str | None],
+    base_urls: list[str],
 ) -> list[str]:
-    """``clients`` threads, each with its own connection, share ``work`` after a barrier.
+    """``clients`` threads, each with its own connection to one of ``base_urls`` (in turn),
+    share ``work`` after a barrier.
 
     ``act`` returns None for a good response, else a description of the failure.
     """
@@ -166,7 +171,8 @@ def _run_clients(
     failures: list[str] = []
     deadline = time.monotonic() + PHASE_TIMEOUT_S
 
-    def worker() -> None:
+    def worker(i: int) -> None:
+        base_url = base_urls[i % len(base_urls)]
         with httpx.Client(base_url=base_url, timeout=REQUEST_TIMEOUT_S) as client:
             barrier.wait(timeout=60)
             while time.monotonic() < deadline:
@@ -183,7 +189,7 @@ def _run_clients(
                         failures.append(problem)
 
     with ThreadPoolExecutor(max_workers=clients) as pool:
-        for future in [pool.submit(worker) for _ in range(clients)]:
+        for future in [pool.submit(worker, i) for i in range(clients)]:
             future.result()
     with lock:
         if queue:
@@ -193,7 +199,7 @@ def _run_clients(
 
 def day_phase(
     figures: Figures,
-    server: harness.Server,
+    server: harness.Deployment,
     clinician: str,
     subjects: int,
     days: int,
@@ -226,7 +232,7 @@ def day_phase(
             return f"{response.request.method} {write}: {response.status_code} {response.text}"
         return None
 
-    figures.failures += _run_clients(figures.clients, writes, act, server.base_url)
+    figures.failures += _run_clients(figures.clients, writes, act, server.base_urls)
     with (
         httpx.Client(base_url=server.base_url, timeout=REQUEST_TIMEOUT_S) as reader,
         harness.direct_engine(server.database_url) as engine,
@@ -236,7 +242,7 @@ def day_phase(
             figures.verdicts.append(judge(reader, clinician, subject_id, baseline, sent, engine))
 
 
-def dxa_phase(figures: Figures, server: harness.Server, clinician: str) -> None:
+def dxa_phase(figures: Figures, server: harness.Deployment, clinician: str) -> None:
     """Every client posts the same DXA with the same key at once: one row, no failure."""
     baseline = baseline_for(10)
     with httpx.Client(base_url=server.base_url, timeout=REQUEST_TIMEOUT_S) as setup:
@@ -273,7 +279,7 @@ def dxa_phase(figures: Figures, server: harness.Server, clinician: str) -> None:
         return f"DXA: {response.status_code} {response.text}"
 
     figures.failures += _run_clients(
-        figures.clients, list(range(figures.clients)), act, server.base_url
+        figures.clients, list(range(figures.clients)), act, server.base_urls
     )
     with httpx.Client(base_url=server.base_url, timeout=REQUEST_TIMEOUT_S) as reader:
         rows = reader.get(url, headers=harness.bearer(clinician))
@@ -295,7 +301,7 @@ def run_engine(
     seed: int = 7,
     workdir: Path | None = None,
 ) -> Figures:
-    """All three phases on a fresh database of ``engine`` behind a 2-worker server."""
+    """All three phases on a fresh database of ``engine`` behind its deployment."""
     rng = random.Random(seed)
     figures = Figures(engine, clients)
     started = time.monotonic()
@@ -303,7 +309,8 @@ def run_engine(
         directory = Path(tmp)
         with harness.fresh_database(engine, directory) as url:
             clinician = harness.create_token(url, directory, "clinician", "dr-load")
-            with harness.Server(url, directory, workers=2) as server:
+            with harness.Deployment(url, directory) as server:
+                figures.phases.append(server.describe())
                 day_phase(figures, server, clinician, 1, days, rng, devices=False)
                 day_phase(figures, server, clinician, subjects, subject_days, rng, devices=True)
                 dxa_phase(figures, server, clinician)

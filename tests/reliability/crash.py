@@ -1,4 +1,4 @@
-"""Crash safety: SIGKILL the server (supervisor and workers at once) during a write storm.
+"""Crash safety: SIGKILL the servers (every process at once) during a write storm.
 
 Several phone-like clients, one subject and device token each, log their days in date
 order: single-day PUTs, three-day POST batches with an Idempotency-Key, and now and then a
@@ -134,8 +134,8 @@ class Check:
 class Storm:
     """The clients' threads; they run until ``stop`` and retry through server deaths."""
 
-    def __init__(self, base_url: str, clients: list[Client], baseline: date) -> None:
-        self.base_url = base_url
+    def __init__(self, base_urls: list[str], clients: list[Client], baseline: date) -> None:
+        self.base_urls = base_urls
         self.clients = clients
         self.baseline = baseline
         self.stop = threading.Event()
@@ -177,7 +177,8 @@ class Storm:
         return http.post(f"{url}/measurements", json=body, headers={**headers, **key})
 
     def _run(self, client: Client) -> None:
-        with httpx.Client(base_url=self.base_url, timeout=REQUEST_TIMEOUT_S) as http:
+        base_url = self.base_urls[client.index % len(self.base_urls)]
+        with httpx.Client(base_url=base_url, timeout=REQUEST_TIMEOUT_S) as http:
             for request in client.plan():
                 if self.stop.is_set() or not self._deliver(http, client, request):
                     return
@@ -347,7 +348,7 @@ def run_engine(
         directory = Path(tmp)
         with harness.fresh_database(engine, directory) as url:
             clinician = harness.create_token(url, directory, "clinician", "dr-crash")
-            server = harness.Server(url, directory, workers=2)
+            server = harness.Deployment(url, directory)
             server.start()
             try:
                 with httpx.Client(base_url=server.base_url, timeout=REQUEST_TIMEOUT_S) as setup:
@@ -362,7 +363,7 @@ def run_engine(
                                 rng.randrange(1_000_000),
                             )
                         )
-                storm = Storm(server.base_url, phones, baseline)
+                storm = Storm(server.base_urls, phones, baseline)
                 storm.start()
                 with harness.direct_engine(url) as db:
                     for k in range(kills):

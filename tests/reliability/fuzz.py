@@ -183,7 +183,7 @@ def run_engine(
         with harness.fresh_database(engine, directory) as url:
             admin = harness.create_token(url, directory, "admin", "fuzz-admin")
             clinician = harness.create_token(url, directory, "clinician", "fuzz-clinician")
-            with harness.Server(url, directory, workers=2) as server:
+            with harness.Deployment(url, directory) as server:
                 ids = seed_data(server.base_url, clinician)
                 config = directory / "schemathesis.toml"
                 write_config(config, server.base_url, admin, clinician, ids, max_examples, seed)

@@ -116,7 +116,7 @@ class Server:
     """``bodycomp serve --workers N`` in its own process group; ``kill()`` is SIGKILL to the
     whole group (the uvicorn supervisor and its workers), ``stop()`` a clean SIGTERM."""
 
-    def __init__(self, database_url: str, workdir: Path, *, workers: int = 2) -> None:
+    def __init__(self, database_url: str, workdir: Path, *, workers: int = 1) -> None:
         self.database_url = database_url
         self.workdir = workdir
         self.workers = workers
@@ -234,6 +234,60 @@ class Server:
         return found
 
     def __enter__(self) -> Server:
+        self.start()
+        return self
+
+    def __exit__(self, *_: Any) -> None:
+        self.stop()
+
+
+class Deployment:
+    """The servers of one engine as it is deployed: SQLite, the embedded default, is one
+    process with one worker; PostgreSQL is two separate ``bodycomp serve`` processes on two
+    ports, as two hosts behind a load balancer would be. Clients spread over ``base_urls``."""
+
+    def __init__(self, database_url: str, workdir: Path) -> None:
+        self.database_url = database_url
+        hosts = 1 if database_url.startswith("sqlite") else 2
+        self.servers = [Server(database_url, workdir) for _ in range(hosts)]
+
+    @property
+    def base_urls(self) -> list[str]:
+        return [server.base_url for server in self.servers]
+
+    @property
+    def base_url(self) -> str:
+        return self.servers[0].base_url
+
+    def start(self) -> None:
+        for server in self.servers:
+            server.start()
+
+    def kill(self) -> None:
+        """SIGKILL every server at once, as a crash (or a power cut) would."""
+        for server in self.servers:
+            server._signal(signal.SIGKILL)
+        for server in self.servers:
+            server.kill()
+
+    def stop(self) -> None:
+        for server in self.servers:
+            server.stop()
+
+    def access_lines(self) -> int:
+        return sum(server.access_lines() for server in self.servers)
+
+    def secrets_in_log(self) -> int:
+        return sum(server.secrets_in_log() for server in self.servers)
+
+    def server_errors(self) -> list[str]:
+        return [line for server in self.servers for line in server.server_errors()]
+
+    def describe(self) -> str:
+        ports = ", ".join(str(server.port) for server in self.servers)
+        return f"{len(self.servers)} x bodycomp serve (ports {ports})"
+
+    def __enter__(self) -> Deployment:
         self.start()
         return self
 

@@ -1,5 +1,5 @@
-"""Real servers (``bodycomp serve --workers 2``) on SQLite and PostgreSQL, in the suite at a
-small scale; ``scripts/concurrency`` and ``scripts/crash-test`` run the full sizes.
+"""Real servers as deployed (SQLite: one process; PostgreSQL: two processes on two ports), in
+the suite at a small scale; ``scripts/concurrency`` and ``scripts/crash-test`` run the full sizes.
 
 * 64 concurrent clients writing one subject's days field by field, then several subjects,
   then one DXA with one Idempotency-Key (issue 4, item 3);

@@ -7,6 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Path, Query
 from fastapi.responses import Response
 
+from app.api.responses import model_response, replay_response
 from app.deps import (
     AllocatorDep,
     IdempotencyKey,
@@ -15,8 +16,6 @@ from app.deps import (
     SessionDep,
     SubjectDep,
     get_principal,
-    model_response,
-    replay_response,
 )
 from app.schemas.common import IsoDate
 from app.schemas.day import DayBatch, DayBatchResponse, DayPut, DayRead, DayWriteResponse

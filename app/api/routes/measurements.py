@@ -7,6 +7,7 @@ from collections.abc import Sequence
 from fastapi import APIRouter, Depends, Response, status
 from fastapi.responses import JSONResponse
 
+from app.api.responses import replay_response
 from app.deps import (
     AllocatorDep,
     IdempotencyKey,
@@ -15,7 +16,6 @@ from app.deps import (
     SessionDep,
     SubjectDep,
     get_principal,
-    replay_response,
 )
 from app.schemas.measurement import MeasurementCreate, MeasurementRead
 from app.schemas.problem import AUTH, BODY, problems

@@ -7,6 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Header, Query, Response, status
 from fastapi.responses import JSONResponse
 
+from app.api.responses import replay_response
 from app.deps import (
     ClinicianDep,
     IdempotencyKey,
@@ -14,7 +15,6 @@ from app.deps import (
     SessionDep,
     SettingsDep,
     get_principal,
-    replay_response,
 )
 from app.schemas.common import Page
 from app.schemas.problem import AUTH, BODY, problems

@@ -9,6 +9,7 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Path, Response, status
 from fastapi.responses import JSONResponse
 
+from app.api.responses import replay_response
 from app.deps import (
     AdminDep,
     ClinicianDep,
@@ -18,7 +19,6 @@ from app.deps import (
     SessionDep,
     SettingsDep,
     get_principal,
-    replay_response,
 )
 from app.schemas.problem import AUTH, BODY, problems
 from app.schemas.token import (

@@ -1,0 +1,105 @@
+"""The floor: the least an idiomatic FastAPI + SQLAlchemy 2 service does for one authenticated
+day write, to measure the product against (``bench/http_load.py``).
+
+    PUT /floor/subjects/{subject_id}/days/{day}   {"weight_kg": ..., ...}   -> {"date", "weight_kg"}
+
+The bearer token is hashed and looked up with its principal, the subject's owner is checked,
+the day is upserted and committed, and a small JSON answer goes back. It runs on the product's
+database (its tables, the engine with its SQLite pragmas and PostgreSQL timeouts, its
+sessionmaker and so its one-writer queue on SQLite: ``write_transaction`` without a subject),
+under the same worker counts. Nothing else of the product: no estimate, no recommendation, no
+audit row, no problem documents.
+
+    DATABASE_URL=... uvicorn floor_app:create_app --factory --app-dir bench
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import uuid
+from collections.abc import AsyncIterator, Iterator
+from contextlib import asynccontextmanager
+from datetime import UTC, date, datetime
+from typing import Annotated, Any
+
+from fastapi import Depends, FastAPI, Header, HTTPException, Request
+from pydantic import BaseModel, ConfigDict
+from sqlalchemy import select
+from sqlalchemy.dialects.postgresql import insert as pg_insert
+from sqlalchemy.dialects.sqlite import insert as sqlite_insert
+from sqlalchemy.orm import Session
+
+from app.db.models import ApiToken, DayLog, Principal, Subject
+from app.db.session import build_engine, build_sessionmaker, write_transaction
+
+
+class DayIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    weight_kg: float | None = None
+    energy_intake_kcal: float | None = None
+    activity_delta: float | None = None
+
+
+@asynccontextmanager
+async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+    engine = build_engine(os.environ["DATABASE_URL"])
+    app.state.sessionmaker = build_sessionmaker(engine)
+    yield
+    engine.dispose()
+
+
+def create_app() -> FastAPI:
+    app = FastAPI(lifespan=lifespan)
+    app.put("/floor/subjects/{subject_id}/days/{day}")(put_day)
+    return app
+
+
+def session_dep(request: Request) -> Iterator[Session]:
+    with request.app.state.sessionmaker() as session:
+        yield session
+
+
+SessionDep = Annotated[Session, Depends(session_dep)]
+
+
+def principal_dep(session: SessionDep, authorization: Annotated[str, Header()]) -> Principal:
+    scheme, _, secret = authorization.partition(" ")
+    if scheme.lower() != "bearer" or not secret:
+        raise HTTPException(401, "bearer token required")
+    digest = hashlib.sha256(secret.encode()).hexdigest()
+    row = session.execute(
+        select(ApiToken, Principal)
+        .join(Principal, ApiToken.principal_id == Principal.id)
+        .where(ApiToken.token_hash == digest)
+    ).first()
+    now = datetime.now(UTC)
+    if row is None or row[0].revoked_at is not None:
+        raise HTTPException(401, "invalid token")
+    if row[0].expires_at is not None and row[0].expires_at <= now:
+        raise HTTPException(401, "expired token")
+    return row[1]
+
+
+PrincipalDep = Annotated[Principal, Depends(principal_dep)]
+
+
+def put_day(
+    subject_id: uuid.UUID, day: date, body: DayIn, session: SessionDep, principal: PrincipalDep
+) -> dict[str, Any]:
+    subject = session.get(Subject, subject_id)
+    if subject is None or subject.owner_id != principal.id or subject.deleted_at is not None:
+        raise HTTPException(404, "no such subject")
+    values = {
+        "subject_id": subject_id,
+        "date": day,
+        **body.model_dump(),
+        "updated_at": datetime.now(UTC),
+    }
+    with write_transaction(session):
+        insert = pg_insert if session.get_bind().dialect.name == "postgresql" else sqlite_insert
+        stmt = insert(DayLog).values(values)
+        changed = {k: stmt.excluded[k] for k in values if k not in ("subject_id", "date")}
+        upsert = stmt.on_conflict_do_update(index_elements=["subject_id", "date"], set_=changed)
+        session.execute(upsert)
+    return {"date": day.isoformat(), "weight_kg": body.weight_kg}
