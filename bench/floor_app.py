@@ -5,9 +5,9 @@ day write, to measure the product against (``bench/http_load.py``).
 
 The bearer token is hashed and looked up with its principal, the subject's owner is checked,
 the day is upserted and committed, and a small JSON answer goes back. It runs on the product's
-database (its tables, the engine with its SQLite pragmas and PostgreSQL timeouts, its
-sessionmaker and so its one-writer queue on SQLite: ``write_transaction`` without a subject),
-under the same worker counts. Nothing else of the product: no estimate, no recommendation, no
+database (its tables, and the engine with its SQLite pragmas), with SQLite's writers queued on
+one lock in the process and beginning ``BEGIN IMMEDIATE``, under the same worker counts. It
+uses nothing else of the product's, so it stays a fixed floor while the product changes. Nothing else of the product: no estimate, no recommendation, no
 audit row, no problem documents.
 
     DATABASE_URL=... uvicorn floor_app:create_app --factory --app-dir bench
@@ -17,9 +17,10 @@ from __future__ import annotations
 
 import hashlib
 import os
+import threading
 import uuid
 from collections.abc import AsyncIterator, Iterator
-from contextlib import asynccontextmanager
+from contextlib import asynccontextmanager, nullcontext
 from datetime import UTC, date, datetime
 from typing import Annotated, Any
 
@@ -28,10 +29,10 @@ from pydantic import BaseModel, ConfigDict
 from sqlalchemy import select
 from sqlalchemy.dialects.postgresql import insert as pg_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, sessionmaker
 
 from app.db.models import ApiToken, DayLog, Principal, Subject
-from app.db.session import build_engine, build_sessionmaker, write_transaction
+from app.db.session import IMMEDIATE, build_engine
 
 
 class DayIn(BaseModel):
@@ -44,7 +45,8 @@ class DayIn(BaseModel):
 @asynccontextmanager
 async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     engine = build_engine(os.environ["DATABASE_URL"])
-    app.state.sessionmaker = build_sessionmaker(engine)
+    app.state.sessionmaker = sessionmaker(bind=engine, expire_on_commit=False)
+    app.state.writer = threading.Lock() if engine.dialect.name == "sqlite" else nullcontext()
     yield
     engine.dispose()
 
@@ -85,7 +87,12 @@ PrincipalDep = Annotated[Principal, Depends(principal_dep)]
 
 
 def put_day(
-    subject_id: uuid.UUID, day: date, body: DayIn, session: SessionDep, principal: PrincipalDep
+    request: Request,
+    subject_id: uuid.UUID,
+    day: date,
+    body: DayIn,
+    session: SessionDep,
+    principal: PrincipalDep,
 ) -> dict[str, Any]:
     subject = session.get(Subject, subject_id)
     if subject is None or subject.owner_id != principal.id or subject.deleted_at is not None:
@@ -96,10 +103,13 @@ def put_day(
         **body.model_dump(),
         "updated_at": datetime.now(UTC),
     }
-    with write_transaction(session):
+    session.commit()  # the read transaction
+    with request.app.state.writer:
+        session.connection(execution_options={IMMEDIATE: True})
         insert = pg_insert if session.get_bind().dialect.name == "postgresql" else sqlite_insert
         stmt = insert(DayLog).values(values)
         changed = {k: stmt.excluded[k] for k in values if k not in ("subject_id", "date")}
         upsert = stmt.on_conflict_do_update(index_elements=["subject_id", "date"], set_=changed)
         session.execute(upsert)
+        session.commit()
     return {"date": day.isoformat(), "weight_kg": body.weight_kg}

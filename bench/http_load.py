@@ -5,7 +5,7 @@ product at a constant offered rate of half the floor's throughput.
     python bench/http_load.py [--duration 10] [--rounds 3] [--connections 16 64]
                               [--engines sqlite postgres] [--subjects 64] [--postgres URL]
 
-As deployed (decision 0016): SQLite with one worker, PostgreSQL with two. Each server gets its
+As deployed (decision 0018): SQLite with one worker, PostgreSQL with two. Each server gets its
 own ``--subjects`` subjects (30 logged days each); every wrk connection logs consecutive
 mornings of randomly chosen ones, carrying on from the latest logged day, so each product write
 replays one morning and issues a new recommendation. Rounds alternate the two apps and turn the
@@ -236,19 +236,24 @@ def run_engine(engine: str, url: str, args: argparse.Namespace, tmp: Path) -> di
     env = {**os.environ, "DATABASE_URL": url, "OMP_NUM_THREADS": "1",
            "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}  # fmt: skip
     bodycomp = str(Path(sys.executable).with_name("bodycomp"))
+    serve = [bodycomp, "serve"]
+    if args.product_root:  # another checkout of the product (say, an earlier commit)
+        serve = [sys.executable, "-m", "app.cli", "serve"]
+        env["PYTHONPATH"] = str(Path(args.product_root).resolve())
     token = subprocess.run([bodycomp, "create-token", "--role", "clinician"], env=env, cwd=tmp,
                            check=True, capture_output=True, text=True).stdout.split()[-1]  # fmt: skip
     ports = {"product": free_port(), "floor": free_port()}
     logs = {name: open(tmp / f"{engine}-{name}.log", "w") for name in ports}  # noqa: SIM115
     servers = {
         "product": subprocess.Popen(
-            [bodycomp, "serve", "--no-migrate", "--port", str(ports["product"]),
+            [*serve, "--no-migrate", "--port", str(ports["product"]),
              "--workers", str(workers)], env=env, cwd=tmp, stdout=logs["product"],
             stderr=subprocess.STDOUT),
         "floor": subprocess.Popen(
             [sys.executable, "-m", "uvicorn", "floor_app:create_app", "--factory", "--app-dir",
              str(BENCH), "--port", str(ports["floor"]), "--workers", str(workers)],
-            env=env, cwd=tmp, stdout=logs["floor"], stderr=subprocess.STDOUT),
+            env={**env, "PYTHONPATH": ""}, cwd=tmp, stdout=logs["floor"],
+            stderr=subprocess.STDOUT),
     }  # fmt: skip
     runs: list[dict[str, Any]] = []
     try:
@@ -301,7 +306,7 @@ def run_engine(engine: str, url: str, args: argparse.Namespace, tmp: Path) -> di
         for log in logs.values():
             log.close()
         for name in ports:
-            shutil.copy(tmp / f"{engine}-{name}.log", RESULTS / f"http-{engine}-{name}.log")
+            shutil.copy(tmp / f"{engine}-{name}.log", RESULTS / f"{args.out}-{engine}-{name}.log")
     return {"engine": engine, "workers": workers, "runs": runs, "constant_rate": constant}
 
 
@@ -330,7 +335,7 @@ HEADERS = ["engine", "workers", "conns", "product req/s", "floor req/s", "ratio"
            "product p99 ms", "floor p99 ms", "p99 ratio", "errors"]  # fmt: skip
 
 
-def plot(rows: list[tuple[Any, ...]], constant: dict[str, Any]) -> None:
+def plot(rows: list[tuple[Any, ...]], constant: dict[str, Any], name: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -357,7 +362,7 @@ def plot(rows: list[tuple[Any, ...]], constant: dict[str, Any]) -> None:
     for ax in (ax1, ax2):
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.18), ncol=2, fontsize=8)
     fig.tight_layout()
-    fig.savefig(RESULTS / "http.png", dpi=110)
+    fig.savefig(RESULTS / f"{name}.png", dpi=110)
 
 
 def main() -> int:
@@ -368,6 +373,8 @@ def main() -> int:
     parser.add_argument("--engines", nargs="+", default=["sqlite", "postgres"])
     parser.add_argument("--subjects", type=int, default=64)
     parser.add_argument("--postgres", default=DEFAULT_POSTGRES)
+    parser.add_argument("--product-root", help="serve the product from this checkout instead")
+    parser.add_argument("--out", default="http", help="results name: bench/results/NAME.json")
     args = parser.parse_args()
     if shutil.which("wrk") is None:
         print("wrk is not installed (apt-get install -y wrk): nothing measured")
@@ -399,9 +406,9 @@ def main() -> int:
                   f"{c['p50_ms']:.1f} ms, p99 {c['p99_ms']:.1f} ms (target <= "
                   f"{TARGET_CONSTANT_P99_MS:g}), statuses {c['statuses']}")  # fmt: skip
     print(f"targets: ratio >= {TARGET_RATIO} at 16 connections, p99 ratio <= {TARGET_P99_RATIO}")
-    write_json("http", {"args": vars(args), "table": [dict(zip(HEADERS, r, strict=True))
+    write_json(args.out, {"args": vars(args), "table": [dict(zip(HEADERS, r, strict=True))
                                                       for r in rows], "results": results})  # fmt: skip
-    plot(rows, constant)
+    plot(rows, constant, args.out)
     return 0
 
 

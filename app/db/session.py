@@ -1,4 +1,4 @@
-"""Engine, sessions and the one write transaction (decision 0016).
+"""Engine, sessions and the one write transaction (decision 0018).
 
 SQLite is the embedded default for one process: its writers queue on one lock in that process
 (``write_transaction``), then open ``BEGIN IMMEDIATE``, which also keeps another process (a

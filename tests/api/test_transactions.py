@@ -1,5 +1,5 @@
 """Who waits for whom: endpoints that store nothing never take a write lock, and a long
-forecast does not hold up another subject's write (decision 0016)."""
+forecast does not hold up another subject's write (decision 0018)."""
 
 from __future__ import annotations
 
@@ -74,6 +74,6 @@ def test_a_long_forecast_does_not_hold_up_another_subjects_write(
         answered = time.monotonic()
         ended = max(f.result() for f in running)
     assert response.status_code == 200, response.text
-    assert answered - put_started < 1.0
+    assert answered - put_started < 1.0, f"the write took {answered - put_started:.2f} s"
     # the write answered while forecasts were still in flight (else nothing was shown)
     assert ended > answered, f"the forecasts took only {ended - started:.2f} s"
