@@ -10,6 +10,7 @@ import csv
 import json
 import sys
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 from pydantic import ValidationError
@@ -38,6 +39,8 @@ def add_core_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) 
     p.add_argument("--delta-max", type=float, default=None)
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/SCENARIO)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--plant", choices=("paper", "hall"), default="paper",
+                   help="the simulated person: the paper's model or Hall's")  # fmt: skip
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("forecast", help="forecast a trajectory from a JSON request")
@@ -57,6 +60,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             args.scenario, args.horizon_days, not args.no_disturbance, args.delta_min,
             args.delta_max,
         )  # fmt: skip
+        cfg = replace(cfg, plant=args.plant)
     except CoreError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

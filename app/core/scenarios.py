@@ -106,8 +106,11 @@ def summarise(
 ) -> dict[str, object]:
     """The ``metrics.json`` document: per-seed figures and their mean and max over seeds."""
     per_seed = [metrics(r) for r in results]
+    # The paper's documents stay as they were; a Hall-plant run says so.
+    plant = {} if cfg.plant == "paper" else {"plant": cfg.plant}
     return {
         "scenario": name,
+        **plant,
         "horizon_days": cfg.horizon_days,
         "duration_days": cfg.duration_days,
         "disturbance": cfg.disturbance,

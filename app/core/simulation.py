@@ -27,6 +27,7 @@ from app.core.control import (
     switching,
     tdc,
 )
+from app.core.hall_plant import HallPlant, HallSubject
 from app.core.model import ControlModel, FloatArray, Plant, State
 from app.core.observer import Measurement, observer_day
 from app.core.parameters import Baseline, ModelParameters, ObserverGains
@@ -34,6 +35,7 @@ from app.core.trajectory import CubicReference
 
 Controller = Literal["tdc", "switching", "allocation_fl", "allocation_smc"]
 Output = Literal["body_mass", "fat_mass"]
+PlantName = Literal["paper", "hall"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,6 +65,8 @@ class ScenarioConfig:
     allocation_gains: AllocationGains = field(default_factory=AllocationGains)
     allocation_weights: tuple[float, float] = (0.2, 1000.0)
     ei_rho: tuple[float, float, float] = (500.0, 1.0, 5.0)
+    plant: PlantName = "paper"
+    hall_subject: HallSubject = field(default_factory=HallSubject)
 
     @property
     def allocation(self) -> bool:
@@ -102,6 +106,12 @@ def run(
     disturb = cfg.disturbance and rng is not None
     baseline = Baseline(*cfg.x0, EI=cfg.ei_bar, delta=cfg.delta_bar)
     plant = Plant(cfg.params, baseline)
+    # The simulated person: the paper's model, or Hall's seen in the paper's compartments.
+    hall_plant = (
+        HallPlant.for_scenario(cfg.hall_subject, cfg.x0, cfg.ei_bar, cfg.delta_bar)
+        if cfg.plant == "hall"
+        else None
+    )
     model = ControlModel.fitted(cfg.params, baseline, *cfg.fat_fit_range)
     ref = CubicReference(cfg.y0, cfg.s0, cfg.y1, cfg.s1, float(cfg.horizon_days))
     if cfg.allocation and allocator is None:
@@ -120,6 +130,9 @@ def run(
         return float(rng.random()) if disturb and rng is not None else 0.0
 
     x, xh = cfg.x0, cfg.x_hat0
+    xs = hall_plant.initial if hall_plant is not None else None
+    if hall_plant is not None and xs is not None:
+        x = hall_plant.compartments(xs)
     y_prev: float | None = None
     u_prev = (cfg.ei_bar, cfg.delta_bar)
     meas: Measurement | None = None
@@ -188,8 +201,12 @@ def run(
             ei_true = cfg.ei_bar * (1.0 + 0.02 * rand())
             delta_true = delta * (1.0 - 0.2 * rand())
             r_scale = 1.0
-        day_plant = plant if r_scale == 1.0 else replace(plant, r_scale=r_scale)
-        x = day_plant.step_day(x, ei_true, delta_true, ci_ratio=EI / cfg.ei_bar)
+        if hall_plant is not None and xs is not None:
+            xs = hall_plant.step_day(xs, ei_true, delta_true, r_scale)
+            x = hall_plant.compartments(xs)
+        else:
+            day_plant = plant if r_scale == 1.0 else replace(plant, r_scale=r_scale)
+            x = day_plant.step_day(x, ei_true, delta_true, ci_ratio=EI / cfg.ei_bar)
         u_prev = (EI, delta)
         y_prev, out_prev = y, out
         if on_day is not None:

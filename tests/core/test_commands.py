@@ -105,3 +105,12 @@ def test_scenarios_lists_every_scenario(capsys: pytest.CaptureFixture[str]) -> N
         "allocation-smc",
     ):
         assert name in out
+
+
+def test_simulate_on_the_hall_plant_says_so(tmp_path: Path) -> None:
+    out = tmp_path / "hall"
+    args = ["simulate", "allocation-fl", "--horizon-days", "30", "--plant", "hall"]
+    assert _run([*args, "--no-plots", "--out", str(out)]) == 0
+    assert json.loads((out / "metrics.json").read_text())["plant"] == "hall"
+    assert _run([*args[:4], "--no-plots", "--out", str(tmp_path / "p")]) == 0
+    assert "plant" not in json.loads((tmp_path / "p" / "metrics.json").read_text())

@@ -1,0 +1,69 @@
+"""Hall's adult model as the simulated person of a closed-loop scenario.
+
+The scenarios are written in the paper's compartments x = [F, L, ECF] with BM = F + L + ECF.
+Hall's model adds glycogen G (with 2.7 kg of water per kg) and adaptive thermogenesis; the
+observer, the controllers and the metrics see it through :meth:`HallPlant.compartments`,
+(F, L + 3.7 G, ECF): lean mass in the paper's sense holds glycogen and its water, so the
+weight is the same number in both views and a fat-mass DXA reads F.
+
+The person matches the scenario's baseline: weight sum(x0) and fat x0[0], at balance on the
+scenario's intake EI_bar (PAL = EI_bar / RMR), with the sex, age and height of
+:class:`HallSubject` (by default a 40-year-old man of 1.80 m, whose Silva ECF at 100 kg is
+24.9 kg against the paper's 25 kg, and whose age-and-BMI body fat is 29.7 kg against 30 kg).
+The paper's delta above its baseline delta_bar is added to Hall's baseline delta; the
+carbohydrate share of intake is held at the baseline's, so CI / CI_b = EI / EI_b.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+from app.core import hall
+from app.core.model import State
+
+
+@dataclass(frozen=True, slots=True)
+class HallSubject:
+    """Who the simulated person is, beyond the scenario's weight, fat and intake."""
+
+    sex: hall.Sex = "male"
+    age: float = 40.0  # years
+    height_m: float = 1.80
+
+
+@dataclass(frozen=True, slots=True)
+class HallPlant:
+    """A Hall-model person for a scenario; ``delta_bar`` is the paper's baseline delta."""
+
+    model: hall.HallModel
+    delta_bar: float = 0.0
+
+    @classmethod
+    def for_scenario(
+        cls, subject: HallSubject, x0: State, ei_bar: float, delta_bar: float = 0.0
+    ) -> HallPlant:
+        """The person whose weight is sum(x0), fat x0[0], in balance at ``ei_bar`` kcal/day."""
+        weight = x0[0] + x0[1] + x0[2]
+        rmr = hall.rmr_mifflin(subject.sex, subject.age, subject.height_m, weight)
+        baseline = hall.HallBaseline.build(
+            subject.sex, subject.age, subject.height_m, weight, PAL=ei_bar / rmr,
+            fat_mass_kg=x0[0], energy_intake=ei_bar,
+        )  # fmt: skip
+        return cls(model=hall.HallModel(baseline=baseline), delta_bar=delta_bar)
+
+    @property
+    def initial(self) -> hall.HallVector:
+        """The day-0 Hall state [F, L, G, ECF, AT]."""
+        return self.model.baseline.state
+
+    def compartments(self, x: hall.HallVector) -> State:
+        """The paper's view (F, L + 3.7 G, ECF) of a Hall state (kg)."""
+        g = 1.0 + self.model.params.glycogen_water
+        return (x[0], x[1] + g * x[2], x[3])
+
+    def step_day(
+        self, x: hall.HallVector, EI: float, delta: float, r_scale: float = 1.0
+    ) -> hall.HallVector:
+        """One day under intake EI (kcal/day) and the paper's delta (kcal/kg/day)."""
+        model = self.model if r_scale == 1.0 else replace(self.model, r_scale=r_scale)
+        return hall.step_day(x, hall.HallInput(EI, delta - self.delta_bar), model)

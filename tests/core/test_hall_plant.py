@@ -1,0 +1,57 @@
+"""Hall's model as the simulated person of the paper's closed-loop scenarios."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from app.core import hall
+from app.core.hall_plant import HallPlant, HallSubject
+from app.core.scenarios import configure
+from app.core.simulation import run
+
+X0 = (30.0, 45.0, 25.0)
+
+
+def test_scenario_person_matches_the_baseline_and_is_in_balance() -> None:
+    plant = HallPlant.for_scenario(HallSubject(), X0, 3500.0)
+    x = plant.initial
+    assert sum(plant.compartments(x)) == pytest.approx(100.0, abs=1e-12)
+    assert plant.compartments(x)[0] == 30.0
+    for _ in range(200):
+        x = plant.step_day(x, 3500.0, 0.0)
+    assert_allclose(x, plant.initial, atol=1e-9)
+
+
+def test_compartments_carry_glycogen_and_its_water_in_lean() -> None:
+    plant = HallPlant.for_scenario(HallSubject(), X0, 3500.0)
+    x = plant.initial
+    for _ in range(30):
+        x = plant.step_day(x, 3000.0, 5.0)
+    F, L, ECF = plant.compartments(x)
+    bw = hall.weight(x, plant.model.params)
+    assert bw == pytest.approx(F + L + ECF, abs=1e-12)
+    assert L - x[hall.HallState.L] == pytest.approx(3.7 * x[hall.HallState.G])
+
+
+def test_paper_delta_above_its_baseline_is_the_hall_input() -> None:
+    base = HallPlant.for_scenario(HallSubject(), X0, 3500.0, delta_bar=2.0)
+    x = base.step_day(base.initial, 3500.0, 2.0)
+    assert_allclose(x, base.initial, atol=1e-12)  # delta_bar itself is the balance
+
+
+def test_hall_plant_run_is_the_hall_person_under_the_commands() -> None:
+    cfg = replace(configure("allocation-fl", horizon_days=60, disturbance=False), plant="hall")
+    res = run(cfg, None)
+    plant = HallPlant.for_scenario(cfg.hall_subject, cfg.x0, cfg.ei_bar)
+    x = plant.initial
+    weights = [hall.weight(x, plant.model.params)]
+    for k in range(len(res.reference) - 1):
+        x = plant.step_day(x, float(res.energy_intake[k]), float(res.delta[k]))
+        weights.append(hall.weight(x, plant.model.params))
+    assert_allclose(res.x.sum(axis=1), weights, rtol=0, atol=1e-9)
+    paper = run(replace(cfg, plant="paper"), None)
+    assert np.max(np.abs(paper.x.sum(axis=1) - res.x.sum(axis=1))) > 1e-3
