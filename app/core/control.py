@@ -155,11 +155,14 @@ def allocation_demand(
     mode: Literal["fl", "smc"],
     gains: AllocationGains,
     error_integral: float = 0.0,
+    slope_bias: float = 0.0,
 ) -> tuple[FloatArray, float]:
     """The equality row A u = b of the allocation QP, u = [EI, delta].
 
     A = C g(x_hat, y), b = y_d' - lambda e - C f (FL), minus Gamma sgn(S) for SMC with
     S = e + lambda_sm * integral(e) (``error_integral`` is the daily sum of e up to today).
+    ``slope_bias`` (kg/day of the output, :mod:`app.core.mismatch`) is subtracted from b: the
+    slope the model misses; 0 is the paper's law.
     """
     C = np.asarray(OUTPUT_ROWS[output])
     A = C @ model.g(x_hat, y_bm)
@@ -169,4 +172,4 @@ def allocation_demand(
     else:
         S = e + gains.lambda_sm * error_integral
         b = yd_slope - gains.lambda_sm * e - Cf - gains.Gamma * float(np.sign(S))
-    return A, b
+    return A, b - slope_bias

@@ -17,6 +17,7 @@ from typing import Literal
 
 import numpy as np
 
+from app.core import mismatch
 from app.core.allocation import AllocationLimits, Allocator, ei_lower_bound, solve_closed_form
 from app.core.control import (
     AllocationGains,
@@ -67,6 +68,8 @@ class ScenarioConfig:
     ei_rho: tuple[float, float, float] = (500.0, 1.0, 5.0)
     plant: PlantName = "paper"
     hall_subject: HallSubject = field(default_factory=HallSubject)
+    # None is the paper's allocation law; gains add the model-mismatch state (app.core.mismatch).
+    mismatch_gains: mismatch.MismatchGains | None = None
 
     @property
     def allocation(self) -> bool:
@@ -137,10 +140,16 @@ def run(
     u_prev = (cfg.ei_bar, cfg.delta_bar)
     meas: Measurement | None = None
     integral = 0.0
+    bias = 0.0  # model-mismatch slope (kg/day); stays 0 without mismatch_gains
     out_prev: float | None = None
     for k in range(N):
         noise = 0.1 * rand() if cfg.allocation else 0.0
         y = x[0] + x[1] + x[2] + noise
+        if k > 0 and cfg.mismatch_gains is not None and y_prev is not None:
+            predicted = mismatch.predicted_slope(
+                model, xh, y_prev, u_prev[0], u_prev[1], u_prev[0] / cfg.ei_bar
+            )
+            bias = mismatch.update(bias, y - y_prev, predicted, cfg.mismatch_gains)
         if k > 0:
             xh = observer_day(
                 model, cfg.observer_gains, xh, k - 1, u_prev[0], u_prev[1],
@@ -171,8 +180,9 @@ def run(
             integral += e
             mode: Literal["fl", "smc"] = "fl" if cfg.controller == "allocation_fl" else "smc"
             A, b = allocation_demand(
-                model, cfg.output, xh, y, yd_slope, e, mode, cfg.allocation_gains, integral
-            )
+                model, cfg.output, xh, y, yd_slope, e, mode, cfg.allocation_gains, integral,
+                mismatch.output_bias(model, cfg.output, xh, y, bias),
+            )  # fmt: skip
             db = cfg.delta_bounds or DeltaBounds(0.0, 30.0)
             limits = AllocationLimits(
                 ei_min=ei_lower_bound(k, cfg.ei_bar, *cfg.ei_rho),
