@@ -16,10 +16,14 @@ carbohydrate share of intake is held at the baseline's, so CI / CI_b = EI / EI_b
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 from app.core import hall
-from app.core.model import State
+from app.core.errors import ParameterError
+from app.core.model import Forecast, ScheduleEntry, State
 
 
 @dataclass(frozen=True, slots=True)
@@ -43,11 +47,17 @@ class HallPlant:
         cls, subject: HallSubject, x0: State, ei_bar: float, delta_bar: float = 0.0
     ) -> HallPlant:
         """The person whose weight is sum(x0), fat x0[0], in balance at ``ei_bar`` kcal/day."""
-        weight = x0[0] + x0[1] + x0[2]
+        return cls.for_subject(subject, x0[0] + x0[1] + x0[2], x0[0], ei_bar, delta_bar)
+
+    @classmethod
+    def for_subject(
+        cls, subject: HallSubject, weight: float, fat: float, ei_bar: float, delta_bar: float = 0.0
+    ) -> HallPlant:
+        """The person of ``weight`` and ``fat`` kg in balance at ``ei_bar`` kcal/day."""
         rmr = hall.rmr_mifflin(subject.sex, subject.age, subject.height_m, weight)
         baseline = hall.HallBaseline.build(
             subject.sex, subject.age, subject.height_m, weight, PAL=ei_bar / rmr,
-            fat_mass_kg=x0[0], energy_intake=ei_bar,
+            fat_mass_kg=fat, energy_intake=ei_bar,
         )  # fmt: skip
         return cls(model=hall.HallModel(baseline=baseline), delta_bar=delta_bar)
 
@@ -67,3 +77,27 @@ class HallPlant:
         """One day under intake EI (kcal/day) and the paper's delta (kcal/kg/day)."""
         model = self.model if r_scale == 1.0 else replace(self.model, r_scale=r_scale)
         return hall.step_day(x, hall.HallInput(EI, delta - self.delta_bar), model)
+
+
+def forecast(plant: HallPlant, days: int, schedule: Sequence[ScheduleEntry]) -> Forecast:
+    """``days`` days from the baseline under a step-wise schedule, in the paper's compartments.
+
+    Before the first entry the baseline intake and delta_bar hold, as in
+    :func:`app.core.model.forecast`.
+    """
+    if days < 0:
+        raise ParameterError("days", f"must be >= 0, got {days!r}")
+    entries = sorted(schedule, key=lambda e: e.from_day)
+    x = plant.initial
+    out = np.empty((days + 1, 3))
+    out[0] = plant.compartments(x)
+    EI, delta, idx = plant.model.baseline.EI, plant.delta_bar, 0
+    for k in range(days):
+        while idx < len(entries) and entries[idx].from_day <= k:
+            EI, delta = entries[idx].EI, entries[idx].delta
+            idx += 1
+        x = plant.step_day(x, EI, delta)
+        out[k + 1] = plant.compartments(x)
+    return Forecast(
+        day=np.arange(days + 1, dtype=np.float64), F=out[:, 0], L=out[:, 1], ECF=out[:, 2]
+    )

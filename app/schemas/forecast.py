@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Self
+from typing import Annotated, Literal, Self
 
 from pydantic import BaseModel, ConfigDict, Field, Strict, model_validator
 
@@ -41,12 +41,38 @@ class ScheduleItem(_Strict):
     activity_delta: Delta
 
 
+ForecastModel = Literal["paper", "hall"]
+
+
+class ForecastPerson(_Strict):
+    """Who the subject is, for Hall's model: its baseline equations need sex, age and height."""
+
+    sex: Literal["male", "female"]
+    age_years: Annotated[float, Strict(), Field(ge=18, le=120)]
+    height_m: Annotated[float, Strict(), Field(ge=1.0, le=2.5)]
+
+
 class ForecastRequest(_Strict):
-    """Simulate ``days`` days from the baseline under a piecewise-constant schedule."""
+    """Simulate ``days`` days from the baseline under a piecewise-constant schedule.
+
+    ``model`` is the physiology: the paper's three-compartment model (default) or Hall's adult
+    model, which needs ``person`` and derives lean mass and ECF itself.
+    """
 
     baseline: ForecastBaseline
     days: Annotated[int, Strict(), Field(ge=1, le=3650)]
     schedule: Annotated[list[ScheduleItem], Field(max_length=3650)] = []
+    model: ForecastModel = "paper"
+    person: ForecastPerson | None = None
+
+    @model_validator(mode="after")
+    def _hall_needs_a_person(self) -> Self:
+        if self.model == "hall":
+            if self.person is None:
+                raise ValueError("the hall model needs person (sex, age_years, height_m)")
+            if self.baseline.lean_mass_kg is not None or self.baseline.ecf_kg is not None:
+                raise ValueError("the hall model derives lean_mass_kg and ecf_kg itself")
+        return self
 
     model_config = ConfigDict(
         extra="forbid",
@@ -92,6 +118,8 @@ class ForecastResponse(BaseModel):
     fat_mass_kg: list[float]
     lean_mass_kg: list[float]
     ecf_kg: list[float]
+    # Which physiology produced the trajectory; Hall's lean mass holds glycogen and its water.
+    model: ForecastModel = "paper"
 
 
 class SubjectForecastRequest(_Strict):

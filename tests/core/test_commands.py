@@ -75,7 +75,8 @@ def test_forecast_reads_the_contract_from_stdin(
     monkeypatch.setattr("sys.stdin", io.StringIO(json.dumps(req)))
     assert _run(["forecast", "-"]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert set(doc) == {"day", "weight_kg", "fat_mass_kg", "lean_mass_kg", "ecf_kg"}
+    assert set(doc) == {"day", "weight_kg", "fat_mass_kg", "lean_mass_kg", "ecf_kg", "model"}
+    assert doc["model"] == "paper"
     assert len(doc["day"]) == 31
     assert doc["weight_kg"][0] == pytest.approx(100.0)
     assert doc["weight_kg"][-1] < 100.0

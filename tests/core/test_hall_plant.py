@@ -55,3 +55,18 @@ def test_hall_plant_run_is_the_hall_person_under_the_commands() -> None:
     assert_allclose(res.x.sum(axis=1), weights, rtol=0, atol=1e-9)
     paper = run(replace(cfg, plant="paper"), None)
     assert np.max(np.abs(paper.x.sum(axis=1) - res.x.sum(axis=1))) > 1e-3
+
+
+def test_forecast_follows_the_schedule_in_paper_compartments() -> None:
+    from app.core.hall_plant import forecast
+    from app.core.model import ScheduleEntry
+
+    plant = HallPlant.for_subject(HallSubject("female", 55.0, 1.62), 85.0, 35.0, 2400.0)
+    flat = forecast(plant, 30, [])
+    assert_allclose(flat.weight, 85.0, atol=1e-9)
+    cut = forecast(plant, 30, [ScheduleEntry(10, 1900.0, 0.0)])
+    assert_allclose(cut.weight[:11], 85.0, atol=1e-9)  # the cut starts on day 10
+    x = plant.initial
+    for k in range(30):
+        x = plant.step_day(x, 2400.0 if k < 10 else 1900.0, 0.0)
+    assert_allclose((cut.F[-1], cut.L[-1], cut.ECF[-1]), plant.compartments(x), atol=1e-12)
