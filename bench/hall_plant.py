@@ -4,7 +4,7 @@
 
 For each scenario, the paper's observer and controllers run on both plants with the paper's
 disturbances; the allocation scenarios (H = 365) also run with the model-mismatch state
-(``app/core/mismatch.py``). Prints tracking RMS, fat-estimate RMS, saturated days and the
+(``app/core/mismatch.py``), also for two other Hall persons of the same weight and fat. Prints tracking RMS, fat-estimate RMS, saturated days and the
 delta peak (means over seeds; tracking also its worst seed), writes
 ``bench/results/hall_plant.json`` and one figure per scenario, ``docs/figures/hall-*.png``.
 """
@@ -24,6 +24,7 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
+from app.core.hall_plant import HallSubject  # noqa: E402
 from app.core.mismatch import MismatchGains  # noqa: E402
 from app.core.scenarios import SCENARIOS, configure, run_seeds, summarise  # noqa: E402
 from app.core.simulation import ScenarioConfig, SimulationResult  # noqa: E402
@@ -36,6 +37,8 @@ VARIANTS = (
     ("hall plant + mismatch state", "hall", True),
     ("paper plant + mismatch state", "paper", True),
 )
+# Other Hall persons at the same 100 kg and 30 kg fat (the allocation scenarios only).
+OTHER_PERSONS = (HallSubject("male", 60.0, 1.70), HallSubject("female", 45.0, 1.70))
 
 
 def _config(name: str, plant: str, with_mismatch: bool) -> ScenarioConfig:
@@ -134,6 +137,24 @@ def main() -> int:
         doc["scenarios"][name] = rows
         if not args.no_plots:
             _plot(name, runs)
+    doc["other_persons"] = {}
+    for person in OTHER_PERSONS:
+        who = f"{person.sex} {person.age:.0f} y {person.height_m} m"
+        for name in ("allocation-fl", "allocation-smc"):
+            for with_mismatch in (False, True):
+                label = f"hall, {who}" + (" + mismatch state" if with_mismatch else "")
+                cfg = replace(_config(name, "hall", with_mismatch), hall_subject=person)
+                results = run_seeds(cfg, seeds)
+                row = _row(summarise(name, cfg, results), results)
+                doc["other_persons"][f"{name} {label}"] = row
+                print(
+                    f"{name:22s} {label:30s} {row['tracking_rms_kg_mean']:9.4f} {row['tracking_rms_kg_max']:8.4f} "
+                    f"{row['fat_estimate_rms_kg_mean']:8.3f} {row['saturated_days_mean']:6.1f} "
+                    f"{row['delta_peak_mean']:7.2f} {row['delta_peak_after_day_30_mean']:7.2f}",
+                    flush=True,
+                )
+                if with_mismatch:
+                    ok = ok and row["tracking_rms_kg_max"] <= 0.3
     out = ROOT / "bench" / "results" / "hall_plant.json"
     out.write_text(json.dumps(doc, indent=2) + "\n")
     print(

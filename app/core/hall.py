@@ -92,7 +92,7 @@ class HallParameters:
     beta_AT: float = 0.14
     tau_AT: float = 14.0  # days
     Na: float = 3220.0  # mg/l: sodium concentration of ECF
-    zeta_Na: float = 3000.0  # mg/l/day
+    zeta_Na: float = 3000.0  # mg/day per l (kg) of ECF off its baseline
     zeta_CI: float = 4000.0  # mg/day
     forbes_kk: float = 10.4  # kg
     glycogen_water: float = 2.7  # kg of water per kg of glycogen
