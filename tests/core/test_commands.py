@@ -75,7 +75,8 @@ def test_forecast_reads_the_contract_from_stdin(
     monkeypatch.setattr("sys.stdin", io.StringIO(json.dumps(req)))
     assert _run(["forecast", "-"]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert set(doc) == {"day", "weight_kg", "fat_mass_kg", "lean_mass_kg", "ecf_kg"}
+    assert set(doc) == {"day", "weight_kg", "fat_mass_kg", "lean_mass_kg", "ecf_kg", "model"}
+    assert doc["model"] == "paper"
     assert len(doc["day"]) == 31
     assert doc["weight_kg"][0] == pytest.approx(100.0)
     assert doc["weight_kg"][-1] < 100.0
@@ -105,3 +106,12 @@ def test_scenarios_lists_every_scenario(capsys: pytest.CaptureFixture[str]) -> N
         "allocation-smc",
     ):
         assert name in out
+
+
+def test_simulate_on_the_hall_plant_says_so(tmp_path: Path) -> None:
+    out = tmp_path / "hall"
+    args = ["simulate", "allocation-fl", "--horizon-days", "30", "--plant", "hall"]
+    assert _run([*args, "--no-plots", "--out", str(out)]) == 0
+    assert json.loads((out / "metrics.json").read_text())["plant"] == "hall"
+    assert _run([*args[:4], "--no-plots", "--out", str(tmp_path / "p")]) == 0
+    assert "plant" not in json.loads((tmp_path / "p" / "metrics.json").read_text())
