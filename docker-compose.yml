@@ -17,6 +17,8 @@ x-app: &app
     # The db service below, reached with the POSTGRES_* values of .env (this wins over a
     # DATABASE_URL in .env, which is for running the image without compose).
     DATABASE_URL: postgresql+psycopg://${POSTGRES_USER:-bodycomp}:${POSTGRES_PASSWORD:?set POSTGRES_PASSWORD in .env}@db:5432/${POSTGRES_DB:-bodycomp}
+    # PostgreSQL serves several workers (and replicas behind a load balancer): the API runs 2
+    WEB_CONCURRENCY: ${WEB_CONCURRENCY:-2}
 
 services:
   db:
