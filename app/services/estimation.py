@@ -12,9 +12,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from datetime import date, timedelta
 from functools import lru_cache
-from typing import Any, Literal, cast
+from typing import Any, cast
 
-from sqlalchemy import insert
 from sqlalchemy.orm import Session
 
 from app.core import advisor, observer
@@ -233,10 +232,10 @@ class Window:
     memories: list[float]
     previous_inputs: tuple[float, float]  # what drove the day before the advised one
     last_weighed: int | None  # the latest weighed morning on or before the advised one
-    # estimate rows the replay has not stored yet (``refresh(defer_store=True)``): the
-    # recommendation's insert stores them, or :func:`store_pending` does, after dropping the
-    # subject's stored estimates from ``drop_from`` (subject id, date) on (a replay from the
-    # baseline, or a shorter history)
+    # estimate rows the replay computed, not stored yet: the recommendation's insert stores
+    # them (:func:`issue`), or :func:`store` does, after dropping the subject's stored
+    # estimates from ``drop_from`` (subject id, date) on (a replay from the baseline, or a
+    # shorter history)
     pending: list[dict[str, Any]] = field(default_factory=list)
     drop_from: tuple[uuid.UUID, date] | None = None
 
@@ -249,155 +248,230 @@ class Window:
         return self.estimates[i] if 0 <= i < len(self.estimates) else None
 
 
-def refresh(
+StartRows = tuple[Sequence[Any], Any | None, Sequence[Any]]
+
+
+@dataclass(frozen=True, slots=True)
+class KnownLogs:
+    """A write's day logs of [first, last] as they are to be stored (ORM rows or anything with
+    their attributes), and the replay's start rows read with them (``start_rows``: what
+    ``repository.window_start_rows`` gives for :func:`start_dates`; None: read them)."""
+
+    first: date
+    last: date
+    rows: Sequence[Any]
+    start_rows: StartRows | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class _Resume:
+    """Where a replay starts: ``day`` (0: the baseline, from nothing stored) and its date
+    (``first``, None from the baseline), the stored estimate and controller memory of that
+    morning, the stored estimate of the plan's start when it is earlier (``plan_row``), the
+    advised day the previous write stored through (``stored_last``) and the subject's
+    measurements if they were read with them."""
+
+    day: int
+    first: date | None = None
+    estimate: observer.StateEstimate | None = None
+    memory: float | None = None
+    plan_row: Any | None = None
+    stored_last: date | None = None
+    measurement_rows: Sequence[Any] | None = None
+
+
+def replay(
     session: Session,
     subject: models.Subject,
+    plan: models.Plan | None,
     from_date: date,
-    known_logs: tuple[date, date, Sequence[Any]] | None = None,
-    plan: models.Plan | Literal["load"] | None = "load",
-    defer_store: bool = False,
-    start_rows: tuple[Sequence[Any], Any | None, Sequence[Any]] | None = None,
+    known: KnownLogs | None = None,
 ) -> Window:
-    """Re-run the observer from ``from_date`` and replace the stored estimates from there on.
+    """Re-run the observer from ``from_date`` through the advised day; reads only. The window
+    holds the rows that replace the stored estimates: :func:`store` (or :func:`issue`, with the
+    recommendation) writes them.
 
     The estimate of a morning depends on the day before (its inputs) and its own weight, so the
     replay resumes from the stored estimate (and controller memory) of the day before
     ``from_date``, reading only the history from there on; a stored row without a memory (from
-    before it was kept) means a replay from the baseline. ``known_logs`` = (first, last, rows):
-    the caller's day logs of [first, last] as they are to be stored (ORM rows or anything with
-    their attributes; stored or not yet), which spare reading them again when they are all the
-    logs from the replay's first day on, and otherwise stand in for the stored ones of their
-    span; ``plan``, the current plan when the caller has just read it. Returns what the replay
-    computed, for :func:`current_recommendation` in the same transaction. ``defer_store``:
-    write nothing; leave the rows that replace stored ones in ``Window.pending`` (and what to
-    drop first in ``Window.drop_from``) for the recommendation's insert to store
-    (:func:`store_day_extras` stores them in every case). ``start_rows``: what
-    ``repository.window_start_rows`` gives for :func:`start_dates` of this plan and
-    ``from_date``, when the caller read it with its own rows.
+    before it was kept) means a replay from the baseline. ``known``: the caller's day logs,
+    which stand in for the stored ones of their span (and spare reading them again when they
+    are all there is from the replay's first day on).
     """
-    if plan == "load":
-        plan = repository.current_plan(session, subject.id)
     model = control_model(subject, plan)
-    base = model.baseline
-    start_day = max(0, day_index(subject, from_date) - 1)
-    start: observer.StateEstimate | None = None
-    start_memory = 0.0
-    stored_memory = None  # the start row's stored controller memory
-    y0_row = None
-    stored_last: date | None = None  # the advised day of the previous write
-    measurement_rows: Sequence[Any] | None = None
-    if start_day > 0:
-        wanted = start_dates(subject, plan, from_date)
-        if start_rows is None:
-            start_rows = repository.window_start_rows(session, subject.id, wanted)
-        found, last_row, measurement_rows = start_rows
-        rows = {row.date: row for row in found}
-        stored_last = None if last_row is None else last_row.date
-        row = rows.get(wanted[0])
-        if row is not None and row.controller_memory is not None and set(wanted) <= set(rows):
-            start = _estimate(subject.baseline_date, row)
-            start_memory = stored_memory = row.controller_memory
-            y0_row = rows.get(wanted[-1]) if len(wanted) > 1 else None
-    if start is None:
-        start_day, stored_last = 0, None
-    from_day_date = date_of(subject, start_day) if start_day > 0 else None
-    log_rows: Sequence[Any]
-    if (
-        known_logs is not None
-        and from_day_date is not None
-        and stored_last is not None
-        and known_logs[0] <= from_day_date
-        and stored_last - timedelta(days=1) <= known_logs[1]
-    ):
-        # nothing was logged after the known span: the previous write advised the day after
-        # its latest log, and that day is within the span
-        log_rows = [r for r in known_logs[2] if r.date >= from_day_date]
-    else:
-        log_rows = repository.day_input_rows(session, subject.id, from_day_date)
-        if known_logs is not None:  # the caller's logs of their span stand for the stored
-            span_first, span_last, known = known_logs
-            outside = [r for r in log_rows if not span_first <= r.date <= span_last]
-            starts = from_day_date or subject.baseline_date
-            inside = [r for r in known if r.date >= starts]
-            log_rows = sorted([*outside, *inside], key=lambda r: r.date)
+    resume = _resume_point(session, subject, plan, from_date, known)
+    log_rows = _log_rows(session, subject, resume, known)
+    measurement_rows = resume.measurement_rows
     if measurement_rows is None:
         measurement_rows = repository.measurement_rows(session, subject.id)
     measurements = core_measurements(subject, measurement_rows)
-    carry = None
-    if from_day_date is not None and _needs_carry(log_rows):
-        carry = repository.latest_weight_on_or_before(
-            session, subject.id, from_day_date - timedelta(days=1)
-        )
-    logs = day_inputs(subject, log_rows, carry)
-    latest = max([log.day for log in logs[-1:]] + [m.day for m in measurements], default=None)
-    if not logs and start_day > 0:  # nothing logged from the window on: ask the store
-        latest_date = repository.last_logged_date(session, subject.id)
-        latest = None if latest_date is None else day_index(subject, latest_date)
-    advised = (0 if latest is None else latest) + 1
+    logs = _day_inputs_from(session, subject, resume, log_rows)
+    advised = _advised_day(session, subject, resume, logs, measurements)
     by_day = {log.day: log for log in logs}
-    assumed: dict[int, tuple[float, float]] = {}
-    if any(_incomplete(by_day.get(d)) for d in range(start_day, advised)):
-        # versions come oldest first, so the newest issued for a day wins
-        base_date = subject.baseline_date
-        assumed = {
-            (r.date - base_date).days: (r.energy_intake_kcal, r.activity_delta)
-            for r in repository.issued_input_rows(session, subject.id, from_day_date)
-        }
-    estimates = observer.replay(model, GAINS, logs, measurements, advised, assumed, start=start)
-
-    spec = None
-    memories = [0.0] * len(estimates)
-    if plan is not None:
-        ps = plan_start_day(subject, plan, advised)
-        if ps >= start_day:
-            y0 = _output_of(plan, estimates[ps - start_day])
-        else:
-            assert y0_row is not None
-            y0 = _output_of(plan, _estimate(subject.baseline_date, y0_row))
-        spec = spec_of(subject, plan, ps, y0)
-        first = estimates[0]
-        if start is None or start_day <= spec.start_day:
-            # the memory is zero before the reference starts; at its start it is recomputed
-            start_memory = advisor.memory_after(
-                spec, 0.0, start_day, advisor.output_of(spec.output, first)
-            )
-        memories = [start_memory, *advisor.memories(spec, estimates[1:], start_memory)]
-
-    rows_new = [
-        _to_row(subject.id, date_of(subject, e.day), e, m)
-        for e, m in zip(estimates, memories, strict=True)
-    ]
-    # what replaces the stored estimates: every row from the baseline on, or (resuming) the
-    # rows from the start morning on, with the stored ones after the advised day dropped
-    drop_from: date | None
-    if start is None:
-        drop_from, replacing = subject.baseline_date, rows_new
-    else:
-        # logs are never deleted, so a shorter history is not expected; stay consistent
-        shorter = stored_last is not None and stored_last > date_of(subject, advised)
-        drop_from = date_of(subject, advised + 1) if shorter else None
-        # the start morning is stored as it is replayed unless its memory was recomputed
-        unchanged = estimates[0] == start and memories[0] == stored_memory
-        replacing = rows_new[1:] if unchanged else rows_new
-    pending: list[dict[str, Any]] = []  # rows left for the recommendation's insert to store
-    if defer_store:
-        pending = replacing
-    else:
-        if drop_from is not None:
-            repository.delete_estimates_from(session, subject.id, drop_from)
-        if start is None:  # into an emptied history: a plain (batched) insert
-            session.execute(insert(models.Estimate), replacing)
-        else:
-            repository.upsert_estimates(session, replacing)
+    assumed = _assumed_inputs(session, subject, resume, by_day, advised)
+    estimates = observer.replay(
+        model, GAINS, logs, measurements, advised, assumed, start=resume.estimate
+    )
+    spec, memories = _plan_memories(subject, plan, resume, estimates, advised)
+    rows, drop_from = _replacing_rows(subject, resume, estimates, memories, advised)
+    fallback = assumed.get(advised - 1, (model.baseline.EI, model.baseline.delta))
     today = by_day.get(advised - 1)
-    fallback = assumed.get(advised - 1, (base.EI, base.delta))
     previous = (
         today.EI if today is not None and today.EI is not None else fallback[0],
         today.delta if today is not None and today.delta is not None else fallback[1],
     )
     last_weighed = _last_weighed(session, subject, estimates)
-    drop = None if drop_from is None or not defer_store else (subject.id, drop_from)
-    return Window(plan, model, spec, estimates, memories, previous, last_weighed, pending, drop)
+    drop = None if drop_from is None else (subject.id, drop_from)
+    return Window(plan, model, spec, estimates, memories, previous, last_weighed, rows, drop)
+
+
+def _resume_point(
+    session: Session,
+    subject: models.Subject,
+    plan: models.Plan | None,
+    from_date: date,
+    known: KnownLogs | None,
+) -> _Resume:
+    """The stored morning before ``from_date`` to resume from, if it is there with its memory
+    (and the plan's start, when that is earlier); else the baseline."""
+    wanted = start_dates(subject, plan, from_date)
+    if not wanted:
+        return _Resume(0)
+    start_rows = None if known is None else known.start_rows
+    if start_rows is None:
+        start_rows = repository.window_start_rows(session, subject.id, wanted)
+    found, last_row, measurement_rows = start_rows
+    rows = {row.date: row for row in found}
+    row = rows.get(wanted[0])
+    if row is None or row.controller_memory is None or not set(wanted) <= set(rows):
+        return _Resume(0, measurement_rows=measurement_rows)
+    return _Resume(
+        day=day_index(subject, wanted[0]),
+        first=wanted[0],
+        estimate=_estimate(subject.baseline_date, row),
+        memory=row.controller_memory,
+        plan_row=rows.get(wanted[-1]) if len(wanted) > 1 else None,
+        stored_last=None if last_row is None else last_row.date,
+        measurement_rows=measurement_rows,
+    )
+
+
+def _log_rows(
+    session: Session, subject: models.Subject, resume: _Resume, known: KnownLogs | None
+) -> Sequence[Any]:
+    """The day logs from the resumed morning on, the caller's standing in for their span."""
+    first = resume.first
+    if (
+        known is not None
+        and first is not None
+        and resume.stored_last is not None
+        and known.first <= first
+        and resume.stored_last - timedelta(days=1) <= known.last
+    ):
+        # nothing was logged after the known span: the previous write advised the day after
+        # its latest log, and that day is within the span
+        return [r for r in known.rows if r.date >= first]
+    stored = repository.day_input_rows(session, subject.id, first)
+    if known is None:
+        return stored
+    outside = [r for r in stored if not known.first <= r.date <= known.last]
+    inside = [r for r in known.rows if r.date >= (first or subject.baseline_date)]
+    return sorted([*outside, *inside], key=lambda r: r.date)
+
+
+def _day_inputs_from(
+    session: Session, subject: models.Subject, resume: _Resume, rows: Sequence[Any]
+) -> list[observer.DayInput]:
+    """``rows`` as observer inputs, with the weight from before them when activity logged in
+    kcal needs one."""
+    first = resume.first
+    carry = None
+    if first is not None and _needs_carry(rows):
+        carry = repository.latest_weight_on_or_before(
+            session, subject.id, first - timedelta(days=1)
+        )
+    return day_inputs(subject, rows, carry)
+
+
+def _advised_day(
+    session: Session,
+    subject: models.Subject,
+    resume: _Resume,
+    logs: Sequence[observer.DayInput],
+    measurements: Sequence[observer.Measurement],
+) -> int:
+    """The morning after the latest log or measurement."""
+    latest = max([log.day for log in logs[-1:]] + [m.day for m in measurements], default=None)
+    if not logs and resume.day > 0:  # nothing logged from the window on: ask the store
+        latest_date = repository.last_logged_date(session, subject.id)
+        latest = None if latest_date is None else day_index(subject, latest_date)
+    return (0 if latest is None else latest) + 1
+
+
+def _assumed_inputs(
+    session: Session,
+    subject: models.Subject,
+    resume: _Resume,
+    by_day: dict[int, observer.DayInput],
+    advised: int,
+) -> dict[int, tuple[float, float]]:
+    """The issued recommendations' inputs of the replayed days that lack a logged one."""
+    if not any(_incomplete(by_day.get(d)) for d in range(resume.day, advised)):
+        return {}
+    base_date = subject.baseline_date
+    # versions come oldest first, so the newest issued for a day wins
+    rows = repository.issued_input_rows(session, subject.id, resume.first)
+    return {(r.date - base_date).days: (r.energy_intake_kcal, r.activity_delta) for r in rows}
+
+
+def _plan_memories(
+    subject: models.Subject,
+    plan: models.Plan | None,
+    resume: _Resume,
+    estimates: Sequence[observer.StateEstimate],
+    advised: int,
+) -> tuple[advisor.PlanSpec | None, list[float]]:
+    """The plan in core terms and the controller's memory through each replayed morning."""
+    if plan is None:
+        return None, [0.0] * len(estimates)
+    ps = plan_start_day(subject, plan, advised)
+    if ps >= resume.day:
+        y0 = _output_of(plan, estimates[ps - resume.day])
+    else:
+        assert resume.plan_row is not None
+        y0 = _output_of(plan, _estimate(subject.baseline_date, resume.plan_row))
+    spec = spec_of(subject, plan, ps, y0)
+    memory = resume.memory if resume.memory is not None else 0.0
+    if resume.estimate is None or resume.day <= spec.start_day:
+        # the memory is zero before the reference starts; at its start it is recomputed
+        memory = advisor.memory_after(
+            spec, 0.0, resume.day, advisor.output_of(spec.output, estimates[0])
+        )
+    return spec, [memory, *advisor.memories(spec, estimates[1:], memory)]
+
+
+def _replacing_rows(
+    subject: models.Subject,
+    resume: _Resume,
+    estimates: Sequence[observer.StateEstimate],
+    memories: Sequence[float],
+    advised: int,
+) -> tuple[list[dict[str, Any]], date | None]:
+    """The estimate rows that replace the stored ones, and the date from which the stored ones
+    are dropped first: every row from the baseline on, or (resuming) the rows from the start
+    morning on, with the stored ones after the advised day dropped."""
+    rows = [
+        _to_row(subject.id, date_of(subject, e.day), e, m)
+        for e, m in zip(estimates, memories, strict=True)
+    ]
+    if resume.estimate is None:
+        return rows, subject.baseline_date
+    # logs are never deleted, so a shorter history is not expected; stay consistent
+    shorter = resume.stored_last is not None and resume.stored_last > date_of(subject, advised)
+    drop_from = date_of(subject, advised + 1) if shorter else None
+    # the start morning is stored as it is replayed unless its memory was recomputed
+    unchanged = estimates[0] == resume.estimate and memories[0] == resume.memory
+    return (rows[1:] if unchanged else rows), drop_from
 
 
 def start_dates(subject: models.Subject, plan: models.Plan | None, from_date: date) -> list[date]:
@@ -414,8 +488,8 @@ def start_dates(subject: models.Subject, plan: models.Plan | None, from_date: da
     return wanted
 
 
-def store_pending(session: Session, window: Window) -> None:
-    """Store the estimate rows a deferred replay left in ``window`` (if any)."""
+def store(session: Session, window: Window) -> None:
+    """Store the estimate rows of ``window``'s replay (after dropping those they replace)."""
     _drop(session, window)
     if window.pending:
         repository.upsert_estimates(session, window.pending)
@@ -423,7 +497,7 @@ def store_pending(session: Session, window: Window) -> None:
 
 
 def _drop(session: Session, window: Window) -> None:
-    """Drop the stored estimates a deferred replay replaces (``Window.drop_from``)."""
+    """Drop the stored estimates the replay replaces (``Window.drop_from``)."""
     if window.drop_from is not None:
         repository.delete_estimates_from(session, *window.drop_from)
         window.drop_from = None
@@ -475,7 +549,7 @@ def _window_from_store(session: Session, subject: models.Subject) -> Window:
     )
     by_day = {day_index(subject, row.date): row for row in rows}
     if len(by_day) != len(wanted) or any(r.controller_memory is None for r in rows):
-        return refresh(session, subject, subject.baseline_date)
+        return replay(session, subject, plan, subject.baseline_date)
     base_date = subject.baseline_date
     model = control_model(subject, plan)
     spec = spec_of(subject, plan, ps, _output_of(plan, _estimate(base_date, by_day[ps])))
@@ -752,7 +826,7 @@ def store_day_extras(
     if advice is not None:
         recommendation = issue(session, subject, advice, window)
     else:
-        store_pending(session, window)
+        store(session, window)
     est = window.estimate_on(day_index(subject, day))
     if est is not None:
         return estimate_view(day, est), recommendation

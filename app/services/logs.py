@@ -1,7 +1,7 @@
 """Daily logs and DXA measurements: validate against stored history, store, re-estimate.
 
 Each write holds the subject's lock, re-runs the observer from the earliest changed date
-(``estimation.refresh``) and commits once, so a response never reports unsaved data.
+(``estimation.replay``) and commits once, so a response never reports unsaved data.
 """
 
 from __future__ import annotations
@@ -198,10 +198,9 @@ def _day_write(
     days[day] = _merge(days.get(day, _values(None)), payload)
     _check_jumps(subject, days, {day: ["body"]})
     # the merged logs, standing in for the rows the replay would read once they are stored
-    known = (first, last, [SimpleNamespace(date=d, **days[d]) for d in sorted(days)])
-    replayed = estimation.refresh(
-        session, subject, day, known, plan, defer_store=True, start_rows=start_rows
-    )
+    merged = [SimpleNamespace(date=d, **days[d]) for d in sorted(days)]
+    known = estimation.KnownLogs(first, last, merged, start_rows)
+    replayed = estimation.replay(session, subject, plan, day, known)
     advice = estimation.advise_if_planned(subject, allocator, replayed)
     return _DayWrite(day, days[day], replayed, advice)
 
@@ -270,10 +269,8 @@ def _store_days(
         session, principal.id, "days.put", subject.id,
         {"dates": [d.isoformat() for d in sorted(changed)]},
     )  # fmt: skip
-    known = (*span, sorted(rows.values(), key=_date))
-    replayed = estimation.refresh(
-        session, subject, first, known, plan, defer_store=True, start_rows=start_rows
-    )
+    known = estimation.KnownLogs(*span, sorted(rows.values(), key=_date), start_rows)
+    replayed = estimation.replay(session, subject, plan, first, known)
     estimate, recommendation = _extras(session, subject, last, allocator, replayed)
     return DayBatchResponse(
         days=[DayRead.model_validate(row) for row in stored],
@@ -339,7 +336,7 @@ def _store_measurement(
         session, principal.id, "measurement.create", subject.id,
         {"id": str(row.id), "date": payload.date.isoformat()},
     )  # fmt: skip
-    estimation.refresh(session, subject, payload.date, plan=plan)
+    estimation.store(session, estimation.replay(session, subject, plan, payload.date))
     return MeasurementRead.model_validate(row)
 
 

@@ -273,7 +273,8 @@ def update_subject(
         if payload.plan is not None:
             # the estimates and the controller memories they carry depend on the plan:
             # rebuild them
-            estimation.refresh(session, subject, subject.baseline_date)
+            replayed = estimation.replay(session, subject, plan, subject.baseline_date)
+            estimation.store(session, replayed)
         repository.add_audit(session, principal.id, "subject.update", subject.id, detail)
     return view(subject, plan), etag(subject, plan)
 
