@@ -1,11 +1,12 @@
-"""The observer's day loop compiled with numba: the arithmetic of ``observer._integrate_day``.
+"""The observer's day, written once (:func:`observer_rhs`, :func:`integrate_day`), and its day
+loop compiled with numba (:func:`run_days`).
 
-:func:`run_days` is the whole of :func:`app.core.observer.replay_arrays` after the inputs are
-resolved: RK4 with ``n`` sub-steps a day over every day, the latest composition measurement
-advanced as the mornings go by, and the per-morning diagnostics. Every operation is the one
-:func:`app.core.observer._integrate_day` does, in the same order (no fast-math, so no
-reassociation or fused multiply-adds), and the pure-Python integrator stays the reference:
-tests/core/test_replay_kernel.py holds the two together to 1e-10 kg.
+The interpreter runs :func:`integrate_day` for a single day and for short replays
+(``observer.replay_stepwise``); :func:`run_days`, the whole of
+:func:`app.core.observer.replay_arrays` after the inputs are resolved, runs it compiled over
+every day, with the latest composition measurement advanced as the mornings go by and the
+per-morning diagnostics. Compiled without fast-math (no reassociation or fused multiply-adds),
+the two give the same numbers: tests/core/test_replay_kernel.py holds them together.
 
 Why compiled: a day is 10 sub-steps of RK4, about 1,300 float operations; in Python each costs
 about 13 ns, which puts a year near 5 ms however the code is arranged (docs/decisions/0006).
@@ -26,6 +27,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 from numba import njit
+from numba.extending import register_jitable
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -68,9 +70,51 @@ def _compile(fn: Callable[..., Any]) -> Any:
         return njit(nogil=True)(fn)
 
 
-@_compile
-def _day(
-    c: FloatArray,
+@register_jitable
+def observer_rhs(
+    F: float,
+    L: float,
+    E: float,
+    y: float,
+    inflow: float,
+    v: float,
+    qgF: float,
+    qgL: float,
+    qgE: float,
+    k: tuple[float, ...],
+) -> tuple[float, float, float]:
+    """The observer's right-hand side, written once: (dF, dL, dECF)/ds in kg/day.
+
+    With S = F + L + E, the weight residual c = v (y - S) (v = 1 - q), N the net energy:
+
+        N  = I - gamma_L L - gamma_F F - dS S,   I = (1 - beta) EI - K - delta y  (``inflow``)
+        dF = (1 - r) N / rho_F + G1_F c + q G2_F (m_F - F),    r = clip(a + b F, 0, 1)
+        dL = r N / rho_L       + G1_L c + q G2_L (m_L - L)
+        dE = e - kz E          + G1_E c + q G2_E (m_E - E)
+
+    ``y``, I at this stage's time; ``qgF`` .. ``qgE`` are q G2 (zero for what was not
+    measured); ``k`` = (a, b, gamma_L, gamma_F, 1/rho_F, 1/rho_L, kz, e, dS, G1_F, G1_L, G1_E,
+    m_F, m_L, m_E), the day's constants (:func:`integrate_day`). With zero gains this is
+    ``ControlModel.derivative`` (tests/core/test_replay_kernel.py). Plain Python for the
+    interpreter, compiled into the kernel where the kernel calls it.
+    """
+    a, b, gL, gF, irF, irL, kz, eE, dS, g1F, g1L, g1E, mF, mL, mE = k
+    S = F + L + E
+    c = v * (y - S)
+    r = a + b * F
+    r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
+    N = inflow - gL * L - gF * F - dS * S
+    rN = r * N
+    return (
+        (N - rN) * irF + g1F * c + qgF * (mF - F),
+        rN * irL + g1L * c + qgL * (mL - L),
+        eE - kz * E + g1E * c + qgE * (mE - E),
+    )
+
+
+@register_jitable
+def integrate_day(
+    c: Any,
     n: int,
     x: tuple[float, float, float],
     EI: float,
@@ -84,10 +128,15 @@ def _day(
     mE: float,
     q: float,
 ) -> tuple[float, float, float]:
-    """One day of RK4 from a morning: ``observer._integrate_day`` line for line.
+    """One day of the observer from a morning by RK4 with ``n`` sub-steps, written once: the
+    interpreter runs it for short replays and single days, the kernel has it compiled.
 
-    ``x`` is (F, L, ECF); ``measured`` False runs the q-free loop (no measurement yet); ``q`` is
-    the switching weight at this morning.
+    ``c`` holds the coefficients indexed by :class:`Coef` (a tuple or an array); ``x`` is
+    (F, L, ECF); ``w0``, ``w1`` the morning weights (NaN: not weighed; the weight correction is
+    on only when both are there, and when neither is, the estimated weight stands in for y in
+    the delta y term); ``measured`` False: no measurement yet (q = 0); ``mL``, ``mE`` NaN: not
+    measured; ``q`` the switching weight at this morning. Between the weigh-ins the weight is
+    the straight line between them; q decays as exp(-s / k_q) over the day.
     """
     a, b, K, beta1 = c[Coef.a], c[Coef.b], c[Coef.K], c[Coef.beta1]
     gL, gF, irF, irL = c[Coef.gL], c[Coef.gF], c[Coef.irF], c[Coef.irL]
@@ -96,7 +145,6 @@ def _day(
     g2F, g2L, g2E, kq, h = c[Coef.g2F], c[Coef.g2L], c[Coef.g2E], c[Coef.kq], c[Coef.h]
     hh = 0.5 * h
     h6 = h / 6.0
-    inflow = beta1 * EI - K
     eE = ecf_k * (ecf_base - zci * (1.0 - ci))
     dS = 0.0
     has0 = not math.isnan(w0)
@@ -105,7 +153,7 @@ def _day(
         y0 = w0
         dw = w1 - w0
     else:
-        g1F = g1L = g1E = 0.0
+        g1F = g1L = g1E = 0.0  # prediction only
         dw = 0.0
         if has0:
             y0 = w0
@@ -113,76 +161,26 @@ def _day(
             y0 = w1
         else:
             y0 = 0.0
-            dS = delta
-    I0 = inflow - delta * y0
+            dS = delta  # the delta * y term uses the estimated weight
+    I0 = beta1 * EI - K - delta * y0
     dI = -delta * dw
+    decay = 1.0
+    if measured:
+        decay = math.exp(-hh / kq)  # q over half a sub-step
+        if math.isnan(mL):
+            mL = 0.0
+            g2L = 0.0
+        if math.isnan(mE):
+            mE = 0.0
+            g2E = 0.0
+    else:
+        q = mF = mL = mE = 0.0
+        g2F = g2L = g2E = 0.0
+    k = (a, b, gL, gF, irF, irL, kz, eE, dS, g1F, g1L, g1E, mF, mL, mE)
     F, L, E = x
     s = 0.0
     ys = y0
     Is = I0
-    if not measured:
-        for _ in range(n):
-            ym = y0 + dw * (s + hh)
-            Im = I0 + dI * (s + hh)
-            s += h
-            ye = y0 + dw * s
-            Ie = I0 + dI * s
-            S = F + L + E
-            cc = ys - S
-            r = a + b * F
-            r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
-            N = Is - gL * L - gF * F - dS * S
-            rN = r * N
-            k1F = (N - rN) * irF + g1F * cc
-            k1L = rN * irL + g1L * cc
-            k1E = eE - kz * E + g1E * cc
-            F2 = F + hh * k1F
-            L2 = L + hh * k1L
-            E2 = E + hh * k1E
-            S = F2 + L2 + E2
-            cc = ym - S
-            r = a + b * F2
-            r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
-            N = Im - gL * L2 - gF * F2 - dS * S
-            rN = r * N
-            k2F = (N - rN) * irF + g1F * cc
-            k2L = rN * irL + g1L * cc
-            k2E = eE - kz * E2 + g1E * cc
-            F2 = F + hh * k2F
-            L2 = L + hh * k2L
-            E2 = E + hh * k2E
-            S = F2 + L2 + E2
-            cc = ym - S
-            r = a + b * F2
-            r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
-            N = Im - gL * L2 - gF * F2 - dS * S
-            rN = r * N
-            k3F = (N - rN) * irF + g1F * cc
-            k3L = rN * irL + g1L * cc
-            k3E = eE - kz * E2 + g1E * cc
-            F2 = F + h * k3F
-            L2 = L + h * k3L
-            E2 = E + h * k3E
-            S = F2 + L2 + E2
-            cc = ye - S
-            r = a + b * F2
-            r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
-            N = Ie - gL * L2 - gF * F2 - dS * S
-            rN = r * N
-            F += h6 * (k1F + 2.0 * (k2F + k3F) + (N - rN) * irF + g1F * cc)
-            L += h6 * (k1L + 2.0 * (k2L + k3L) + rN * irL + g1L * cc)
-            E += h6 * (k1E + 2.0 * (k2E + k3E) + eE - kz * E2 + g1E * cc)
-            ys = ye
-            Is = Ie
-        return F, L, E
-
-    if math.isnan(mL):
-        mL = 0.0
-        g2L = 0.0
-    if math.isnan(mE):
-        mE = 0.0
-        g2E = 0.0
-    decay = math.exp(-hh / kq)
     for _ in range(n):
         qm = q * decay
         qe = qm * decay
@@ -191,58 +189,23 @@ def _day(
         s += h
         ye = y0 + dw * s
         Ie = I0 + dI * s
-        S = F + L + E
-        cc = (1.0 - q) * (ys - S)
-        r = a + b * F
-        r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
-        N = Is - gL * L - gF * F - dS * S
-        rN = r * N
-        k1F = (N - rN) * irF + g1F * cc + q * g2F * (mF - F)
-        k1L = rN * irL + g1L * cc + q * g2L * (mL - L)
-        k1E = eE - kz * E + g1E * cc + q * g2E * (mE - E)
-        F2 = F + hh * k1F
-        L2 = L + hh * k1L
-        E2 = E + hh * k1E
-        S = F2 + L2 + E2
-        cc = (1.0 - qm) * (ym - S)
-        r = a + b * F2
-        r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
-        N = Im - gL * L2 - gF * F2 - dS * S
-        rN = r * N
-        k2F = (N - rN) * irF + g1F * cc + qm * g2F * (mF - F2)
-        k2L = rN * irL + g1L * cc + qm * g2L * (mL - L2)
-        k2E = eE - kz * E2 + g1E * cc + qm * g2E * (mE - E2)
-        F2 = F + hh * k2F
-        L2 = L + hh * k2L
-        E2 = E + hh * k2E
-        S = F2 + L2 + E2
-        cc = (1.0 - qm) * (ym - S)
-        r = a + b * F2
-        r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
-        N = Im - gL * L2 - gF * F2 - dS * S
-        rN = r * N
-        k3F = (N - rN) * irF + g1F * cc + qm * g2F * (mF - F2)
-        k3L = rN * irL + g1L * cc + qm * g2L * (mL - L2)
-        k3E = eE - kz * E2 + g1E * cc + qm * g2E * (mE - E2)
-        F2 = F + h * k3F
-        L2 = L + h * k3L
-        E2 = E + h * k3E
-        S = F2 + L2 + E2
-        cc = (1.0 - qe) * (ye - S)
-        r = a + b * F2
-        r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
-        N = Ie - gL * L2 - gF * F2 - dS * S
-        rN = r * N
-        k4F = (N - rN) * irF + g1F * cc + qe * g2F * (mF - F2)
-        k4L = rN * irL + g1L * cc + qe * g2L * (mL - L2)
-        k4E = eE - kz * E2 + g1E * cc + qe * g2E * (mE - E2)
-        F += h6 * (k1F + 2.0 * (k2F + k3F) + k4F)
-        L += h6 * (k1L + 2.0 * (k2L + k3L) + k4L)
-        E += h6 * (k1E + 2.0 * (k2E + k3E) + k4E)
-        q = qe
-        ys = ye
-        Is = Ie
-    return F, L, E
+        k1 = observer_rhs(F, L, E, ys, Is, 1.0 - q, q * g2F, q * g2L, q * g2E, k)
+        v, gF2, gL2, gE2 = 1.0 - qm, qm * g2F, qm * g2L, qm * g2E
+        k2 = observer_rhs(
+            F + hh * k1[0], L + hh * k1[1], E + hh * k1[2], ym, Im, v, gF2, gL2, gE2, k
+        )
+        k3 = observer_rhs(
+            F + hh * k2[0], L + hh * k2[1], E + hh * k2[2], ym, Im, v, gF2, gL2, gE2, k
+        )
+        k4 = observer_rhs(
+            F + h * k3[0], L + h * k3[1], E + h * k3[2], ye, Ie,
+            1.0 - qe, qe * g2F, qe * g2L, qe * g2E, k,
+        )  # fmt: skip
+        F += h6 * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0])
+        L += h6 * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1])
+        E += h6 * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2])
+        q, ys, Is = qe, ye, Ie
+    return (F, L, E)
 
 
 @_compile
@@ -317,5 +280,5 @@ def run_days(
         qo[i] = q
         do[i] = d
         if i + 1 < m:
-            x = _day(c, n, x, EI[i], delta[i], ci[i], W[i], W[i + 1], j > 0, mf, ml, me, q)
+            x = integrate_day(c, n, x, EI[i], delta[i], ci[i], W[i], W[i + 1], j > 0, mf, ml, me, q)
     return Fo, Lo, Eo, qo, ro, do

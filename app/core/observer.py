@@ -198,173 +198,20 @@ def _integrate_day(
     w1: float | None,
     measurement: Measurement | None,
 ) -> State:
-    """RK4 over one day with ``k.n`` sub-steps: the body of :func:`observer_day`.
-
-    The right-hand side is written out inline in every stage (no closure, no tuples): a year is
-    14,600 evaluations and each Python float operation costs about 13 ns, so operation count is
-    the cost. Per stage, with s the time since the morning and S = F + L + E:
-
-        c  = (1 - q) (y(s) - S)                    weight residual, weighed by 1 - q
-        N  = I(s) - gamma_L L - gamma_F F - dS S   net energy, I(s) = (1-beta) EI - K - delta y(s)
-        dF = (1 - r) N / rho_F + G1_F c + q G2_F (m_F - F),    r = clip(a + b F, 0, 1)
-        dL = r N / rho_L       + G1_L c + q G2_L (m_L - L)
-        dE = e - kz E          + G1_E c + q G2_E (m_E - E),    e = (rho_w/Na)(zeta_Na ECF_0 - ...)
-
-    Unmeasured compartments and a switched-off weight correction enter with zero gains. When
-    neither morning was weighed, the observer's own weight stands in for y (``dS = delta``).
-    The q-free loop (no measurement yet) drops the G2 terms. The arithmetic is the same as the
-    straightforward form up to rounding (about 1e-13 kg over ten years).
-    """
-    (a, b, K, beta1, gL, gF, irF, irL, kz, ecf_k, ecf_base, zci,
-     g1F, g1L, g1E, g2F, g2L, g2E, kq, n, h) = k  # fmt: skip
-    hh = 0.5 * h
-    h6 = h / 6.0
-    inflow = beta1 * EI - K
-    eE = ecf_k * (ecf_base - zci * (1.0 - ci_ratio))
-    dS = 0.0
-    if w0 is not None and w1 is not None:
-        y0, dw = w0, w1 - w0  # the straight line between the two weigh-ins
-    else:
-        g1F = g1L = g1E = 0.0  # prediction only
-        dw = 0.0
-        if w0 is not None or w1 is not None:
-            y0 = w0 if w0 is not None else w1  # type: ignore[assignment]
-        else:
-            y0, dS = 0.0, delta  # the delta * y term uses the estimated weight
-    I0, dI = inflow - delta * y0, -delta * dw
-    F, L, E = x
-    s = 0.0
-    ys = y0
-    Is = I0
-    if measurement is None:
-        for _ in range(n):
-            ym = y0 + dw * (s + hh)
-            Im = I0 + dI * (s + hh)
-            s += h
-            ye = y0 + dw * s
-            Ie = I0 + dI * s
-            # k1 at s
-            S = F + L + E
-            c = ys - S
-            r = a + b * F
-            r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
-            N = Is - gL * L - gF * F - dS * S
-            rN = r * N
-            k1F = (N - rN) * irF + g1F * c
-            k1L = rN * irL + g1L * c
-            k1E = eE - kz * E + g1E * c
-            # k2 at s + h/2
-            F2 = F + hh * k1F
-            L2 = L + hh * k1L
-            E2 = E + hh * k1E
-            S = F2 + L2 + E2
-            c = ym - S
-            r = a + b * F2
-            r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
-            N = Im - gL * L2 - gF * F2 - dS * S
-            rN = r * N
-            k2F = (N - rN) * irF + g1F * c
-            k2L = rN * irL + g1L * c
-            k2E = eE - kz * E2 + g1E * c
-            # k3 at s + h/2
-            F2 = F + hh * k2F
-            L2 = L + hh * k2L
-            E2 = E + hh * k2E
-            S = F2 + L2 + E2
-            c = ym - S
-            r = a + b * F2
-            r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
-            N = Im - gL * L2 - gF * F2 - dS * S
-            rN = r * N
-            k3F = (N - rN) * irF + g1F * c
-            k3L = rN * irL + g1L * c
-            k3E = eE - kz * E2 + g1E * c
-            # k4 at s + h
-            F2 = F + h * k3F
-            L2 = L + h * k3L
-            E2 = E + h * k3E
-            S = F2 + L2 + E2
-            c = ye - S
-            r = a + b * F2
-            r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
-            N = Ie - gL * L2 - gF * F2 - dS * S
-            rN = r * N
-            F += h6 * (k1F + 2.0 * (k2F + k3F) + (N - rN) * irF + g1F * c)
-            L += h6 * (k1L + 2.0 * (k2L + k3L) + rN * irL + g1L * c)
-            E += h6 * (k1E + 2.0 * (k2E + k3E) + eE - kz * E2 + g1E * c)
-            ys, Is = ye, Ie
-        return (F, L, E)
-
-    mF = measurement.F
-    mL, mE = measurement.L, measurement.ECF
-    if mL is None:
-        mL = g2L = 0.0
-    if mE is None:
-        mE = g2E = 0.0
-    q = math.exp(-(day - measurement.day) / kq)  # q(s) = q(0) exp(-s / k_q)
-    decay = math.exp(-hh / kq)  # q over half a sub-step
-    for _ in range(n):
-        qm = q * decay
-        qe = qm * decay
-        ym = y0 + dw * (s + hh)
-        Im = I0 + dI * (s + hh)
-        s += h
-        ye = y0 + dw * s
-        Ie = I0 + dI * s
-        # k1 at s
-        S = F + L + E
-        c = (1.0 - q) * (ys - S)
-        r = a + b * F
-        r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
-        N = Is - gL * L - gF * F - dS * S
-        rN = r * N
-        k1F = (N - rN) * irF + g1F * c + q * g2F * (mF - F)
-        k1L = rN * irL + g1L * c + q * g2L * (mL - L)
-        k1E = eE - kz * E + g1E * c + q * g2E * (mE - E)
-        # k2 at s + h/2
-        F2 = F + hh * k1F
-        L2 = L + hh * k1L
-        E2 = E + hh * k1E
-        S = F2 + L2 + E2
-        c = (1.0 - qm) * (ym - S)
-        r = a + b * F2
-        r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
-        N = Im - gL * L2 - gF * F2 - dS * S
-        rN = r * N
-        k2F = (N - rN) * irF + g1F * c + qm * g2F * (mF - F2)
-        k2L = rN * irL + g1L * c + qm * g2L * (mL - L2)
-        k2E = eE - kz * E2 + g1E * c + qm * g2E * (mE - E2)
-        # k3 at s + h/2
-        F2 = F + hh * k2F
-        L2 = L + hh * k2L
-        E2 = E + hh * k2E
-        S = F2 + L2 + E2
-        c = (1.0 - qm) * (ym - S)
-        r = a + b * F2
-        r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
-        N = Im - gL * L2 - gF * F2 - dS * S
-        rN = r * N
-        k3F = (N - rN) * irF + g1F * c + qm * g2F * (mF - F2)
-        k3L = rN * irL + g1L * c + qm * g2L * (mL - L2)
-        k3E = eE - kz * E2 + g1E * c + qm * g2E * (mE - E2)
-        # k4 at s + h
-        F2 = F + h * k3F
-        L2 = L + h * k3L
-        E2 = E + h * k3E
-        S = F2 + L2 + E2
-        c = (1.0 - qe) * (ye - S)
-        r = a + b * F2
-        r = 0.0 if r < 0.0 else (1.0 if r > 1.0 else r)
-        N = Ie - gL * L2 - gF * F2 - dS * S
-        rN = r * N
-        k4F = (N - rN) * irF + g1F * c + qe * g2F * (mF - F2)
-        k4L = rN * irL + g1L * c + qe * g2L * (mL - L2)
-        k4E = eE - kz * E2 + g1E * c + qe * g2E * (mE - E2)
-        F += h6 * (k1F + 2.0 * (k2F + k3F) + k4F)
-        L += h6 * (k1L + 2.0 * (k2L + k3L) + k4L)
-        E += h6 * (k1E + 2.0 * (k2E + k3E) + k4E)
-        q, ys, Is = qe, ye, Ie
-    return (F, L, E)
+    """The body of :func:`observer_day`: ``_replay_kernel.integrate_day`` (the day written
+    once) in the interpreter, with missing values as NaN."""
+    nan = math.nan
+    q, mF, mL, mE = 0.0, nan, nan, nan
+    if measurement is not None:
+        q = math.exp(-(day - measurement.day) / k.kq)  # q(s) = q(0) exp(-s / k_q)
+        mF = measurement.F
+        mL = nan if measurement.L is None else measurement.L
+        mE = nan if measurement.ECF is None else measurement.ECF
+    return _replay_kernel.integrate_day(
+        _KERNEL_COEFFICIENTS(k), k.n, x, EI, delta, ci_ratio,
+        nan if w0 is None else w0, nan if w1 is None else w1,
+        measurement is not None, mF, mL, mE, q,
+    )  # fmt: skip
 
 
 AssumedInputs = Mapping[int, tuple[float, float]]

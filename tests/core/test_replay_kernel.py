@@ -304,3 +304,32 @@ def test_without_a_writable_cache_the_kernel_compiles_per_process(
     monkeypatch.setattr(_replay_kernel, "njit", njit)
     assert _replay_kernel._compile(len) == ("compiled", len)
     assert calls == [{"cache": True, "nogil": True}, {"nogil": True}]
+
+
+def test_the_observer_rhs_without_corrections_is_the_control_models_derivative() -> None:
+    """The observer's right-hand side, written once, is the control model's f + g u when no
+    correction acts (zero gains, q = 0, the measured weight in the delta y term)."""
+    from app.core._replay_kernel import observer_rhs
+    from app.core.model import ControlModel
+    from app.core.parameters import Baseline, ModelParameters
+
+    p = ModelParameters()
+    model = ControlModel.fitted(p, Baseline(F=30.0, L=45.0, ECF=25.0, EI=3500.0), 10.0, 35.0)
+    rng = np.random.default_rng(5)
+    ecf_k = p.rho_w / p.Na
+    for _ in range(200):
+        F, L, E = rng.uniform(5, 60), rng.uniform(30, 70), rng.uniform(15, 35)
+        y, EI, delta, ci = (
+            F + L + E + rng.normal(0, 1),
+            rng.uniform(0, 5000),
+            rng.uniform(0, 20),
+            rng.uniform(0.5, 1.5),
+        )
+        eE = ecf_k * (p.zeta_Na * model.baseline.ECF - p.zeta_ci * (1.0 - ci))
+        k = (model.a, model.b, p.gamma_L, p.gamma_F, 1 / p.rho_F, 1 / p.rho_L,
+             ecf_k * p.zeta_Na, eE, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # fmt: skip
+        inflow = (1.0 - p.beta) * EI - model.K - delta * y
+        got = observer_rhs(F, L, E, y, inflow, 1.0, 0.0, 0.0, 0.0, k)
+        want = model.derivative((F, L, E), y, EI, delta, ci)
+        # the same terms in another order: a few ulps of kg/day
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
