@@ -282,3 +282,38 @@ def run_days(
         if i + 1 < m:
             x = integrate_day(c, n, x, EI[i], delta[i], ci[i], W[i], W[i + 1], j > 0, mf, ml, me, q)
     return Fo, Lo, Eo, qo, ro, do
+
+
+@_compile
+def run_cohort(
+    C: FloatArray,
+    n: int,
+    X0: FloatArray,
+    EI: FloatArray,
+    delta: FloatArray,
+    ci: FloatArray,
+    W: FloatArray,
+    start: IntArray,
+    mday: IntArray,
+    mF: FloatArray,
+    mL: FloatArray,
+    mE: FloatArray,
+) -> FloatArray:
+    """:func:`run_days` from morning 0 for each subject i of a cohort: row i of ``C`` (its
+    coefficients), ``X0``, ``EI``, ``delta``, ``ci`` and ``W`` (shape (s, m) each, m mornings),
+    and its measurements ``mday[start[i]:start[i + 1]]`` (sorted by subject, then day).
+    Returns F, L, ECF and q per subject and morning, shape (4, s, m)."""
+    s, m = W.shape
+    out = np.empty((4, s, m))
+    for i in range(s):
+        lo, hi = start[i], start[i + 1]
+        # copies: contiguous, so that run_days keeps the one specialisation replays use
+        F, L, E, q, _, _ = run_days(
+            C[i], n, 0, X0[i], EI[i], delta[i], ci[i], W[i],
+            mday[lo:hi].copy(), mF[lo:hi].copy(), mL[lo:hi].copy(), mE[lo:hi].copy(),
+        )  # fmt: skip
+        out[0, i] = F
+        out[1, i] = L
+        out[2, i] = E
+        out[3, i] = q
+    return out

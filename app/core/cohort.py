@@ -1,11 +1,6 @@
-"""The soft-switching observer for many subjects at once, vectorised over subjects with numpy.
-
-Same maths, day conventions and integration scheme as :func:`app.core.observer.replay` (RK4 with
-``gains.substeps`` sub-steps a day, the straight line between two weigh-ins, prediction only on
-a day whose either morning was not weighed, the latest composition measurement held and weighed
-by q = exp(-(t - t_j) / k_q)); the states agree with ``replay`` to rounding (about 1e-12 kg over
-a year). One Python loop runs over days and sub-steps; every operation inside it acts on the
-whole cohort, so 10,000 subjects cost little more per day than a hundred.
+"""The soft-switching observer for many subjects at once: the replay kernel's day loop over every
+subject, compiled (``_replay_kernel.run_cohort``), so the maths, day conventions and
+integration are those of :func:`app.core.observer.replay`, operation for operation.
 
 The cohort is described by arrays rather than by :class:`~app.core.observer.DayInput` objects
 (ten thousand subjects by a year are 3.65 million of them): :func:`history_from_logs` builds the
@@ -16,13 +11,13 @@ Shapes: n subjects, days 0 .. D. Morning quantities have D + 1 columns, daily in
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
+from app.core import _replay_kernel, observer
 from app.core.errors import ParameterError, ShapeError
 from app.core.model import ControlModel
 from app.core.observer import DayInput, Measurement
@@ -162,154 +157,29 @@ def replay_cohort(
     p = models[0].params
     if any(m.params != p for m in models):
         raise ParameterError("models", "a cohort shares one set of model parameters")
-    a = np.array([m.a for m in models])
-    b = np.array([m.b for m in models])
-    K = np.array([m.K for m in models])
-    ecf0 = np.array([m.baseline.ECF for m in models])
-    EI_b = np.array([m.baseline.EI for m in models])
     if x0 is None:
         x0 = np.array([[m.baseline.F, m.baseline.L, m.baseline.ECF] for m in models])
     elif x0.shape != (n, 3):
         raise ShapeError(f"x0: expected shape {(n, 3)}, got {x0.shape}")
-
-    beta1, gL, gF = 1.0 - p.beta, p.gamma_L, p.gamma_F
-    irF, irL = 1.0 / p.rho_F, 1.0 / p.rho_L
-    ecf_k = p.rho_w / p.Na
-    kz = ecf_k * p.zeta_Na
-    g1F, g1L, g1E = gains.G1
-    g2F, g2L, g2E = gains.G2
-    kq = gains.k_q
-    steps = gains.substeps
-    h = 1.0 / steps
-    hh, h6 = 0.5 * h, h / 6.0
-    decay = math.exp(-hh / kq)
-    ecf_base = p.zeta_Na * ecf0
-
-    # measurements grouped by morning
+    C = np.array([observer.kernel_coefficients(m, gains) for m in models], dtype=np.float64)
+    # the kernel takes an input per morning (the last one moves nothing)
+    EI = np.zeros((n, days + 1))
+    delta = np.zeros((n, days + 1))
+    ci = np.ones((n, days + 1))
+    EI[:, :days], delta[:, :days] = history.EI, history.delta
+    EI_b = np.array([[m.baseline.EI] for m in models])
+    ci[:, :days] = EI[:, :days] / EI_b
+    if history.ci_ratio is not None:
+        ci[:, :days] = np.where(np.isnan(history.ci_ratio), ci[:, :days], history.ci_ratio)
     meas = history.measurements
-    order = np.argsort(meas.day, kind="stable")
-    m_day, m_sub = meas.day[order], meas.subject[order]
-    m_F, m_L, m_E = meas.F[order], meas.L[order], meas.ECF[order]
-    bounds = np.searchsorted(m_day, np.arange(days + 2))
-    # the held measurement per subject; its missing rows enter with a zero gain
-    mF, mL, mE = np.zeros(n), np.zeros(n), np.zeros(n)
-    kF, kL, kE = np.zeros(n), np.zeros(n), np.zeros(n)
-    t_j = np.zeros(n)
-    measured = np.zeros(n, dtype=bool)
-
-    def take_measurements(day: int) -> FloatArray:
-        lo, hi = bounds[day], bounds[day + 1]
-        if hi > lo:
-            rows = m_sub[lo:hi]
-            mF[rows] = m_F[lo:hi]
-            has_L, has_E = ~np.isnan(m_L[lo:hi]), ~np.isnan(m_E[lo:hi])
-            mL[rows] = np.where(has_L, m_L[lo:hi], 0.0)
-            mE[rows] = np.where(has_E, m_E[lo:hi], 0.0)
-            kF[rows] = g2F
-            kL[rows] = np.where(has_L, g2L, 0.0)
-            kE[rows] = np.where(has_E, g2E, 0.0)
-            t_j[rows] = day
-            measured[rows] = True
-        q: FloatArray = np.where(measured, np.exp(-(day - t_j) / kq), 0.0)
-        return q
-
-    # time-major copies: a day's column of an (n, D) array is strided, a row of (D, n) is not
-    W = np.ascontiguousarray(history.weight.T)
-    EI_t, delta_t = np.ascontiguousarray(history.EI.T), np.ascontiguousarray(history.delta.T)
-    ci_t = None if history.ci_ratio is None else np.ascontiguousarray(history.ci_ratio.T)
-    out = np.empty((4, days + 1, n))
-    F, L, E = (x0[:, 0].astype(np.float64), x0[:, 1].astype(np.float64),
-               x0[:, 2].astype(np.float64))  # fmt: skip
-    consts = (a, b, gL, gF, irF, irL, kz, g1F, g1L, g1E)
-    for day in range(days):
-        q = take_measurements(day)
-        out[0, day], out[1, day], out[2, day], out[3, day] = F, L, E, q
-        EI, delta = EI_t[day], delta_t[day]
-        ci = EI / EI_b
-        if ci_t is not None:
-            ci = np.where(np.isnan(ci_t[day]), ci, ci_t[day])
-        w0, w1 = W[day], W[day + 1]
-        has0, has1 = ~np.isnan(w0), ~np.isnan(w1)
-        on = (has0 & has1).astype(np.float64)  # weight correction switched on
-        y0 = np.where(has0, w0, np.where(has1, w1, 0.0))
-        dw = np.where(on > 0.0, w1 - w0, 0.0)
-        dS = np.where(has0 | has1, 0.0, delta)  # unweighed: the estimated weight stands in for y
-        I0 = beta1 * EI - K - delta * y0
-        dI = -delta * dw
-        eE = ecf_k * (ecf_base - p.zeta_ci * (1.0 - ci))
-        g2 = (mF, mL, mE, kF, kL, kE) if measured.any() else None
-        s = 0.0
-        for _ in range(steps):
-            F, L, E = _rk4_substep(
-                F, L, E, s, (hh, h, h6), (y0, dw, I0, dI, dS, eE, on), q, decay, consts, g2
-            )
-            s += h
-            q = q * (decay * decay)
-    q = take_measurements(days)
-    out[0, days], out[1, days], out[2, days], out[3, days] = F, L, E, q
-    out = np.ascontiguousarray(out.transpose(0, 2, 1))
+    order = np.lexsort((meas.day, meas.subject))
+    start = np.searchsorted(meas.subject[order], np.arange(n + 1)).astype(np.int64)
+    out = _replay_kernel.run_cohort(
+        C, gains.substeps, np.ascontiguousarray(x0, dtype=np.float64), EI, delta, ci,
+        np.ascontiguousarray(history.weight, dtype=np.float64), start,
+        meas.day[order].astype(np.int64), meas.F[order], meas.L[order], meas.ECF[order],
+    )  # fmt: skip
     return CohortEstimates(F=out[0], L=out[1], ECF=out[2], q=out[3])
-
-
-def _rk4_substep(
-    F: FloatArray,
-    L: FloatArray,
-    E: FloatArray,
-    s: float,
-    steps: tuple[float, float, float],
-    day: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
-    q: FloatArray,
-    decay: float,
-    consts: tuple[FloatArray, FloatArray, float, float, float, float, float, float, float, float],
-    g2: tuple[FloatArray, ...] | None,
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """One RK4 sub-step from s to s + h for the whole cohort (the stages of the single-subject
-    integrator, :func:`app.core.observer._integrate_day`). ``g2`` None: nobody measured yet.
-
-    What does not depend on the state (the weight line y, the net intake I, the weights 1 - q
-    and q G2) is evaluated once per stage time: the two middle stages share theirs."""
-    hh, h, h6 = steps
-    y0, dw, I0, dI, dS, eE, on = day
-    a, b, gL, gF, irF, irL, kz, g1F, g1L, g1E = consts
-    times = (s, s + hh, s + h)
-    ys = [y0 + t * dw for t in times]
-    Is = [I0 + t * dI for t in times]
-    qs = (q, q * decay, q * (decay * decay))
-    if g2 is None:
-        vs = [on, on, on]
-        qk: list[tuple[FloatArray, FloatArray, FloatArray]] = []
-        mF = mL = mE = on  # unused
-    else:
-        mF, mL, mE, kF, kL, kE = g2
-        vs = [(1.0 - qt) * on for qt in qs]
-        qk = [(qt * kF, qt * kL, qt * kE) for qt in qs]
-
-    def rhs(i: int, Fs: FloatArray, Ls: FloatArray, Es: FloatArray) -> tuple[FloatArray, ...]:
-        S = Fs + Ls + Es
-        c = (ys[i] - S) * vs[i]
-        r = a + b * Fs
-        np.clip(r, 0.0, 1.0, out=r)
-        N = Is[i] - gL * Ls - gF * Fs - dS * S
-        rN = r * N
-        dF = (N - rN) * irF + g1F * c
-        dL = rN * irL + g1L * c
-        dE = eE - kz * Es + g1E * c
-        if qk:
-            qF, qL, qE = qk[i]
-            dF += qF * (mF - Fs)
-            dL += qL * (mL - Ls)
-            dE += qE * (mE - Es)
-        return dF, dL, dE
-
-    k1 = rhs(0, F, L, E)
-    k2 = rhs(1, F + hh * k1[0], L + hh * k1[1], E + hh * k1[2])
-    k3 = rhs(1, F + hh * k2[0], L + hh * k2[1], E + hh * k2[2])
-    k4 = rhs(2, F + h * k3[0], L + h * k3[1], E + h * k3[2])
-    return (
-        F + h6 * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]),
-        L + h6 * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1]),
-        E + h6 * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2]),
-    )
 
 
 def history_from_logs(

@@ -455,7 +455,7 @@ def replay_arrays(
             col[gap] = np.where(np.isnan(col[gap]), fill[:, j], col[gap])
     ci = np.where(np.isnan(ci), EI / base.EI, ci)
     coeffs = _coefficients(model, gains)
-    c = np.array(_KERNEL_COEFFICIENTS(coeffs), dtype=np.float64)
+    c = np.array(kernel_coefficients(model, gains), dtype=np.float64)
     F, L, E, q, residual, since = _replay_kernel.run_days(
         c, coeffs.n, day0, np.array(x0, dtype=np.float64), EI, delta, ci, W, mday, mF, mL, mE
     )
@@ -464,6 +464,12 @@ def replay_arrays(
     inputs_assumed[1:] = missing
     day = np.arange(day0, day0 + m, dtype=np.int64)
     return ReplayArrays(day, F, L, E, W, q, since, inputs_assumed, residual)
+
+
+def kernel_coefficients(model: ControlModel, gains: ObserverGains) -> tuple[float, ...]:
+    """The observer's coefficients for ``model`` and ``gains`` in the kernel's order
+    (``_replay_kernel.Coef``)."""
+    return tuple(_KERNEL_COEFFICIENTS(_coefficients(model, gains)))
 
 
 def warm_up() -> None:
