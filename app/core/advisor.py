@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import Literal, Protocol, TypeVar
 
 from app.core.allocation import AllocationLimits, Allocator, ei_lower_bound
 from app.core.control import (
@@ -22,13 +22,32 @@ from app.core.control import (
     tdc,
 )
 from app.core.errors import ParameterError
-from app.core.model import ControlModel, Plant
+from app.core.model import ControlModel, State
 from app.core.observer import StateEstimate
 from app.core.trajectory import CubicReference
 
 Controller = Literal["tdc", "switching", "allocation_fl", "allocation_smc"]
 Output = Literal["body_mass", "fat_mass"]
 Status = Literal["ok", "saturated", "insufficient_data"]
+S = TypeVar("S")
+
+
+class DayPlant(Protocol[S]):
+    """The person a projection steps: a state of its own type ``S``, started from and seen in
+    the paper's compartments [F, L, ECF] (kg). :class:`app.core.model.Plant` (S = the
+    compartments) and :class:`app.core.hall_plant.HallPlant` (S = Hall's five states) are two."""
+
+    def state_of(self, x: State) -> S:
+        """The state at the compartments ``x``."""
+        ...
+
+    def step_day(self, x: S, EI: float, delta: float) -> S:
+        """One day under intake EI (kcal/day) and activity delta (kcal/kg/day)."""
+        ...
+
+    def compartments(self, x: S) -> State:
+        """The compartments [F, L, ECF] of ``x``."""
+        ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -310,7 +329,7 @@ def _held(
 
 def project(
     model: ControlModel,
-    plant: Plant,
+    plant: DayPlant[S],
     plan: PlanSpec,
     history: Sequence[StateEstimate],
     applied: Mapping[int, tuple[float, float]],
@@ -320,8 +339,10 @@ def project(
     """Forecast ``days`` days ahead under the plan's controller, without disturbances.
 
     The subject is assumed to follow every recommendation, to weigh in each morning, and the
-    estimate to be exact (the forecast is of the plan, not of the observer). Returns the
-    projected mornings (the last history morning first) and the advice of each projected day.
+    estimate to be exact (the forecast is of the plan, not of the observer): ``plant`` starts
+    at the last history morning's compartments and the controllers see its compartments each
+    morning. Returns the projected mornings (the last history morning first) and the advice
+    of each projected day.
     """
     if days < 1:
         raise ParameterError("days", f"must be >= 1, got {days!r}")
@@ -331,11 +352,13 @@ def project(
     start = estimates[-1]
     states = [replace(start, measured_weight=start.weight)]
     estimates[-1] = states[0]
+    body = plant.state_of(start.x)
     for _ in range(days):
         a = advise(model, plan, estimates, inputs, allocator)
         advice.append(a)
         inputs[a.day] = (a.energy_intake, a.delta)
-        x = plant.step_day(estimates[-1].x, a.energy_intake, a.delta)
+        body = plant.step_day(body, a.energy_intake, a.delta)
+        x = plant.compartments(body)
         nxt = StateEstimate(
             day=a.day + 1, F=x[0], L=x[1], ECF=x[2], measured_weight=x[0] + x[1] + x[2],
             q=0.0, days_since_measurement=None, inputs_assumed=True, weight_residual=0.0,

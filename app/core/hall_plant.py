@@ -71,6 +71,11 @@ class HallPlant:
         g = 1.0 + self.model.params.glycogen_water
         return (x[0], x[1] + g * x[2], x[3])
 
+    def state_of(self, x: State) -> hall.HallVector:
+        """The Hall state of the paper's compartments ``x``, at the baseline glycogen and AT = 0
+        (:func:`hall_state`)."""
+        return hall_state(x, self.model.baseline.G, self.model.params)
+
     def step_day(
         self, x: hall.HallVector, EI: float, delta: float, r_scale: float = 1.0
     ) -> hall.HallVector:
@@ -79,16 +84,40 @@ class HallPlant:
         return hall.step_day(x, hall.HallInput(EI, delta - self.delta_bar), model)
 
 
-def forecast(plant: HallPlant, days: int, schedule: Sequence[ScheduleEntry]) -> Forecast:
-    """``days`` days from the baseline under a step-wise schedule, in the paper's compartments.
+def hall_state(x: State, glycogen: float, params: hall.HallParameters) -> hall.HallVector:
+    """A Hall state [F, L - 3.7 G0, G0, ECF, 0] from the paper's compartments x = [F, L, ECF].
+
+    The paper's lean mass holds glycogen G0 (kg) and its water; the rest of it is Hall's lean
+    tissue. Glycogen is taken at ``glycogen`` (the baseline's G0) and adaptive thermogenesis at
+    zero: the paper's state carries neither, so a start from it assumes both at baseline. The
+    inverse of :meth:`HallPlant.compartments` on such states.
+    """
+    fat, lean, ecf = x
+    wet_glycogen = (1.0 + params.glycogen_water) * glycogen
+    if lean <= wet_glycogen:
+        raise ParameterError(
+            "x", f"lean mass {lean!r} kg must exceed glycogen with its water {wet_glycogen!r} kg"
+        )
+    return (fat, lean - wet_glycogen, glycogen, ecf, 0.0)
+
+
+def forecast(
+    plant: HallPlant,
+    days: int,
+    schedule: Sequence[ScheduleEntry],
+    x0: hall.HallVector | None = None,
+) -> Forecast:
+    """``days`` days from ``x0`` (default: the baseline) under a step-wise schedule, in the
+    paper's compartments.
 
     Before the first entry the baseline intake and delta_bar hold, as in
-    :func:`app.core.model.forecast`.
+    :func:`app.core.model.forecast`. A start from an estimate in the paper's compartments is
+    ``x0 = plant.state_of(x)``.
     """
     if days < 0:
         raise ParameterError("days", f"must be >= 0, got {days!r}")
     entries = sorted(schedule, key=lambda e: e.from_day)
-    x = plant.initial
+    x = plant.initial if x0 is None else x0
     out = np.empty((days + 1, 3))
     out[0] = plant.compartments(x)
     EI, delta, idx = plant.model.baseline.EI, plant.delta_bar, 0

@@ -121,6 +121,14 @@ class Plant:
         ratio = EI / self.baseline.EI if ci_ratio is None else ci_ratio
         return rk4(self.derivative, x, (EI, delta, ratio), 1.0, substeps)
 
+    def state_of(self, x: State) -> State:
+        """The plant's state for the compartments ``x``: they are its state."""
+        return x
+
+    def compartments(self, x: State) -> State:
+        """The compartments [F, L, ECF] of the plant's state ``x``: the state itself."""
+        return x
+
 
 Inputs = tuple[float, float, float]
 Derivative = Callable[[float, State, Inputs], State]

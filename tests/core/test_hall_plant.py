@@ -70,3 +70,59 @@ def test_forecast_follows_the_schedule_in_paper_compartments() -> None:
     for k in range(30):
         x = plant.step_day(x, 2400.0 if k < 10 else 1900.0, 0.0)
     assert_allclose((cut.F[-1], cut.L[-1], cut.ECF[-1]), plant.compartments(x), atol=1e-12)
+
+
+def test_hall_state_of_the_compartments_keeps_them_and_starts_at_baseline_glycogen() -> None:
+    plant = HallPlant.for_subject(HallSubject("female", 55.0, 1.62), 85.0, 35.0, 2400.0)
+    assert_allclose(plant.state_of(plant.compartments(plant.initial)), plant.initial, atol=1e-12)
+    x = (28.0, 41.0, 24.0)  # an estimate off the baseline
+    s = plant.state_of(x)
+    assert s[hall.HallState.G] == plant.model.baseline.G
+    assert s[hall.HallState.AT] == 0.0
+    assert s[hall.HallState.L] == pytest.approx(41.0 - 3.7 * plant.model.baseline.G, abs=1e-12)
+    assert_allclose(plant.compartments(s), x, atol=1e-12)
+    with pytest.raises(ValueError, match="lean mass"):
+        plant.state_of((28.0, 1.0, 24.0))
+
+
+def test_forecast_starts_from_a_given_state() -> None:
+    from app.core.hall_plant import forecast
+    from app.core.model import ScheduleEntry
+
+    plant = HallPlant.for_scenario(HallSubject(), X0, 3500.0)
+    start = plant.state_of((28.0, 44.0, 24.8))
+    run_ = forecast(plant, 20, [ScheduleEntry(0, 3000.0, 2.0)], x0=start)
+    assert_allclose((run_.F[0], run_.L[0], run_.ECF[0]), (28.0, 44.0, 24.8), atol=1e-12)
+    x = start
+    for _ in range(20):
+        x = plant.step_day(x, 3000.0, 2.0)
+    assert_allclose((run_.F[-1], run_.L[-1], run_.ECF[-1]), plant.compartments(x), atol=1e-12)
+    from_baseline = forecast(plant, 20, [ScheduleEntry(0, 3000.0, 2.0)])
+    assert abs(from_baseline.weight[-1] - run_.weight[-1]) > 1.0
+
+
+def test_plan_projection_steps_the_hall_person_and_keeps_its_state() -> None:
+    """Under the plan's controller the Hall person is the plant: its glycogen and adaptive
+    thermogenesis carry over from day to day (re-deriving the Hall state from the compartments
+    each morning would reset them)."""
+    from app.core.advisor import PlanSpec, project
+    from app.core.allocation import Allocator
+    from app.core.model import ControlModel, Plant
+    from app.core.observer import StateEstimate
+    from app.core.parameters import Baseline, ModelParameters
+    from app.core.trajectory import CubicReference
+
+    base = Baseline(30.0, 45.0, 25.0, EI=3500.0)
+    model = ControlModel.fitted(ModelParameters(), base, 10.0, 35.0)
+    plan = PlanSpec("body_mass", "allocation_fl", CubicReference(100.0, -0.05, 70.0, 0.0, 500.0),
+                    3000.0, 3500.0)  # fmt: skip
+    hist = [StateEstimate(k, 30.0, 45.0, 25.0, 100.0, 0.0, None, False, 0.0) for k in range(4)]
+    plant = HallPlant.for_scenario(HallSubject(), X0, 3500.0)
+    states, advice = project(model, plant, plan, hist, {}, 40, Allocator())
+    x = plant.state_of(hist[-1].x)
+    for a in advice:
+        x = plant.step_day(x, a.energy_intake, a.delta)
+    assert_allclose(states[-1].x, plant.compartments(x), atol=1e-12)
+    assert x[hall.HallState.AT] < -1.0  # the intake cut builds adaptive thermogenesis
+    paper, _ = project(model, Plant(ModelParameters(), base), plan, hist, {}, 40, Allocator())
+    assert abs(paper[-1].weight - states[-1].weight) > 0.01
