@@ -118,8 +118,11 @@ class ForecastResponse(BaseModel):
     fat_mass_kg: list[float]
     lean_mass_kg: list[float]
     ecf_kg: list[float]
-    # Which physiology produced the trajectory; Hall's lean mass holds glycogen and its water.
-    model: ForecastModel = "paper"
+    model: ForecastModel = Field(
+        "paper",
+        description="The physiology that produced the trajectory (`paper` or `hall`); Hall's "
+        "lean mass holds glycogen and its water, so the compartments still sum to the weight.",
+    )
 
 
 class SubjectForecastRequest(_Strict):
@@ -127,11 +130,23 @@ class SubjectForecastRequest(_Strict):
 
     With ``schedule`` the subject follows that intake/activity schedule (``from_day`` counts from
     the latest estimate's day); without it, the plan's controller steers and the subject follows
-    every recommendation.
+    every recommendation. ``model`` is the physiology that plays the subject.
     """
 
     days: Annotated[int, Strict(), Field(ge=1, le=730)]
     schedule: Annotated[list[ScheduleItem], Field(max_length=730)] | None = None
+    model: ForecastModel = Field(
+        "paper",
+        description=(
+            "The physiology that plays the subject: `paper`, the three-compartment model the "
+            "controllers use (default), or `hall`, Hall's adult model, built from the subject's "
+            "sex, age (completed years on the forecast's first day, from `birth_date`) and "
+            "`height_cm`, in balance at the baseline weight, fat, intake and activity, and "
+            "started from the latest estimate (glycogen at its baseline, no adaptive "
+            "thermogenesis). A subject without any of those three fields gets 422 at "
+            "`body.model`. Under the plan the controllers still use the paper's model."
+        ),
+    )
 
     model_config = ConfigDict(
         extra="forbid",
@@ -141,6 +156,7 @@ class SubjectForecastRequest(_Strict):
                 {"days": 60},
                 {"days": 30, "schedule": [{"from_day": 0, "energy_intake_kcal": 2800,
                                            "activity_delta": 6}]},
+                {"days": 60, "model": "hall"},
             ]
         },
     )  # fmt: skip

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from datetime import date
+from typing import Any
 
 from sqlalchemy.orm import Session
 
-from app.core import advisor, model
+from app.core import advisor, hall_plant, model
 from app.core.allocation import Allocator
 from app.db import repository
 from app.db.models import Subject
@@ -72,11 +73,17 @@ def current(session: Session, subject: Subject, allocator: Allocator) -> Recomme
 def forecast(
     session: Session, subject: Subject, request: SubjectForecastRequest, allocator: Allocator
 ) -> SubjectForecastResponse:
-    """Forecast from the latest estimate, under a schedule or under the plan's controller."""
+    """Forecast from the latest estimate, under a schedule or under the plan's controller, on
+    the paper's model or Hall's (422 when the subject lacks what Hall's needs)."""
     plan = repository.current_plan(session, subject.id)
     estimates = estimation.stored_estimates(session, subject, plan)
     start = estimates[-1]
     plant = model.Plant(estimation.PARAMS, estimation.baseline_of(subject))
+    person = (
+        _hall_person(subject, estimation.date_of(subject, start.day))
+        if request.model == "hall"
+        else None
+    )
     if request.schedule is not None:
         schedule = [
             model.ScheduleEntry(s.from_day, s.energy_intake_kcal, s.activity_delta)
@@ -86,7 +93,11 @@ def forecast(
             # until the schedule's first entry, the inputs of the latest day hold
             last = estimation.applied_on(session, subject, start.day - 1)
             schedule.insert(0, model.ScheduleEntry(0, *last))
-        traj = model.forecast(plant, request.days, schedule, x0=start.x)
+        traj = (
+            model.forecast(plant, request.days, schedule, x0=start.x)
+            if person is None
+            else hall_plant.forecast(person, request.days, schedule, x0=person.state_of(start.x))
+        )
         days = [start.day + int(d) for d in traj.day]
         return SubjectForecastResponse(
             mode="schedule",
@@ -96,12 +107,14 @@ def forecast(
             fat_mass_kg=traj.F.tolist(),
             lean_mass_kg=traj.L.tolist(),
             ecf_kg=traj.ECF.tolist(),
+            model=request.model,
         )
     if plan is None:
         raise NotFound("The subject has no plan to forecast under.")
     spec = estimation.plan_spec(subject, plan, estimates)
+    body: advisor.DayPlant[Any] = plant if person is None else person
     states, advice = advisor.project(
-        estimation.control_model(subject, plan), plant, spec, estimates,
+        estimation.control_model(subject, plan), body, spec, estimates,
         {start.day - 1: estimation.applied_on(session, subject, start.day - 1)},
         request.days, allocator,
     )  # fmt: skip
@@ -115,4 +128,33 @@ def forecast(
         ecf_kg=[s.ECF for s in states],
         energy_intake_kcal=[a.energy_intake for a in advice],
         activity_delta=[a.delta for a in advice],
+        model=request.model,
     )
+
+
+_ADULT_AGE = 18
+
+
+def _hall_person(subject: Subject, on: date) -> hall_plant.HallPlant:
+    """Hall's person for ``subject``: its sex, age on ``on`` (completed years) and height, in
+    balance at the baseline's weight, fat, intake and activity. 422 at ``body.model`` when the
+    subject lacks any of the three or is not an adult on ``on``."""
+    sex, birth, height = subject.sex, subject.birth_date, subject.height_cm
+    known = {"sex": sex in ("male", "female"), "birth_date": birth is not None,
+             "height_cm": height is not None}  # fmt: skip
+    missing = [name for name, ok in known.items() if not ok]
+    if missing or birth is None or height is None:
+        raise ValidationProblem.single(
+            ["body", "model"],
+            "Hall's adult model needs the subject's sex, birth_date and height_cm; "
+            f"missing: {', '.join(missing)}",
+        )
+    age = on.year - birth.year - ((on.month, on.day) < (birth.month, birth.day))
+    if age < _ADULT_AGE:
+        raise ValidationProblem.single(
+            ["body", "model"],
+            f"Hall's adult model is for adults; the subject is {age} on {on.isoformat()}",
+        )
+    base = estimation.baseline_of(subject)
+    who = hall_plant.HallSubject("male" if sex == "male" else "female", float(age), height / 100)
+    return hall_plant.HallPlant.for_subject(who, base.weight, base.F, base.EI, base.delta)
