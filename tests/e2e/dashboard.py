@@ -1,6 +1,7 @@
 """Drive the dashboard like a clinician: sign in, read the list, open the subject, check the
 charts, log a day and see the estimate move, get the API's errors next to the fields, run a
-what-if forecast; screenshot at the end (and on failure). Run by ``scripts/dashboard-e2e``.
+what-if forecast, alone and beside Hall's adult model; screenshot at the end (and on failure).
+Run by ``scripts/dashboard-e2e``.
 
     python -m tests.e2e.dashboard [--out runs/e2e] [--figure docs/figures/dashboard.png]
 """
@@ -326,6 +327,45 @@ class Flow:
         check(mode == "plan", f"forecast mode {mode!r}")
         check(self.text("#sum-forecast").startswith("After 45 days"), "no forecast summary")
 
+    def what_if_compares_with_hall(self) -> None:
+        """Ticking the box draws Hall's adult model beside the paper's; a subject Hall's model
+        cannot take (here a minor) gets the API's message by the box and the paper's forecast."""
+        self.find("#fc-compare-hall").click()
+        self.find("#forecast-form button[type=submit]").click()
+        self.wait(
+            lambda d: self.series("chart-forecast").get("Weight (Hall's model)") == 46,
+            "the Hall weight line",
+            FORECAST_WAIT_S,
+        )
+        weight = self.series("chart-forecast")
+        check(weight.get("Weight (paper's model)") == 46, f"forecast series {weight}")
+        composition = self.series("chart-forecast-composition")
+        check(composition.get("Fat mass (Hall's model)") == 46, f"composition {composition}")
+        summary = self.text("#sum-forecast")
+        check("on Hall's adult model" in summary and "Hall − paper" in summary, summary)
+        models = self.find("#whatif").get_attribute("data-forecast-models")
+        check(models == "paper hall", f"forecast models {models!r}")
+        self.js("document.getElementById('whatif').scrollIntoView()")
+        self.screenshot("whatif-hall.png", full_page=False)
+        subject = f"/v1/subjects/{self.service.subject_id}"
+        stored = self.service.get(subject)
+        birth = stored["birth_date"]
+        newborn = date.fromordinal(date.fromisoformat(stored["baseline"]["date"]).toordinal() - 1)
+        self.service.patch(subject, {"birth_date": newborn.isoformat()})
+        try:
+            self.find("#forecast-form button[type=submit]").click()
+            message = self.wait_text("#fc-compare-hall-error", "the Hall model's refusal")
+            check("adult" in message, f"unexpected Hall error {message!r}")
+            self.wait(
+                lambda d: "Weight (Hall's model)" not in self.series("chart-forecast"),
+                "the paper forecast alone",
+                FORECAST_WAIT_S,
+            )
+            check(self.series("chart-forecast").get("Weight (forecast)") == 46, "no paper line")
+        finally:
+            self.service.patch(subject, {"birth_date": birth})
+        self.find("#fc-compare-hall").click()  # leave the page as the screenshot shows it
+
     def everything_came_from_the_service(self) -> None:
         urls = self.js("return performance.getEntriesByType('resource').map(e => e.name)")
         foreign = [u for u in urls if not str(u).startswith(self.service.base_url)]
@@ -353,6 +393,7 @@ STEPS = (
     Flow.an_invalid_value_shows_its_error,
     Flow.a_dxa_result_is_recorded,
     Flow.what_if_forecasts,
+    Flow.what_if_compares_with_hall,
     Flow.everything_came_from_the_service,
     Flow.screenshot_of_the_subject_page,
 )

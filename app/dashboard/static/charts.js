@@ -13,6 +13,7 @@ export const COLORS = {
   logged: "#1d4ed8",
   recommended: "#b45309",
   bound: "#4b5563",
+  hall: "#0e7490",
 };
 
 function ChartJs() {

@@ -1,9 +1,10 @@
-// What if: forecast from the latest estimate under the plan or under a typed schedule.
+// What if: forecast from the latest estimate under the plan or under a typed schedule, on the
+// paper's model and, when asked, on Hall's adult model beside it.
 import { api } from "./api.js";
 import { COLORS, draw, line, renderTable } from "./charts.js";
 import { announce, fromTemplate, slot } from "./dom.js";
 import { dayNumber, num, signed } from "./format.js";
-import { busy, clearErrors, fieldValue, showProblem } from "./forms.js";
+import { busy, clearErrors, fieldValue, setFieldError, showProblem } from "./forms.js";
 
 const PERIOD_FIELDS = [
   ["from_day", "from day"],
@@ -39,7 +40,7 @@ function addPeriod(tbody, values) {
   return row;
 }
 
-function summarize(result, state) {
+function summarize(result, state, hall) {
   const n = result.day.length - 1;
   const at = (series, i) => series[i];
   const parts = [
@@ -54,6 +55,11 @@ function summarize(result, state) {
     const mean = (xs) => xs.reduce((a, b) => a + b, 0) / xs.length;
     parts.push(`Following the plan: mean intake ${num(mean(result.energy_intake_kcal), 0)} kcal/day, mean δ ${num(mean(result.activity_delta), 2)}.`);
   }
+  if (hall) {
+    const paperEnd = result.weight_kg[n];
+    const hallEnd = hall.weight_kg[hall.weight_kg.length - 1];
+    parts.push(`End weight: ${num(paperEnd, 1)} kg on the paper's model, ${num(hallEnd, 1)} kg on Hall's adult model (Hall − paper: ${signed(hallEnd - paperEnd, 2)} kg).`);
+  }
   return parts.join(" ");
 }
 
@@ -66,30 +72,38 @@ function chartIn(section, name, datasets) {
   details.ontoggle = () => { if (details.open) table(); };
 }
 
-function drawForecast(section, result, state) {
+/** Draw the paper's forecast ``result`` and, when given, Hall's ``hall`` beside it. */
+function drawForecast(section, result, state, hall = null) {
   const xs = result.date.map(dayNumber);
   const series = (values) => values.map((y, i) => ({ x: xs[i], y }));
+  const hallSeries = (values) => values.map((y, i) => ({ x: dayNumber(hall.date[i]), y }));
+  const which = hall ? "paper's model" : "forecast";
   const ref = state.reference;
   const refLine = ref
     ? line("Plan reference", xs.map((x) => ({ x, y: ref.value(x - ref.baselineDay) })), COLORS.reference, { borderDash: [6, 4] })
     : null;
   const onWeight = state.subject.plan.output === "body_mass";
+  const hallLine = (label, values) =>
+    line(label, hallSeries(values), COLORS.hall, { borderWidth: 2.5, borderDash: [10, 4], pointStyle: "triangle" });
   chartIn(section, "forecast", [
     ...(refLine && onWeight ? [refLine] : []),
-    line("Weight (forecast)", series(result.weight_kg), COLORS.estimated, { borderWidth: 2.5 }),
+    line(`Weight (${which})`, series(result.weight_kg), COLORS.estimated, { borderWidth: 2.5 }),
+    ...(hall ? [hallLine("Weight (Hall's model)", hall.weight_kg)] : []),
   ]);
   chartIn(section, "forecast-composition", [
     ...(refLine && !onWeight ? [refLine] : []),
-    line("Fat mass (forecast)", series(result.fat_mass_kg), COLORS.fat),
-    line("Lean mass (forecast)", series(result.lean_mass_kg), COLORS.lean, { borderDash: [8, 3] }),
-    line("ECF (forecast)", series(result.ecf_kg), COLORS.ecf, { borderDash: [2, 2] }),
+    line(`Fat mass (${which})`, series(result.fat_mass_kg), COLORS.fat),
+    ...(hall ? [hallLine("Fat mass (Hall's model)", hall.fat_mass_kg)] : []),
+    line(`Lean mass (${which})`, series(result.lean_mass_kg), COLORS.lean, { borderDash: [8, 3] }),
+    line(`ECF (${which})`, series(result.ecf_kg), COLORS.ecf, { borderDash: [2, 2] }),
   ]);
   const how = result.mode === "plan" ? "following the plan's recommendations" : "under the schedule";
   section.querySelector("#cap-forecast").textContent = `Forecast ${how}: body weight`;
   section.querySelector("#cap-forecast-composition").textContent = `Forecast ${how}: fat, lean and extracellular fluid`;
-  const text = summarize(result, state);
+  const text = summarize(result, state, hall);
   section.querySelector("#sum-forecast").textContent = text;
   section.dataset.forecastMode = result.mode;
+  section.dataset.forecastModels = hall ? "paper hall" : "paper";
   announce(text);
 }
 
@@ -139,13 +153,23 @@ export function setupWhatIf(page, state) {
         return period;
       });
     }
+    const compare = form.elements.namedItem("compare_hall");
+    const post = (model) => api(`/v1/subjects/${state.id}/forecast`, { method: "POST", body: { ...body, model } });
     await busy(form, async () => {
-      try {
-        const result = await api(`/v1/subjects/${state.id}/forecast`, { method: "POST", body });
-        drawForecast(section, result, state);
-      } catch (error) {
-        showProblem(form, error);
+      const [paper, hall] = await Promise.allSettled([
+        post("paper"),
+        compare.checked ? post("hall") : Promise.resolve(null),
+      ]);
+      if (paper.status === "rejected") {
+        showProblem(form, paper.reason);
+        return;
       }
+      if (hall.status === "rejected") {
+        // e.g. 422: the subject lacks sex, birth date or height; the paper's forecast still shows
+        const problem = hall.reason.problem ?? {};
+        setFieldError(compare, problem.errors?.[0]?.msg ?? hall.reason.message);
+      }
+      drawForecast(section, paper.value, state, hall.status === "fulfilled" ? hall.value : null);
     });
   });
 }
