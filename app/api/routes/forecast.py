@@ -24,8 +24,9 @@ router = APIRouter(tags=["forecast"], dependencies=[Depends(get_principal)])
     responses=problems(401, *BODY),
 )
 def post_forecast(payload: ForecastRequest) -> ForecastResponse:
-    """Simulates the three-compartment model from the baseline for ``days`` days; the response
-    has ``days + 1`` entries per series (day 0 is the baseline)."""
+    """Simulates the three-compartment model (or, with ``model: "hall"``, Hall's adult model)
+    from the baseline for ``days`` days; the response has ``days + 1`` entries per series (day 0
+    is the baseline)."""
     return forecasting.forecast(payload)
 
 
@@ -42,5 +43,6 @@ def post_subject_forecast(
     allocator: AllocatorDep,
 ) -> SubjectForecastResponse:
     """Under ``schedule`` when given, else under the plan's controller (the subject assumed to
-    follow every recommendation). Nothing is stored."""
+    follow every recommendation), on the paper's model or, with ``model: "hall"``, on Hall's
+    adult model built from the subject's sex, birth date and height. Nothing is stored."""
     return recommending.forecast(session, subject, payload, allocator)
