@@ -8,7 +8,7 @@ from alembic import command
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from sqlalchemy import Connection
+from sqlalchemy import Connection, text
 
 ROOT = Path(__file__).resolve().parents[2]
 ALEMBIC_INI = ROOT / "alembic.ini"
@@ -34,3 +34,12 @@ def head_revisions() -> frozenset[str]:
 
 def current_revisions(connection: Connection) -> frozenset[str]:
     return frozenset(MigrationContext.configure(connection).get_current_heads())
+
+
+_REWRITE_VERSION = text("UPDATE alembic_version SET version_num = version_num")
+
+
+def rewrite_version(connection: Connection) -> None:
+    """Rewrite the one row Alembic keeps, unchanged: a real write that changes nothing (for the
+    readiness probe)."""
+    connection.execute(_REWRITE_VERSION)

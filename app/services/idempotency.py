@@ -1,9 +1,9 @@
 """Idempotency-Key handling for POST routes, stored in the same transaction as the write.
 
 A claim is scoped to the caller and the subject. Same key and same request: the stored
-response is replayed. Same key, other request: 422. On PostgreSQL a transaction-scoped
-advisory lock marks a key as in flight, so a concurrent retry gets 409 at once; on SQLite
-``BEGIN IMMEDIATE`` serialises writers, so a retry waits and then gets the replay.
+response is replayed. Same key, other request: 422. A key is claimed as in flight for the rest of
+the write transaction (``repository.claim_key_in_flight``): a concurrent retry gets 409 at
+once, or, where the engine's writers queue anyway, waits and then gets the replay.
 """
 
 from __future__ import annotations
@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from typing import Any
 
 from pydantic import BaseModel
-from sqlalchemy import text
 from sqlalchemy.orm import Session
 
 from app.db import repository
@@ -61,10 +60,8 @@ def claim(
     if key is None:
         return None
     request_hash = _request_hash(scope, payload)
-    if session.get_bind().dialect.name == "postgresql":
-        lock = text("SELECT pg_try_advisory_xact_lock(:id)")
-        if not session.scalar(lock, {"id": _lock_id(principal_id, subject_id, key)}):
-            raise RequestInFlight("A request with this Idempotency-Key is still in flight; retry.")
+    if not repository.claim_key_in_flight(session, _lock_id(principal_id, subject_id, key)):
+        raise RequestInFlight("A request with this Idempotency-Key is still in flight; retry.")
     stored = repository.get_idempotency_key(session, principal_id, subject_id, key)
     replay = None
     if stored is not None:

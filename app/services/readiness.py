@@ -2,18 +2,14 @@
 
 from __future__ import annotations
 
-from sqlalchemy import text
 from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db import migrations
 from app.db.session import DatabaseBusy, write_transaction
 
-# how long the write check waits for its turn to write (SQLite: another write in progress)
+# how long the write check waits for its turn to write (another write in progress)
 WRITE_WAIT_S = 1.0
-# rewrites the one row Alembic keeps: a real write (a page on SQLite, a tuple on PostgreSQL)
-# that changes nothing
-_TOUCH = text("UPDATE alembic_version SET version_num = version_num")
 
 
 CHECKS = ("database", "migrations", "write")
@@ -35,7 +31,7 @@ def check(maker: sessionmaker[Session], heads: frozenset[str], checks: dict[str,
             return
         try:
             with write_transaction(session, wait_s=WRITE_WAIT_S):
-                session.execute(_TOUCH)
+                migrations.rewrite_version(session.connection())
         except DatabaseBusy:
             checks["write"] = "busy: another write holds the database"
         except SQLAlchemyError as exc:

@@ -2,7 +2,7 @@
 commits once (``app.db.session.write_transaction``)."""
 
 from app.db.repository._statements import MAX_ESTIMATES_WITH_ISSUE
-from app.db.repository.audit import add_audit, get_idempotency_key
+from app.db.repository.audit import add_audit, claim_key_in_flight, get_idempotency_key
 from app.db.repository.derived import (
     delete_estimates_from,
     estimate_memory_rows,
@@ -53,6 +53,7 @@ __all__ = [
     "MAX_ESTIMATES_WITH_ISSUE",
     "add_audit",
     "attached_day_log",
+    "claim_key_in_flight",
     "claim_token_row",
     "current_plan",
     "current_plans",

@@ -5,12 +5,14 @@ from __future__ import annotations
 import uuid
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import select, text
 from sqlalchemy.orm import Session
 
 from app.db.base import utcnow
 from app.db.models import IdempotencyKey
 from app.db.repository._statements import _INSERT_AUDIT
+
+_TRY_ADVISORY_LOCK = text("SELECT pg_try_advisory_xact_lock(:id)")
 
 
 def get_idempotency_key(
@@ -47,3 +49,12 @@ def add_audit(
         "detail": detail or {},
     }
     _INSERT_AUDIT.execute(session.connection(), values)
+
+
+def claim_key_in_flight(session: Session, lock_id: int) -> bool:
+    """Mark an idempotency key (by its 64-bit ``lock_id``) as in flight until the write
+    transaction ends; False if another transaction holds it. PostgreSQL: a transaction-scoped
+    advisory lock; SQLite's writers are serialised, so a key is never held by another."""
+    if session.get_bind().dialect.name != "postgresql":
+        return True
+    return bool(session.scalar(_TRY_ADVISORY_LOCK, {"id": lock_id}))
