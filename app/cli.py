@@ -3,13 +3,24 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import logging
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from datetime import timedelta
+from importlib import metadata
+from typing import Any, NoReturn
 
-from app.settings import get_settings
+from pydantic import ValidationError
+
+from app.settings import Settings, get_settings
+
+DESCRIPTION = "bodycomp: serve the API, migrate its database, create tokens, run the core's models."
+# app.services.demo.DEMO_DAYS (not imported here: that loads the core and the database layer)
+DEMO_DAYS = 120
+DEMO_DAYS_MAX = 3650
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
 
 # With several workers a keep-alive connection is closed after the response to its first
 # request once it is this old (uvicorn's limit_connection_max_age, minus up to 10% jitter), so
@@ -29,15 +40,118 @@ def connection_max_age(workers: int, requested: int | None) -> int | None:
     return requested or None
 
 
+class CliError(Exception):
+    """An ordinary mistake (a bad setting, an unreachable database): one ``error:`` line, exit 2."""
+
+
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Appends ``(default: X)`` to an option's help unless the help already says its default,
+    the option is a flag, or it has no default value (its help then says what happens)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if "default" in text or action.nargs == 0 or action.default in (None, argparse.SUPPRESS):
+            return text
+        return super()._get_help_string(action)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with every option's default in its help and a mistake as one ``error:`` line.
+
+    Subcommands get this class too (argparse builds them with the parent's class).
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"error: {message} (see {self.prog} --help)\n")
+
+
+def bounded_int(low: int, high: int | None = None) -> Callable[[str], int]:
+    """An argparse ``type``: an integer in ``low..high`` (no upper end if ``high`` is None)."""
+    expected = f"an integer >= {low}" if high is None else f"an integer from {low} to {high}"
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}") from None
+        if value < low or (high is not None and value > high):
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {value}")
+        return value
+
+    return parse
+
+
+def _settings() -> Settings:
+    """The settings, with the mistakes a service command would trip over later as CliError."""
+    try:
+        settings = get_settings()
+    except ValidationError as exc:
+        problems = "; ".join(
+            f"{'.'.join(str(p) for p in err['loc'])}: {err['msg']}" for err in exc.errors()
+        )
+        raise CliError(f"invalid setting: {problems}") from None
+    if settings.log_level.upper() not in LOG_LEVELS:
+        raise CliError(
+            f"APP_LOG_LEVEL must be one of {', '.join(LOG_LEVELS)}, got {settings.log_level!r}"
+        )
+    scheme = settings.database_url.partition("://")[0]
+    if scheme in ("postgres", "postgresql"):
+        raise CliError(
+            f"DATABASE_URL starts with {scheme}://, which names no installed driver: "
+            "use postgresql+psycopg://USER:PASSWORD@HOST:PORT/DATABASE"
+        )
+    return settings
+
+
+@contextlib.contextmanager
+def _database(url: str) -> Iterator[None]:
+    """Turns a DATABASE_URL that is no URL, or a database that cannot be opened or reached
+    (sqlalchemy's OperationalError), into a CliError naming it without its password."""
+    from sqlalchemy.engine import make_url
+    from sqlalchemy.exc import ArgumentError, NoSuchModuleError, OperationalError
+
+    try:
+        parsed = make_url(url)
+        parsed.get_dialect()
+    except (ArgumentError, NoSuchModuleError) as exc:
+        raise CliError(f"DATABASE_URL is not a database URL SQLAlchemy can use: {exc}") from None
+    try:
+        yield
+    except OperationalError as exc:
+        reason = str(exc.orig).strip().splitlines()[0] if exc.orig is not None else str(exc)
+        shown = parsed.render_as_string(hide_password=True)
+        raise CliError(f"cannot use the database at {shown}: {reason}") from None
+
+
+def _check_connection(url: str) -> None:
+    """Opens and closes one connection (serve --no-migrate: fail here, not in each worker)."""
+    from sqlalchemy import create_engine, pool
+
+    engine = create_engine(url, poolclass=pool.NullPool)
+    try:
+        with engine.connect():
+            pass
+    finally:
+        engine.dispose()
+
+
 def _serve(args: argparse.Namespace) -> int:
     import uvicorn
 
     from app.db import migrations
 
-    settings = get_settings()
-    logging.basicConfig(level=settings.log_level, format="%(message)s")
-    if args.migrate:
-        migrations.upgrade_head(settings.database_url)
+    settings = _settings()
+    log_level = settings.log_level.upper()
+    logging.basicConfig(level=log_level, format="%(message)s")
+    with _database(settings.database_url):
+        if args.migrate:
+            migrations.upgrade_head(settings.database_url)
+        else:
+            _check_connection(settings.database_url)
     # /readyz compares the database with the migrations; that check is not news
     logging.getLogger("alembic.runtime.migration").setLevel(logging.WARNING)
     # The request log is configured through uvicorn's logging config, which every worker
@@ -51,7 +165,7 @@ def _serve(args: argparse.Namespace) -> int:
     }
     log_config["loggers"]["bodycomp"] = {
         "handlers": ["plain"],
-        "level": settings.log_level,
+        "level": log_level,
         "propagate": False,
     }
     uvicorn.run(
@@ -61,7 +175,7 @@ def _serve(args: argparse.Namespace) -> int:
         port=args.port,
         workers=args.workers,
         limit_connection_max_age=connection_max_age(args.workers, args.connection_max_age),
-        log_level=settings.log_level.lower(),
+        log_level=log_level.lower(),
         log_config=log_config,
     )
     return 0
@@ -70,7 +184,9 @@ def _serve(args: argparse.Namespace) -> int:
 def _migrate(_: argparse.Namespace) -> int:
     from app.db import migrations
 
-    migrations.upgrade_head(get_settings().database_url)
+    url = _settings().database_url
+    with _database(url):
+        migrations.upgrade_head(url)
     print("database at", ", ".join(sorted(migrations.head_revisions())))
     return 0
 
@@ -80,17 +196,18 @@ def _create_token(args: argparse.Namespace) -> int:
     from app.db.session import build_engine, build_sessionmaker
     from app.services import auth
 
-    settings = get_settings()
-    migrations.upgrade_head(settings.database_url)
-    engine = build_engine(settings.database_url)
+    url = _settings().database_url
     lifetime = None if args.expires_in_days is None else timedelta(days=args.expires_in_days)
-    try:
-        with build_sessionmaker(engine)() as session:
-            principal, secret = auth.create_token(
-                session, args.role, args.name or args.role, lifetime
-            )
-    finally:
-        engine.dispose()
+    with _database(url):
+        migrations.upgrade_head(url)
+        engine = build_engine(url)
+        try:
+            with build_sessionmaker(engine)() as session:
+                principal, secret = auth.create_token(
+                    session, args.role, args.name or args.role, lifetime
+                )
+        finally:
+            engine.dispose()
     print(f"{principal.role} {principal.name} ({principal.id})", file=sys.stderr)
     print(secret)
     return 0
@@ -98,12 +215,12 @@ def _create_token(args: argparse.Namespace) -> int:
 
 def _add_service_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     serve = sub.add_parser("serve", help="apply migrations, then serve the API with uvicorn")
-    serve.add_argument("--host", default="127.0.0.1")
-    serve.add_argument("--port", type=int, default=8000)
-    serve.add_argument("--workers", type=int, default=1)
+    serve.add_argument("--host", default="127.0.0.1", help="address to listen on")
+    serve.add_argument("--port", type=bounded_int(1, 65535), default=8000, help="TCP port")
+    serve.add_argument("--workers", type=bounded_int(1), default=1, help="uvicorn worker processes")
     serve.add_argument(
         "--connection-max-age",
-        type=int,
+        type=bounded_int(0),
         default=None,
         metavar="SECONDS",
         help=f"close a keep-alive connection after its first response once it is this old, so "
@@ -114,7 +231,8 @@ def _add_service_commands(sub: argparse._SubParsersAction[argparse.ArgumentParse
         "--no-migrate",
         dest="migrate",
         action="store_false",
-        help="do not apply migrations first (deployments run `bodycomp migrate` once instead)",
+        help="only check that the database answers; do not apply migrations first "
+        "(deployments run 'bodycomp migrate' once instead)",
     )
     serve.set_defaults(func=_serve)
 
@@ -124,9 +242,17 @@ def _add_service_commands(sub: argparse._SubParsersAction[argparse.ArgumentParse
     token = sub.add_parser(
         "create-token", help="create an admin or clinician (if needed) and print a new token"
     )
-    token.add_argument("--role", choices=("admin", "clinician"), required=True)
+    token.add_argument(
+        "--role", choices=("admin", "clinician"), required=True, help="the principal's role"
+    )
     token.add_argument("--name", help="principal name (default: the role)")
-    token.add_argument("--expires-in-days", type=int, default=None)
+    token.add_argument(
+        "--expires-in-days",
+        type=bounded_int(1),
+        default=None,
+        metavar="DAYS",
+        help="token lifetime (default: never expires)",
+    )
     token.set_defaults(func=_create_token)
 
 
@@ -139,14 +265,16 @@ def _demo(args: argparse.Namespace) -> int:
     from app.db.session import build_engine, build_sessionmaker
     from app.services.demo import create_demo
 
-    settings = get_settings()
-    migrations.upgrade_head(settings.database_url)
-    engine = build_engine(settings.database_url)
-    try:
-        with build_sessionmaker(engine)() as session:
-            token, subject_id = create_demo(session, Allocator(), days=args.days)
-    finally:
-        engine.dispose()
+    url = _settings().database_url
+    with _database(url):
+        migrations.upgrade_head(url)
+        print(f"demo: simulating and storing {args.days} days ...", file=sys.stderr, flush=True)
+        engine = build_engine(url)
+        try:
+            with build_sessionmaker(engine)() as session:
+                token, subject_id = create_demo(session, Allocator(), days=args.days)
+        finally:
+            engine.dispose()
     print(f"demo subject {subject_id} with {args.days} simulated days", file=sys.stderr)
     print("clinician token (use as 'Authorization: Bearer <token>'):", file=sys.stderr)
     print(token)
@@ -161,12 +289,25 @@ def _add_core_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
     demo = sub.add_parser(
         "demo", help="create a demo clinician, its token and a subject with simulated days"
     )
-    demo.add_argument("--days", type=int, default=120, help="simulated days (default 120)")
+    demo.add_argument(
+        "--days",
+        type=bounded_int(1, DEMO_DAYS_MAX),
+        default=DEMO_DAYS,
+        help=f"simulated days, 1 to {DEMO_DAYS_MAX}",
+    )
     demo.set_defaults(func=_demo)
 
 
+def _version() -> str:
+    try:
+        return metadata.version("bodycomp")
+    except metadata.PackageNotFoundError:  # run from a checkout that was never installed
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="bodycomp", description=__doc__)
+    parser: argparse.ArgumentParser = _Parser(prog="bodycomp", description=DESCRIPTION)
+    parser.add_argument("--version", action="version", version=f"bodycomp {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_service_commands(sub)
     _add_core_commands(sub)
@@ -175,7 +316,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    result: int = args.func(args)
+    try:
+        result: int = args.func(args)
+    except CliError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     return result
 
 

@@ -7,10 +7,12 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from pydantic import ValidationError
 
@@ -18,6 +20,11 @@ from app.core.errors import CoreError
 from app.core.scenarios import SCENARIOS, configure, run_seeds, summarise
 from app.core.simulation import SimulationResult
 
+if TYPE_CHECKING:
+    from app.schemas.forecast import ForecastResponse
+
+FORECAST_FORMATS = ("json", "table", "csv")
+FORECAST_COLUMNS = ("day", "weight_kg", "fat_mass_kg", "lean_mass_kg", "ecf_kg")
 SERIES_COLUMNS = (
     "seed", "day", "reference_kg", "output_kg", "fat_kg", "lean_kg", "ecf_kg", "fat_est_kg",
     "lean_est_kg", "ecf_est_kg", "energy_intake_kcal", "delta", "status",
@@ -42,6 +49,12 @@ def add_core_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) 
 
     p = sub.add_parser("forecast", help="forecast a trajectory from a JSON request")
     p.add_argument("file", nargs="?", default="-", help="request file, or - for stdin")
+    p.add_argument(
+        "--format",
+        choices=FORECAST_FORMATS,
+        default="json",
+        help="json: the API's response; table: aligned columns; csv: a header and a row a day",
+    )
     p.set_defaults(func=cmd_forecast)
 
     p = sub.add_parser("scenarios", help="list the scenarios and their defaults")
@@ -141,7 +154,12 @@ def cmd_forecast(args: argparse.Namespace) -> int:
     from app.schemas.forecast import ForecastRequest
     from app.services.forecasting import forecast
 
-    text = sys.stdin.read() if args.file == "-" else Path(args.file).read_text()
+    try:
+        text = sys.stdin.read() if args.file == "-" else Path(args.file).read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        print(f"error: cannot read {args.file}: {reason}", file=sys.stderr)
+        return 2
     try:
         request = ForecastRequest.model_validate_json(text)
         response = forecast(request)
@@ -153,8 +171,34 @@ def cmd_forecast(args: argparse.Namespace) -> int:
     except CoreError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(response.model_dump_json())
+    if args.format == "json":
+        print(response.model_dump_json())
+    else:
+        print(forecast_text(response, args.format), end="")
     return 0
+
+
+def forecast_text(response: ForecastResponse, fmt: str) -> str:
+    """A forecast as ``csv`` (a header, then one row a day) or an aligned ``table``."""
+    rows = [
+        [str(day), *(f"{v:.2f}" for v in values)]
+        for day, *values in zip(
+            response.day, response.weight_kg, response.fat_mass_kg, response.lean_mass_kg,
+            response.ecf_kg, strict=True,
+        )
+    ]  # fmt: skip
+    if fmt == "csv":
+        out = io.StringIO()
+        writer = csv.writer(out, lineterminator="\n")
+        writer.writerow(FORECAST_COLUMNS)
+        writer.writerows(rows)
+        return out.getvalue()
+    widths = [max(len(c), *(len(r[i]) for r in rows)) for i, c in enumerate(FORECAST_COLUMNS)]
+    lines = [FORECAST_COLUMNS, *rows]
+    return "".join(
+        "  ".join(cell.rjust(w) for cell, w in zip(line, widths, strict=True)) + "\n"
+        for line in lines
+    )
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
