@@ -10,14 +10,19 @@ from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
 from sqlalchemy import Connection
 
-ROOT = Path(__file__).resolve().parents[2]
-ALEMBIC_INI = ROOT / "alembic.ini"
+# The migration scripts: alembic/ at the top of a source checkout (also what an editable
+# install runs), or the copy an installed wheel carries as app/migrations (pyproject.toml maps
+# alembic/ there). The checkout's alembic.ini is for the alembic command; nothing here reads it.
+_PACKAGED = Path(__file__).resolve().parents[1] / "migrations"
+_CHECKOUT = Path(__file__).resolve().parents[2] / "alembic"
+SCRIPT_LOCATION = _PACKAGED if (_PACKAGED / "env.py").is_file() else _CHECKOUT
 
 
 def alembic_config(url: str | None = None) -> Config:
     """The project's Alembic config; ``url`` (if given) overrides the settings' URL."""
-    config = Config(str(ALEMBIC_INI))
-    config.set_main_option("script_location", str(ROOT / "alembic"))
+    config = Config()
+    config.set_main_option("script_location", str(SCRIPT_LOCATION))
+    config.set_main_option("path_separator", "os")
     config.attributes["configure_logger"] = False
     if url is not None:
         config.attributes["sqlalchemy.url"] = url
