@@ -1,4 +1,4 @@
-# The bodycomp API image: wheels built in one stage, a slim non-root runtime in the next.
+# The bodycomp API image: the venv built in one stage, copied into a slim non-root runtime.
 #   docker build -t bodycomp .            (python:3.11-slim, what clinics get)
 #   docker run -e DATABASE_URL=postgresql+psycopg://... -p 8000:8000 bodycomp
 # BASE_IMAGE may be any Debian-like image with Python 3.11 and its venv module; CI builds on a
@@ -10,17 +10,25 @@ FROM ${BASE_IMAGE} AS builder
 ENV PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
     PYTHONDONTWRITEBYTECODE=1
-RUN python3 -m venv /opt/build && /opt/build/bin/pip install --quiet --upgrade pip wheel
+# The service's venv is made here and copied whole into the runtime stage (same base image, so
+# the same interpreter path). Dependencies first, from the lock alone, so that this slow layer is
+# reused until requirements.lock changes; pip checks every file against the lock's hashes.
 WORKDIR /src
-# Dependencies first, from pyproject.toml alone with a stub package, so that this slow layer is
-# reused until pyproject.toml changes.
+COPY requirements.lock ./
+RUN python3 -m venv /opt/venv \
+    && /opt/venv/bin/pip install --quiet -r requirements.lock \
+    && rm requirements.lock
+# Then the project itself, as a wheel (which carries the migrations and the dashboard), with no
+# dependencies: they are all installed already.
 COPY pyproject.toml README.md ./
-RUN mkdir app && touch app/__init__.py \
-    && /opt/build/bin/pip wheel --quiet . -w /wheels \
-    && rm -rf app build /wheels/bodycomp-*.whl
-# Then the project itself (no dependencies: they are all in /wheels already).
+COPY alembic ./alembic
 COPY app ./app
-RUN /opt/build/bin/pip wheel --quiet --no-deps . -w /wheels
+# Then what the service never runs leaves: the packages' own test suites (70 MB, numba's,
+# numpy's, scipy's) and pip and setuptools. (Stripping the shared libraries would save 80 MB
+# more but breaks the ones auditwheel patched: numpy's OpenBLAS no longer loads.)
+RUN /opt/venv/bin/pip install --quiet --no-deps . \
+    && find /opt/venv/lib -depth -type d -name tests -exec rm -rf {} + \
+    && /opt/venv/bin/pip uninstall --quiet --yes pip setuptools
 
 FROM ${BASE_IMAGE} AS runtime
 # One BLAS/OpenMP thread per process: scale with uvicorn workers (WEB_CONCURRENCY) or replicas.
@@ -29,7 +37,6 @@ FROM ${BASE_IMAGE} AS runtime
 ENV PATH=/opt/venv/bin:$PATH \
     PYTHONUNBUFFERED=1 \
     PYTHONDONTWRITEBYTECODE=1 \
-    PYTHONPATH=/srv/bodycomp \
     OMP_NUM_THREADS=1 \
     OPENBLAS_NUM_THREADS=1 \
     MKL_NUM_THREADS=1 \
@@ -37,23 +44,12 @@ ENV PATH=/opt/venv/bin:$PATH \
     NUMBA_CACHE_DIR=/tmp/numba-cache \
     PORT=8000 \
     WEB_CONCURRENCY=1
-RUN --mount=type=bind,from=builder,source=/wheels,target=/wheels \
-    python3 -m venv /opt/venv \
-    && /opt/venv/bin/pip install --quiet --no-index --find-links /wheels /wheels/*.whl \
-    && /opt/venv/bin/pip uninstall --quiet --yes pip \
-    && groupadd --system --gid 10001 bodycomp \
+RUN groupadd --system --gid 10001 bodycomp \
     && useradd --no-log-init --uid 10001 --gid bodycomp --home-dir /var/lib/bodycomp \
        --create-home --shell /usr/sbin/nologin bodycomp
-# The installed wheel is not yet complete: app.db.migrations looks for alembic.ini and alembic/
-# beside app/, and the wheel carries neither (nor app/dashboard's html and js). So the image
-# runs app/ from /srv/bodycomp (PYTHONPATH puts it before site-packages) with the migrations
-# beside it; the wheels supply the dependencies and the `bodycomp` command. Once the package
-# ships its migrations and data files, drop PYTHONPATH and these four steps.
-WORKDIR /srv/bodycomp
-COPY alembic.ini ./
-COPY alembic ./alembic
-COPY app ./app
-RUN python -m compileall -q /srv/bodycomp
+# COPY --from, not a RUN with the builder's files bind-mounted: a cached RUN layer may be reused
+# after the stage it mounted was rebuilt or pruned, which left an image without the package.
+COPY --from=builder /opt/venv /opt/venv
 # The working directory is the service user's own, so the default SQLite file can be written.
 WORKDIR /var/lib/bodycomp
 USER 10001:10001
