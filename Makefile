@@ -55,7 +55,6 @@ bench: $(STAMP)
 	$(BIN)/python bench/startup.py
 	$(BIN)/python bench/http_load.py
 	$(BIN)/python bench/write_path.py
-	$(BIN)/python bench/request_reads.py
 
 # after a change to the dependencies in pyproject.toml; keeps every other pin (pip-compile
 # --upgrade-package NAME moves one)

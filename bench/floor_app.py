@@ -15,11 +15,12 @@ audit row, no problem documents.
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
 import os
 import threading
 import uuid
-from collections.abc import AsyncIterator, Iterator
+from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager, nullcontext
 from datetime import UTC, date, datetime
 from typing import Annotated, Any
@@ -34,6 +35,8 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.db.models import ApiToken, DayLog, Principal, Subject
 from app.db.session import IMMEDIATE, build_engine
 
+POOL = 16
+
 
 class DayIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -44,7 +47,11 @@ class DayIn(BaseModel):
 
 @asynccontextmanager
 async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-    engine = build_engine(os.environ["DATABASE_URL"])
+    engine = build_engine(os.environ["DATABASE_URL"], pool_size=POOL, max_overflow=0)
+    # sessions open at once, as many as connections: with sync dependencies, a request holding
+    # a connection waits for a thread while every thread waits for a connection, and 64
+    # clients deadlock the pool (the known remedy: admit sessions in the event loop)
+    app.state.slots = asyncio.Semaphore(POOL)
     app.state.sessionmaker = sessionmaker(bind=engine, expire_on_commit=False)
     app.state.writer = threading.Lock() if engine.dialect.name == "sqlite" else nullcontext()
     yield
@@ -57,9 +64,10 @@ def create_app() -> FastAPI:
     return app
 
 
-def session_dep(request: Request) -> Iterator[Session]:
-    with request.app.state.sessionmaker() as session:
-        yield session
+async def session_dep(request: Request) -> AsyncIterator[Session]:
+    async with request.app.state.slots:
+        with request.app.state.sessionmaker() as session:
+            yield session
 
 
 SessionDep = Annotated[Session, Depends(session_dep)]

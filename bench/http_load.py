@@ -317,8 +317,8 @@ def summarise(result: dict[str, Any], connections: list[int]) -> list[tuple[Any,
         for r in result["runs"]:
             if r["connections"] == c:
                 pairs.setdefault(r["round"], {})[r["app"]] = r
-        ratios = [p["product"]["rps"] / p["floor"]["rps"] for p in pairs.values()]
-        p99s = [p["product"]["p99_us"] / p["floor"]["p99_us"] for p in pairs.values()]
+        ratios = [p["product"]["rps"] / max(p["floor"]["rps"], 1e-9) for p in pairs.values()]
+        p99s = [p["product"]["p99_us"] / max(p["floor"]["p99_us"], 1) for p in pairs.values()]
 
         def med(app: str, key: str, ps: dict[int, dict[str, Any]] = pairs) -> float:
             return statistics.median(p[app][key] for p in ps.values())

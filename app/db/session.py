@@ -79,13 +79,20 @@ def _is_sqlite(url: str) -> bool:
     return url.startswith("sqlite")
 
 
-def build_engine(url: str, *, echo: bool = False, timeouts: Timeouts | None = None) -> Engine:
+def build_engine(
+    url: str,
+    *,
+    echo: bool = False,
+    timeouts: Timeouts | None = None,
+    pool_size: int = POOL_SIZE,
+    max_overflow: int = POOL_OVERFLOW,
+) -> Engine:
     """The engine for ``url``: on SQLite the pragmas and the BEGIN recipe, on PostgreSQL the
     connect, statement, lock and TCP timeouts."""
     # hide_parameters: a database error's message (logged with its traceback) never carries
     # the statement's values, which are health data
     options: dict[str, Any] = {"echo": echo, "hide_parameters": True}
-    options.update(pool_size=POOL_SIZE, max_overflow=POOL_OVERFLOW)
+    options.update(pool_size=pool_size, max_overflow=max_overflow)
     if _is_sqlite(url):
         if ":memory:" in url or "mode=memory" in url or url.rstrip("/") == "sqlite:":
             del options["pool_size"], options["max_overflow"]  # SQLAlchemy picks the pool
