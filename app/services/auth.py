@@ -125,19 +125,20 @@ def create_clinician(
     """A new clinician (names are unique among clinicians). Commits; a retry with the same
     ``key`` answers the stored response."""
     with write_transaction(session):
-        claim = idempotency.claim(session, admin.id, None, key, "principals", payload)
-        if claim is not None and claim.replay is not None:
-            return claim.replay
-        if repository.find_principal(session, "clinician", payload.name) is not None:
-            raise Conflict(f"A clinician named {payload.name!r} already exists.")
-        principal = Principal(name=payload.name, role="clinician")
-        session.add(principal)
-        session.flush()
-        detail = {"id": str(principal.id)}
-        repository.add_audit(session, admin.id, "principal.create", detail=detail)
-        view = PrincipalRead.model_validate(principal)
-        idempotency.record(session, claim, 201, view)
-    return view
+        return idempotency.once(
+            session, admin.id, None, key, "principals", payload, 201,
+            lambda: _store_clinician(session, admin, payload),
+        )  # fmt: skip
+
+
+def _store_clinician(session: Session, admin: Principal, payload: PrincipalCreate) -> PrincipalRead:
+    if repository.find_principal(session, "clinician", payload.name) is not None:
+        raise Conflict(f"A clinician named {payload.name!r} already exists.")
+    principal = Principal(name=payload.name, role="clinician")
+    session.add(principal)
+    session.flush()
+    repository.add_audit(session, admin.id, "principal.create", detail={"id": str(principal.id)})
+    return PrincipalRead.model_validate(principal)
 
 
 def _refuse_secret_replay(claim: idempotency.Claim | None) -> None:

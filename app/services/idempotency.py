@@ -11,8 +11,9 @@ from __future__ import annotations
 import hashlib
 import json
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 from pydantic import BaseModel
 from sqlalchemy.orm import Session
@@ -89,3 +90,26 @@ def record(session: Session, claim_: Claim | None, status_code: int, body: Any) 
             response_body=body,
         )
     )
+
+
+R = TypeVar("R", bound=BaseModel)
+
+
+def once(
+    session: Session,
+    principal_id: uuid.UUID,
+    subject_id: uuid.UUID | None,
+    key: str | None,
+    scope: str,
+    payload: BaseModel,
+    status_code: int,
+    write: Callable[[], R],
+) -> R | Replay:
+    """In the caller's write transaction: the stored response when ``key`` was seen with this
+    request, else ``write()``'s result, recorded under ``key`` (if any)."""
+    claimed = claim(session, principal_id, subject_id, key, scope, payload)
+    if claimed is not None and claimed.replay is not None:
+        return claimed.replay
+    result = write()
+    record(session, claimed, status_code, result)
+    return result

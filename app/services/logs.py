@@ -238,12 +238,10 @@ def put_days(
             raise ValidationProblem.single([*loc, "date"], "appears more than once in the batch")
         changed[item.date] = loc
     with write_transaction(session, subject) as plan:
-        claim = idempotency.claim(session, principal.id, subject.id, key, "days", payload)
-        if claim is not None and claim.replay is not None:
-            return claim.replay
-        result = _store_days(session, principal, subject, plan, payload, changed, allocator)
-        idempotency.record(session, claim, 200, result)
-    return result
+        return idempotency.once(
+            session, principal.id, subject.id, key, "days", payload, 200,
+            lambda: _store_days(session, principal, subject, plan, payload, changed, allocator),
+        )  # fmt: skip
 
 
 def _store_days(
@@ -298,12 +296,10 @@ def add_measurement(
     same ``key`` answers the stored response."""
     check_date(subject, payload.date, ["body", "date"])
     with write_transaction(session, subject) as plan:
-        claim = idempotency.claim(session, principal.id, subject.id, key, "measurements", payload)
-        if claim is not None and claim.replay is not None:
-            return claim.replay
-        result = _store_measurement(session, principal, subject, plan, payload)
-        idempotency.record(session, claim, 201, result)
-    return result
+        return idempotency.once(
+            session, principal.id, subject.id, key, "measurements", payload, 201,
+            lambda: _store_measurement(session, principal, subject, plan, payload),
+        )  # fmt: skip
 
 
 def _store_measurement(
