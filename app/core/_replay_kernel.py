@@ -288,6 +288,7 @@ def run_days(
 def run_cohort(
     C: FloatArray,
     n: int,
+    day0: int,
     X0: FloatArray,
     EI: FloatArray,
     delta: FloatArray,
@@ -299,7 +300,7 @@ def run_cohort(
     mL: FloatArray,
     mE: FloatArray,
 ) -> FloatArray:
-    """:func:`run_days` from morning 0 for each subject i of a cohort: row i of ``C`` (its
+    """:func:`run_days` from morning ``day0`` for each subject i of a cohort: row i of ``C`` (its
     coefficients), ``X0``, ``EI``, ``delta``, ``ci`` and ``W`` (shape (s, m) each, m mornings),
     and its measurements ``mday[start[i]:start[i + 1]]`` (sorted by subject, then day).
     Returns F, L, ECF and q per subject and morning, shape (4, s, m)."""
@@ -309,7 +310,7 @@ def run_cohort(
         lo, hi = start[i], start[i + 1]
         # copies: contiguous, so that run_days keeps the one specialisation replays use
         F, L, E, q, _, _ = run_days(
-            C[i], n, 0, X0[i], EI[i], delta[i], ci[i], W[i],
+            C[i], n, day0, X0[i], EI[i], delta[i], ci[i], W[i],
             mday[lo:hi].copy(), mF[lo:hi].copy(), mL[lo:hi].copy(), mE[lo:hi].copy(),
         )  # fmt: skip
         out[0, i] = F

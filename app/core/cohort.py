@@ -175,7 +175,7 @@ def replay_cohort(
     order = np.lexsort((meas.day, meas.subject))
     start = np.searchsorted(meas.subject[order], np.arange(n + 1)).astype(np.int64)
     out = _replay_kernel.run_cohort(
-        C, gains.substeps, np.ascontiguousarray(x0, dtype=np.float64), EI, delta, ci,
+        C, gains.substeps, 0, np.ascontiguousarray(x0, dtype=np.float64), EI, delta, ci,
         np.ascontiguousarray(history.weight, dtype=np.float64), start,
         meas.day[order].astype(np.int64), meas.F[order], meas.L[order], meas.ECF[order],
     )  # fmt: skip
