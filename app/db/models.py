@@ -128,9 +128,6 @@ class Subject(Base):
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(default=utcnow)
     deleted_at: Mapped[datetime | None]
-    # bumped by every write that takes the subject's lock (``repository.lock_subject``): a
-    # write prepared from an earlier read stores only if it is unchanged (decision 0013)
-    revision: Mapped[int] = mapped_column(default=0, server_default="0")
 
     plans: Mapped[list[Plan]] = relationship(lazy="raise", order_by="Plan.version")
 

@@ -19,7 +19,6 @@ from sqlalchemy import (
     null,
     select,
     union_all,
-    update,
 )
 from sqlalchemy.dialects.postgresql import insert as pg_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
@@ -221,21 +220,12 @@ _LIVE_SUBJECT = select(Subject).where(Subject.id == _SID, Subject.deleted_at.is_
 _WITH_PLAN = _with_current_plan(Subject).where(Subject.id == _SID)
 
 
-_SUBJECTS = Subject.__table__
+# PostgreSQL: the subject's row lock, taken by the statement that re-reads the subject with its
+# current plan (the plan's side of the outer join is not locked)
+_LOCK_WITH_PLAN = _WITH_PLAN.with_for_update(of=Subject)
 
 
-assert isinstance(_SUBJECTS, Table)
-
-
-_BUMP = update(_SUBJECTS).where(_SUBJECTS.c.id == _SID).values(revision=_SUBJECTS.c.revision + 1)
-
-
-# PostgreSQL: the bump (which locks the row) as a data-modifying CTE, the subject's row as it
-# returns it (with the new revision) and its current plan: one statement
-_BUMPED = _BUMP.returning(*_SUBJECTS.c).cte("bumped")
-
-
-_LOCK_WITH_PLAN = _with_current_plan(aliased(Subject, _BUMPED))
+_LOCK = select(Subject.id).where(Subject.id == _SID).with_for_update()
 
 
 _NEWEST_VERSION = (

@@ -10,9 +10,9 @@ from sqlalchemy.orm import Session
 
 from app.db.models import Plan, Subject
 from app.db.repository._statements import (
-    _BUMP,
     _CURRENT_PLAN,
     _LIVE_SUBJECT,
+    _LOCK,
     _LOCK_WITH_PLAN,
     _WITH_PLAN,
 )
@@ -22,11 +22,10 @@ def lock_subject_with_plan(session: Session, subject: Subject) -> Plan | None:
     """Take the subject's write lock (as :func:`lock_subject`), then re-read its row into
     ``subject`` and read its current plan, in one statement. Returns the plan (None without
     one); raises LookupError if the row is gone."""
-    if session.get_bind().dialect.name == "postgresql":  # the lock in the same statement
-        statement = _LOCK_WITH_PLAN
-    else:
-        lock_subject(session, subject.id)
-        statement = _WITH_PLAN
+    # PostgreSQL: the row lock in the same statement; SQLite has no row locks, and there the
+    # write transaction serialises writers
+    postgres = session.get_bind().dialect.name == "postgresql"
+    statement = _LOCK_WITH_PLAN if postgres else _WITH_PLAN
     row = session.execute(
         statement, {"sid": subject.id}, execution_options={"populate_existing": True}
     ).first()
@@ -37,10 +36,10 @@ def lock_subject_with_plan(session: Session, subject: Subject) -> Plan | None:
 
 
 def lock_subject(session: Session, subject_id: uuid.UUID) -> None:
-    """Take the per-subject write lock for the rest of the transaction and bump the subject's
-    ``revision``, in one ``UPDATE``: on PostgreSQL it locks the row; SQLite has no row locks,
-    and there the write transaction's ``BEGIN IMMEDIATE`` already serialises writers."""
-    session.connection().execute(_BUMP, {"sid": subject_id})
+    """Take the per-subject write lock for the rest of the transaction: PostgreSQL's row lock;
+    SQLite has none, and there the write transaction already serialises writers."""
+    if session.get_bind().dialect.name == "postgresql":
+        session.connection().execute(_LOCK, {"sid": subject_id})
 
 
 def get_subject(session: Session, subject_id: uuid.UUID) -> Subject | None:
