@@ -36,8 +36,13 @@ def hash_secret(secret: str) -> str:
 
 
 def _issue(
-    session: Session, principal: Principal, lifetime: timedelta | None
+    session: Session,
+    principal: Principal,
+    lifetime: timedelta | None,
+    issuer_id: uuid.UUID | None,
 ) -> tuple[ApiToken, str]:
+    """A new token for ``principal`` and its secret, with the audit entry of who issued it
+    (None: the command line)."""
     secret = TOKEN_PREFIX + secrets.token_urlsafe(32)
     now = utcnow()
     token = ApiToken(
@@ -48,6 +53,8 @@ def _issue(
     )
     session.add(token)
     session.flush()
+    detail = {"id": str(token.id), "principal": str(principal.id)}
+    repository.add_audit(session, issuer_id, "token.create", principal.subject_id, detail)
     return token, secret
 
 
@@ -108,9 +115,7 @@ def create_token(
             session.flush()
             detail = {"id": str(principal.id)}
             repository.add_audit(session, None, "principal.create", detail=detail)
-        token, secret = _issue(session, principal, lifetime)
-        detail = {"id": str(token.id), "principal": str(principal.id)}
-        repository.add_audit(session, None, "token.create", detail=detail)
+        _, secret = _issue(session, principal, lifetime, None)
     return principal, secret
 
 
@@ -171,13 +176,7 @@ def mint_token(
                 ["body", "principal_id"], "device tokens are minted by the subject's clinician"
             )
         lifetime = _lifetime(payload.expires_in_days, default_days)
-        token, secret = _issue(session, principal, lifetime)
-        repository.add_audit(
-            session,
-            admin.id,
-            "token.create",
-            detail={"id": str(token.id), "principal": str(principal.id)},
-        )
+        token, secret = _issue(session, principal, lifetime, admin.id)
         view = created(token, principal, secret)
         _record_token(session, claim, view)
     return view
@@ -201,14 +200,7 @@ def mint_device_token(
         session.add(device)
         session.flush()
         lifetime = _lifetime(payload.expires_in_days, default_days)
-        token, secret = _issue(session, device, lifetime)
-        repository.add_audit(
-            session,
-            clinician.id,
-            "token.create",
-            subject.id,
-            {"id": str(token.id), "principal": str(device.id)},
-        )
+        token, secret = _issue(session, device, lifetime, clinician.id)
         view = created(token, device, secret)
         _record_token(session, claim, view)
     return view
