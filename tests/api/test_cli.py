@@ -21,6 +21,7 @@ from sqlalchemy import create_engine, inspect
 from app import cli
 from app.main import create_app
 from app.settings import Settings, get_settings
+from tests.conftest import postgres_base_url
 from tests.support import bearer
 
 
@@ -109,10 +110,9 @@ def test_serve_refuses_several_workers_on_sqlite(
 def test_serve_limits_a_connections_age_with_several_workers(
     database_file: str, monkeypatch: pytest.MonkeyPatch, argv: list[str], expected: int | None
 ) -> None:
-    # several workers need PostgreSQL; nothing connects (the check and uvicorn.run replaced)
-    monkeypatch.setenv("DATABASE_URL", "postgresql+psycopg://nobody@127.0.0.1:1/none")
+    # several workers need PostgreSQL: serve checks that it answers (uvicorn.run is replaced)
+    monkeypatch.setenv("DATABASE_URL", postgres_base_url())
     get_settings.cache_clear()
-    monkeypatch.setattr(cli, "_check_connection", lambda url: None)
     calls: list[dict[str, Any]] = []
     monkeypatch.setattr("uvicorn.run", lambda *a, **k: calls.append(k))
     assert cli.main(["serve", "--no-migrate", *argv]) == 0

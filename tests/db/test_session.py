@@ -138,16 +138,17 @@ def test_sqlite_read_session_does_not_block_writers(sqlite_engine: Engine, tmp_p
         other.close()
 
 
-def test_lock_subject_blocks_a_second_writer_on_postgres(engine: Engine) -> None:
+def test_a_write_transaction_locks_the_subject_on_postgres(engine: Engine) -> None:
     if engine.dialect.name != "postgresql":
         pytest.skip("row locks are PostgreSQL's; SQLite serialises writers with BEGIN IMMEDIATE")
     with Session(engine) as setup:
         subject_id = _subject(setup).id
         setup.commit()
     try:
-        with Session(engine) as first, engine.connect() as second:
-            repository.lock_subject(first, subject_id)
-            with pytest.raises(OperationalError, match="lock"):
+        with build_sessionmaker(engine)() as first, engine.connect() as second:
+            subject = repository.get_subject(first, subject_id)
+            assert subject is not None
+            with write_transaction(first, subject), pytest.raises(OperationalError, match="lock"):
                 second.execute(
                     text("SELECT id FROM subjects WHERE id = :id FOR UPDATE NOWAIT"),
                     {"id": subject_id},

@@ -44,7 +44,6 @@ from app.db.repository.subjects import (
     get_subject,
     list_plans,
     list_subjects,
-    lock_subject,
     lock_subject_with_plan,
     subject_by_external_id,
 )
@@ -82,7 +81,6 @@ __all__ = [
     "list_plans",
     "list_recommendations",
     "list_subjects",
-    "lock_subject",
     "lock_subject_with_plan",
     "measurement_rows",
     "store_day_log",

@@ -225,9 +225,6 @@ _WITH_PLAN = _with_current_plan(Subject).where(Subject.id == _SID)
 _LOCK_WITH_PLAN = _WITH_PLAN.with_for_update(of=Subject)
 
 
-_LOCK = select(Subject.id).where(Subject.id == _SID).with_for_update()
-
-
 _NEWEST_VERSION = (
     select(func.max(Recommendation.version))
     .where(Recommendation.subject_id == _SID, Recommendation.date == bindparam("day"))

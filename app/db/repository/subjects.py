@@ -12,15 +12,14 @@ from app.db.models import Plan, Subject
 from app.db.repository._statements import (
     _CURRENT_PLAN,
     _LIVE_SUBJECT,
-    _LOCK,
     _LOCK_WITH_PLAN,
     _WITH_PLAN,
 )
 
 
 def lock_subject_with_plan(session: Session, subject: Subject) -> Plan | None:
-    """Take the subject's write lock (as :func:`lock_subject`), then re-read its row into
-    ``subject`` and read its current plan, in one statement. Returns the plan (None without
+    """Take the subject's write lock (PostgreSQL's row lock) and re-read its row into
+    ``subject`` with its current plan, in one statement. Returns the plan (None without
     one); raises LookupError if the row is gone."""
     # PostgreSQL: the row lock in the same statement; SQLite has no row locks, and there the
     # write transaction serialises writers
@@ -33,13 +32,6 @@ def lock_subject_with_plan(session: Session, subject: Subject) -> Plan | None:
         raise LookupError("no such subject")
     plan: Plan | None = row[1]
     return plan
-
-
-def lock_subject(session: Session, subject_id: uuid.UUID) -> None:
-    """Take the per-subject write lock for the rest of the transaction: PostgreSQL's row lock;
-    SQLite has none, and there the write transaction already serialises writers."""
-    if session.get_bind().dialect.name == "postgresql":
-        session.connection().execute(_LOCK, {"sid": subject_id})
 
 
 def get_subject(session: Session, subject_id: uuid.UUID) -> Subject | None:
