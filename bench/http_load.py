@@ -11,8 +11,9 @@ mornings of randomly chosen ones, carrying on from the latest logged day, so eac
 replays one morning and issues a new recommendation. Rounds alternate the two apps and turn the
 order each round; a round's ratio compares its two runs, and the table gives the median of the
 rounds. The constant-rate run (``constant_rate``, an open-loop loader in this script: latency
-counts from when a request was due, so a stall is not hidden) offers the product half the
-floor's median throughput at 16 connections. Needs ``wrk`` (``apt-get install -y wrk``; without
+counts from when a request was due, so a stall is not hidden) offers the product and then the
+floor (alternately, ``--rounds`` times) half the floor's median throughput at 16 connections;
+the disk's fsync time is measured beside it, since each SQLite commit waits for one. Needs ``wrk`` (``apt-get install -y wrk``; without
 it the bench says so and exits 0); an unreachable PostgreSQL skips that engine. Writes
 ``bench/results/http.json`` and ``bench/results/http.png``.
 
@@ -194,7 +195,14 @@ async def _constant_rate(
 
 
 def constant_rate(
-    port: int, token: str, ids: list[str], days: list[int], base: date, rate: float, seconds: int
+    port: int,
+    token: str,
+    prefix: str,
+    ids: list[str],
+    days: list[int],
+    base: date,
+    rate: float,
+    seconds: int,
 ) -> dict[str, Any]:
     raws = []
     n = int(rate * seconds)
@@ -203,11 +211,29 @@ def constant_rate(
         day = (base + timedelta(days=days[k] + i // len(ids))).isoformat()
         body = json.dumps({"weight_kg": 95.2, "energy_intake_kcal": 2900, "activity_delta": 4})
         raws.append(
-            (f"PUT /v1/subjects/{ids[k]}/days/{day} HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+            (f"PUT {prefix}{ids[k]}/days/{day} HTTP/1.1\r\nHost: 127.0.0.1\r\n"
              f"Authorization: Bearer {token}\r\nContent-Type: application/json\r\n"
              f"Content-Length: {len(body)}\r\n\r\n{body}").encode()
         )  # fmt: skip
     return asyncio.run(_constant_rate(port, raws, rate, 32))
+
+
+def fsync_ms(folder: Path, n: int = 200) -> dict[str, float]:
+    """The disk's fsync of one 4 KiB write, p50 and p99 (ms): each SQLite commit pays one
+    (``synchronous=FULL``), so it bounds the single writer's rate and its tail."""
+    times = []
+    fd = os.open(folder / "fsync.probe", os.O_WRONLY | os.O_CREAT, 0o600)
+    try:
+        for _ in range(n):
+            os.write(fd, b"x" * 4096)
+            t = time.perf_counter()
+            os.fsync(fd)
+            times.append(time.perf_counter() - t)
+    finally:
+        os.close(fd)
+        (folder / "fsync.probe").unlink()
+    times.sort()
+    return {"p50": times[n // 2] * 1e3, "p99": times[int(n * 0.99)] * 1e3}
 
 
 def postgres_database(admin_url: str) -> str | None:
@@ -288,13 +314,23 @@ def run_engine(engine: str, url: str, args: argparse.Namespace, tmp: Path) -> di
             r["rps"] for r in runs if r["app"] == "floor" and r["connections"] == 16
         ) if 16 in args.connections else None  # fmt: skip
         constant = None
-        if floor16:
-            sids, base = ids["product"]
-            constant = constant_rate(ports["product"], token, sids, next_days(url, sids, base),
-                                     base, floor16 / 2, args.duration)  # fmt: skip
-            print(f"  {engine:8s} product at a constant {floor16 / 2:.0f} req/s: "
-                  f"p50 {constant['p50_ms']:.1f} ms, p99 {constant['p99_ms']:.1f} ms, "
-                  f"statuses {constant['statuses']}", flush=True)  # fmt: skip
+        if floor16:  # both apps at the same offered rate, alternately, the order turned
+            constant = {"rate": floor16 / 2, "fsync_ms": fsync_ms(tmp), "rounds": []}
+            for rnd in range(args.rounds):
+                for name in ["product", "floor"] if rnd % 2 == 0 else ["floor", "product"]:
+                    sids, base = ids[name]
+                    r = constant_rate(ports[name], token, prefixes[name], sids,
+                                      next_days(url, sids, base), base, floor16 / 2,
+                                      args.duration)  # fmt: skip
+                    r.update(app=name, round=rnd)
+                    constant["rounds"].append(r)
+                    print(f"  {engine:8s} {name:8s} at a constant {floor16 / 2:.0f} req/s: "
+                          f"p50 {r['p50_ms']:.1f} ms, p99 {r['p99_ms']:.1f} ms, "
+                          f"statuses {r['statuses']}", flush=True)  # fmt: skip
+            for name in ports:
+                rounds = [r for r in constant["rounds"] if r["app"] == name]
+                constant[name] = {k: statistics.median(r[k] for r in rounds)
+                                  for k in ("p50_ms", "p99_ms", "max_ms")}  # fmt: skip
     finally:
         for server in servers.values():
             server.terminate()
@@ -356,7 +392,9 @@ def plot(rows: list[tuple[Any, ...]], constant: dict[str, Any], name: str) -> No
     title = "p99 latency"
     if constant:
         title += "; constant half-floor rate: " + ", ".join(
-            f"{e} {c['p99_ms']:.0f} ms" for e, c in constant.items() if c
+            f"{e} {c['product']['p99_ms']:.0f} (floor {c['floor']['p99_ms']:.0f}) ms"
+            for e, c in constant.items()
+            if c
         )
     ax2.set_title(title, fontsize=9)
     for ax in (ax1, ax2):
@@ -402,9 +440,11 @@ def main() -> int:
     constant = {r["engine"]: r["constant_rate"] for r in results}
     for engine, c in constant.items():
         if c:
-            print(f"{engine}: constant {c['rate']:.0f} req/s (half the floor at 16): p50 "
-                  f"{c['p50_ms']:.1f} ms, p99 {c['p99_ms']:.1f} ms (target <= "
-                  f"{TARGET_CONSTANT_P99_MS:g}), statuses {c['statuses']}")  # fmt: skip
+            print(f"{engine}: constant {c['rate']:.0f} req/s (half the floor at 16), median of "
+                  f"rounds: product p50 {c['product']['p50_ms']:.1f} / p99 "
+                  f"{c['product']['p99_ms']:.1f} ms (target <= {TARGET_CONSTANT_P99_MS:g}), "
+                  f"floor p50 {c['floor']['p50_ms']:.1f} / p99 {c['floor']['p99_ms']:.1f} ms; "
+                  f"fsync p50 {c['fsync_ms']['p50']:.1f} / p99 {c['fsync_ms']['p99']:.1f} ms")  # fmt: skip
     print(f"targets: ratio >= {TARGET_RATIO} at 16 connections, p99 ratio <= {TARGET_P99_RATIO}")
     write_json(args.out, {"args": vars(args), "table": [dict(zip(HEADERS, r, strict=True))
                                                       for r in rows], "results": results})  # fmt: skip
