@@ -1,9 +1,10 @@
 """Drive the dashboard like a clinician: sign in, read the list, open the subject, check the
 charts, log a day and see the estimate move, get the API's errors next to the fields, run a
-what-if forecast, alone and beside Hall's adult model; screenshot at the end (and on failure).
+what-if forecast, alone and beside Hall's adult model; screenshot at the end (and on failure);
+then the clinic view: the list sorted by what needs attention, at 1400 px and at 390 px.
 Run by ``scripts/dashboard-e2e``.
 
-    python -m tests.e2e.dashboard [--out runs/e2e] [--figure docs/figures/dashboard.png]
+    python -m tests.e2e.dashboard [--out runs/e2e] [--figure docs/figures]
 """
 
 from __future__ import annotations
@@ -51,6 +52,13 @@ return {
   datasets: chart.data.datasets.map(d => ({label: d.label, n: d.data.length,
                                             points: d.label === 'Plan reference' ? d.data : null}))
 };
+"""
+
+# the elements that stick out on the right of the window, innermost first (for a failure)
+WIDEST_JS = """
+return [...document.querySelectorAll('body *')]
+  .filter(e => e.getBoundingClientRect().right > window.innerWidth + 1)
+  .reverse().slice(0, 4).map(e => e.tagName + (e.id ? '#' + e.id : '') + '.' + e.className);
 """
 
 
@@ -164,7 +172,7 @@ class Flow:
         row = rows[0]
         check(row.get_attribute("data-loaded") == "true", "the row's summary failed to load")
         check(row.get_attribute("data-subject") == self.service.subject_id, "wrong subject")
-        cells = [c.text.strip() for c in row.find_elements(By.CSS_SELECTOR, "td")]
+        attention, *cells = [c.text.strip() for c in row.find_elements(By.CSS_SELECTOR, "td")]
         days = self.api("/days")
         rec = self.api("/recommendation")
         dxa = self.api("/measurements")
@@ -177,7 +185,8 @@ class Flow:
         shown = float(cells[1].split(" kg")[0].replace("−", "-").replace("+", ""))
         check(abs(shown - distance) < 0.006, f"distance to plan {cells[1]!r} vs {distance:.3f}")
         since = epoch_day(today) - epoch_day(dxa[-1]["date"])
-        check(cells[2] == str(since), f"days since DXA {cells[2]!r}, expected {since}")
+        check(cells[2] == f"{since} days ago ({dxa[-1]['date']})", f"latest DXA {cells[2]!r}")
+        check(attention == "nothing", f"the demo subject needs no attention, shown {attention!r}")
         status = row.find_element(By.CSS_SELECTOR, "[data-status]").get_attribute("data-status")
         check(status == rec["status"], f"status {status!r}, API says {rec['status']!r}")
         missing = max(0, epoch_day(today) - epoch_day(days[-1]["date"]) - 1)
@@ -206,7 +215,11 @@ class Flow:
             "focus did not move to the subject's heading",
         )
 
+    def show_range(self, value: str) -> None:
+        self.find(f"#chart-range input[value='{value}']").click()
+
     def charts_are_rendered(self) -> None:
+        self.show_range("all")
         estimates = self.api("/estimates")
         days = self.api("/days")
         dxa = self.api("/measurements")
@@ -239,6 +252,28 @@ class Flow:
             check(gap < REFERENCE_ATOL_KG, f"reference on {rec['date']} off by {gap:g} kg")
         for card in ("#rec-intake", "#rec-activity", "#rec-status", "#rec-bounds", "#est-weight"):
             check(self.text(card) != "", f"{card} is empty")
+        since = epoch_day(self.browser_today()) - epoch_day(dxa[-1]["date"])
+        check(self.text("#est-dxa").startswith(f"{since} days ago"), "the page's latest DXA")
+        legend = dict(
+            self.js(
+                "return Chart.getChart(document.getElementById('chart-weight'))"
+                ".legend.legendItems.map(i => [i.text, i.pointStyle])"
+            )
+        )
+        check(legend.get("Estimated weight") == "line", f"legend of a line {legend}")
+        check(legend.get("Plan reference") == "line", f"legend of the reference {legend}")
+        check(legend.get("Measured weight") == "circle", f"legend of the points {legend}")
+        y_max, top = self.js(
+            "const c = Chart.getChart(document.getElementById('chart-activity'));"
+            "return [c.scales.y.max, Math.max(...c.data.datasets.filter(d => d.showLine !== false"
+            " || d.label.startsWith('Recommended')).flatMap(d => d.data.map(p => p.y)))];"
+        )
+        plan_max = self.api("")["plan"]["bounds"]["activity_delta"]["max"]
+        check(top <= y_max < plan_max, f"activity axis to {y_max}: data {top}, plan {plan_max}")
+        self.show_range("30")
+        shown = self.series("chart-weight")
+        check(0 < shown["Estimated weight"] <= 30, f"30-day window shows {shown}")
+        self.show_range("all")
 
     def logging_a_day_updates_the_estimate(self) -> None:
         before = self.text("#est-date")
@@ -365,6 +400,7 @@ class Flow:
         finally:
             self.service.patch(subject, {"birth_date": birth})
         self.find("#fc-compare-hall").click()  # leave the page as the screenshot shows it
+        check(self.text("#fc-compare-hall-error") == "", "unticked, the refusal stayed")
 
     def everything_came_from_the_service(self) -> None:
         urls = self.js("return performance.getEntriesByType('resource').map(e => e.name)")
@@ -378,9 +414,52 @@ class Flow:
         check(not errors, f"browser console errors: {errors}")
 
     def screenshot_of_the_subject_page(self) -> None:
+        self.show_range("30")
         self.js("document.activeElement.blur()")
         path = self.screenshot("dashboard.png")
         check(path.stat().st_size > 20_000, "the screenshot is suspiciously small")
+
+    def clinic_view_sorts_by_attention(self) -> None:
+        """A subject with no log in the ten days since its baseline and no DXA comes before the
+        demo subject, and its own page warns of the missing logs; both fit a 390 px phone."""
+        today = date.fromisoformat(self.browser_today())
+        stale = self.service.post("/v1/subjects", {
+            "external_id": "stale-logs", "sex": "female",
+            "baseline": {"date": date.fromordinal(today.toordinal() - 10).isoformat(),
+                         "weight_kg": 88.0, "fat_mass_kg": 30.0, "energy_intake_kcal": 2800.0},
+            "plan": {"output": "body_mass", "controller": "allocation_fl", "target_kg": 84.0,
+                     "target_date": date.fromordinal(today.toordinal() + 120).isoformat()},
+        })  # fmt: skip
+        self.js("location.hash = '#/subjects'")
+        self.wait(lambda d: d.find_elements(By.CSS_SELECTOR, "tbody[data-sorted]"), "the list")
+        rows = self.driver.find_elements(By.CSS_SELECTOR, "#subject-table tbody tr")
+        order = [r.get_attribute("data-subject") for r in rows]
+        check(order == [stale["id"], self.service.subject_id], f"list order {order}")
+        reasons = [
+            b.get_attribute("data-reason")
+            for b in rows[0].find_elements(By.CSS_SELECTOR, "[data-reason]")
+        ]
+        check("stale" in reasons and "dxa" in reasons, f"reasons shown {reasons}")
+        self.screenshot("subjects.png", full_page=False)
+        self.driver.set_window_size(390, 844)
+        try:
+            overflow = self.js("return document.documentElement.scrollWidth - window.innerWidth")
+            check(overflow <= 0, f"the list is {overflow} px wider than a 390 px screen")
+            self.screenshot("subjects-390.png", full_page=False)
+            rows[0].find_element(By.CSS_SELECTOR, "th a").click()
+            self.wait(
+                lambda d: d.find_elements(By.CSS_SELECTOR, "#subject-page[data-loaded-at]"),
+                "the stale subject's page",
+            )
+            notice = self.find("[data-slot=stale]")
+            check(notice.is_displayed(), "no warning of the missing logs")
+            check(notice.get_attribute("data-missing") == "10", "missing days on the page")
+            overflow = self.js("return document.documentElement.scrollWidth - window.innerWidth")
+            check(overflow <= 0, f"the subject page is {overflow} px wider than 390 px: "
+                  f"{self.js(WIDEST_JS)}")  # fmt: skip
+            self.screenshot("subject-390.png", full_page=False)
+        finally:
+            self.driver.set_window_size(1400, 1000)
 
 
 STEPS = (
@@ -396,6 +475,7 @@ STEPS = (
     Flow.what_if_compares_with_hall,
     Flow.everything_came_from_the_service,
     Flow.screenshot_of_the_subject_page,
+    Flow.clinic_view_sorts_by_attention,
 )
 
 
@@ -437,7 +517,9 @@ def _save_failure(flow: Flow) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
     parser.add_argument("--out", type=Path, default=Path("runs/e2e"), help="artifact folder")
-    parser.add_argument("--figure", type=Path, help="also copy dashboard.png here (README)")
+    parser.add_argument(
+        "--figure", type=Path, help="also copy the README's screenshots to this folder"
+    )
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -445,10 +527,11 @@ def main(argv: list[str] | None = None) -> int:
         (args.out / stale).unlink(missing_ok=True)
     passed, failed, skipped = run(args.out)
     if not failed:
-        log.info("screenshots: %s, %s", args.out / "dashboard.png", args.out / "subjects.png")
+        log.info("screenshots in %s: dashboard.png, subjects.png, subjects-390.png", args.out)
         if args.figure:
-            args.figure.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy(args.out / "dashboard.png", args.figure)
+            args.figure.mkdir(parents=True, exist_ok=True)
+            for name in ("dashboard.png", "subjects-390.png"):
+                shutil.copy(args.out / name, args.figure / name)
     else:
         log.error("artifacts in %s", args.out)
     sys.stdout.write(f"dashboard-e2e: {passed} passed, {failed} failed, {skipped} skipped\n")

@@ -37,10 +37,17 @@ class Service:
 
     def patch(self, path: str, body: dict[str, Any]) -> Any:
         """PATCH a JSON resource of the API with the demo clinician's token."""
+        return self._send("PATCH", path, body)
+
+    def post(self, path: str, body: dict[str, Any]) -> Any:
+        """POST JSON to the API with the demo clinician's token."""
+        return self._send("POST", path, body)
+
+    def _send(self, method: str, path: str, body: dict[str, Any]) -> Any:
         request = urllib.request.Request(
             self.base_url + path,
             data=json.dumps(body).encode(),
-            method="PATCH",
+            method=method,
             headers={"Authorization": f"Bearer {self.token}", "Content-Type": "application/json"},
         )
         with urllib.request.urlopen(request, timeout=30) as response:

@@ -49,6 +49,24 @@ export function dots(label, points, color, extra = {}) {
   return line(label, points, color, { showLine: false, pointRadius: 3, borderWidth: 1, ...extra });
 }
 
+/** Legend entries drawn as their series are: a line (with its dashes) for a line, the point's
+ * shape, fill and border for points. */
+function legendItems(chart) {
+  const items = ChartJs().defaults.plugins.legend.labels.generateLabels(chart);
+  for (const item of items) {
+    const dataset = chart.data.datasets[item.datasetIndex];
+    if (dataset.showLine === false) {
+      item.pointStyle = dataset.pointStyle ?? "circle";
+      item.fillStyle = dataset.backgroundColor;
+      item.lineDash = [];
+    } else {
+      item.pointStyle = "line";
+      item.lineWidth = Math.max(2, dataset.borderWidth ?? 2);
+    }
+  }
+  return items;
+}
+
 function options(yTitle, yOptions) {
   return {
     animation: false,
@@ -70,7 +88,7 @@ function options(yTitle, yOptions) {
       y: { grace: "4%", title: { display: true, text: yTitle }, ...yOptions },
     },
     plugins: {
-      legend: { position: "bottom", labels: { usePointStyle: true, boxHeight: 8 } },
+      legend: { position: "bottom", labels: { usePointStyle: true, pointStyleWidth: 26, boxHeight: 8, generateLabels: legendItems } },
       tooltip: {
         callbacks: {
           title: (items) => (items.length ? isoOf(items[0].parsed.x) : ""),
@@ -87,6 +105,7 @@ export function draw(canvas, datasets, yTitle, yOptions = {}) {
   const existing = Chart.getChart(canvas);
   if (existing) {
     existing.data.datasets = datasets;
+    Object.assign(existing.options.scales.y, yOptions);
     existing.update();
     return existing;
   }

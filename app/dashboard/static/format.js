@@ -20,6 +20,12 @@ export function daysBetween(a, b) {
   return dayNumber(b) - dayNumber(a);
 }
 
+/** Why ``text`` is not a calendar date written YYYY-MM-DD, or "" when it is one. */
+export function isoDateError(text) {
+  if (!/^\d{4}-\d{2}-\d{2}$/.test(text)) return "Write the date as YYYY-MM-DD, e.g. 2026-03-14.";
+  return isoOf(dayNumber(text)) === text ? "" : `${text} is not a date in the calendar.`;
+}
+
 /** Today in the browser's calendar. */
 export function todayIso() {
   const now = new Date();
@@ -47,4 +53,10 @@ export function signed(value, digits = 1) {
 
 export function plural(count, word) {
   return `${count} ${word}${count === 1 ? "" : "s"}`;
+}
+
+/** The latest DXA as the list and the subject page both say it: "30 days ago (2026-11-23)". */
+export function dxaText(date, days) {
+  if (date === null) return "never";
+  return `${days === 0 ? "today" : `${plural(days, "day")} ago`} (${date})`;
 }

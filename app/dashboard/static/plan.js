@@ -20,23 +20,57 @@ export function planReference(subject, points) {
   };
 }
 
+/** Days before ``today`` without a log since the last one (or since the baseline). */
+export function missingLogs(days, baselineDate, today) {
+  const lastLog = days.length ? days[days.length - 1].date : null;
+  return { lastLog, missingDays: Math.max(0, daysBetween(lastLog ?? baselineDate, today) - (lastLog ? 1 : 0)) };
+}
+
+/** The latest DXA result's date and the days from it to ``today`` (null without one). */
+export function latestDxa(measurements, today) {
+  const last = measurements.length ? measurements[measurements.length - 1].date : null;
+  return { date: last, days: last ? daysBetween(last, today) : null };
+}
+
+// What makes a subject need a clinician's look in a clinic day (the list sorts by it).
+export const STALE_LOG_DAYS = 2;
+export const OFF_PLAN_KG = 1.0;
+export const DXA_DUE_DAYS = 90;
+
+/** The reasons a subject needs attention, most pressing first: ``[{key, text}]``. */
+export function attention(summary) {
+  const reasons = [];
+  if (summary.missingDays >= STALE_LOG_DAYS) {
+    reasons.push({ key: "stale", text: `no log for ${summary.missingDays} days` });
+  }
+  if (summary.status && summary.status !== "ok") {
+    reasons.push({ key: "status", text: summary.status.replace("_", " ") });
+  }
+  if (summary.distanceKg !== null && Math.abs(summary.distanceKg) > OFF_PLAN_KG) {
+    reasons.push({ key: "off-plan", text: `off plan by ${Math.abs(summary.distanceKg).toFixed(1)} kg` });
+  }
+  if (summary.daysSinceDxa === null || summary.daysSinceDxa >= DXA_DUE_DAYS) {
+    reasons.push({ key: "dxa", text: summary.daysSinceDxa === null ? "no DXA yet" : "DXA due" });
+  }
+  return reasons;
+}
+
 /**
- * The subject list's row: latest weigh-in, distance to plan, days since DXA, status, and the
- * days before ``today`` without a log.
+ * The subject list's row: latest weigh-in, distance to plan, the latest DXA, status, the days
+ * before ``today`` without a log, and the reasons it needs attention.
  */
 export function summarize({ subject, recommendation, days, measurements, today }) {
   const weighed = days.filter((d) => d.weight_kg !== null);
-  const latestWeight = weighed.length ? weighed[weighed.length - 1] : null;
-  const lastLog = days.length ? days[days.length - 1].date : null;
-  const since = lastLog ?? subject.baseline.date;
-  const missingDays = Math.max(0, daysBetween(since, today) - (lastLog ? 1 : 0));
-  const lastDxa = measurements.length ? measurements[measurements.length - 1].date : null;
-  return {
-    latestWeight,
+  const dxa = latestDxa(measurements, today);
+  const summary = {
+    latestWeight: weighed.length ? weighed[weighed.length - 1] : null,
     distanceKg: recommendation ? recommendation.output_kg - recommendation.reference_kg : null,
     output: subject.plan.output,
-    daysSinceDxa: lastDxa ? daysBetween(lastDxa, today) : null,
+    lastDxaDate: dxa.date,
+    daysSinceDxa: dxa.days,
     status: recommendation?.status ?? null,
-    missingDays,
+    missingDays: missingLogs(days, subject.baseline.date, today).missingDays,
   };
+  summary.attention = attention(summary);
+  return summary;
 }

@@ -2,9 +2,9 @@
 import { api, idempotencyKey } from "./api.js";
 import { COLORS, dots, draw, line, renderTable } from "./charts.js";
 import { announce, el, fillDefinitions, fromTemplate, slot, statusBadge } from "./dom.js";
-import { addDays, dayNumber, num, todayIso } from "./format.js";
+import { addDays, dayNumber, dxaText, isoDateError, num, plural, todayIso } from "./format.js";
 import { busy, clearErrors, readFields, setFieldError, showProblem } from "./forms.js";
-import { OUTPUT_LABEL, planReference } from "./plan.js";
+import { OUTPUT_LABEL, STALE_LOG_DAYS, latestDxa, missingLogs, planReference } from "./plan.js";
 import { setupWhatIf } from "./whatif.js";
 
 const BOUND_TEXT = {
@@ -77,6 +77,13 @@ function renderHeader(page, state) {
     `by ${plan.target_date} (${plan.controller}); intake ${num(b.energy_intake_kcal.min, 0)}–` +
     `${num(b.energy_intake_kcal.max, 0)} kcal/day, δ ${num(b.activity_delta.min, 1)}–` +
     `${num(b.activity_delta.max, 1)}. Baseline ${subject.baseline.date}.`;
+  const { lastLog, missingDays } = missingLogs(state.days, subject.baseline.date, todayIso());
+  const stale = slot(page, "stale");
+  stale.hidden = missingDays < STALE_LOG_DAYS;
+  stale.dataset.missing = String(missingDays);
+  stale.textContent = stale.hidden ? "" :
+    `No log for ${plural(missingDays, "day")} (${lastLog ? `the last was ${lastLog}` : "none since the baseline"}): ` +
+    "the estimates of those days rest on assumed inputs, not on logs.";
 }
 
 function renderRecommendation(page, state) {
@@ -123,7 +130,7 @@ function renderEstimate(page, state) {
     ["Fat mass", `${num(last.fat_mass_kg, 2)} kg`, "est-fat"],
     ["Lean mass", `${num(last.lean_mass_kg, 2)} kg`, "est-lean"],
     ["Extracellular fluid", `${num(last.ecf_kg, 2)} kg`, "est-ecf"],
-    ["Days since DXA", last.days_since_dxa === null ? "no DXA yet" : String(last.days_since_dxa)],
+    ["Latest DXA", (({ date, days }) => dxaText(date, days))(latestDxa(state.measurements, todayIso())), "est-dxa"],
     ["Inputs assumed", last.inputs_assumed ? "yes: some days' inputs were not logged" : "no"],
   ]);
 }
@@ -139,18 +146,30 @@ function chartOf(page, name, datasets, { yTitle, yOptions = {}, summary }) {
   return chart;
 }
 
+/** The first day number the charts show (``state.range``: 30, 90 or all days to the latest). */
+function visibleFrom(state, lastX) {
+  return state.range === "all" ? -Infinity : lastX - Number(state.range) + 1;
+}
+
 function renderCharts(page, state) {
-  const { subject, estimates, days, measurements } = state;
+  const { subject } = state;
+  const lastDay = Math.max(
+    dayNumber(subject.baseline.date),
+    ...[state.estimates, state.days, state.recommendations].map((rows) => (rows.length ? dayNumber(rows[rows.length - 1].date) : -Infinity)),
+  );
+  const from = visibleFrom(state, lastDay);
+  const shown = (rows) => rows.filter((r) => dayNumber(r.date) >= from);
+  const [estimates, days, measurements] = [state.estimates, state.days, state.measurements].map(shown);
   const output = subject.plan.output;
-  const ref = referencePoints(state);
+  const ref = referencePoints(state).filter((p) => p.x >= from);
   const refLine = line("Plan reference", ref, COLORS.reference, { borderDash: [6, 4] });
   const last = estimates[estimates.length - 1];
   const lastRef = ref[ref.length - 1];
 
   const weighed = days.filter((d) => d.weight_kg !== null);
   const weightSets = [
-    line("Estimated weight", estimates.map((e) => point(e.date, e.weight_kg)), COLORS.estimated, { borderWidth: 2.5 }),
-    dots("Measured weight", weighed.map((d) => point(d.date, d.weight_kg)), COLORS.measured, { pointRadius: 2.5, backgroundColor: "rgba(0,0,0,0)" }),
+    line("Estimated weight", estimates.map((e) => point(e.date, e.weight_kg)), COLORS.estimated, { borderWidth: 1.5 }),
+    dots("Measured weight", weighed.map((d) => point(d.date, d.weight_kg)), COLORS.measured, { pointRadius: 3.5, backgroundColor: "rgba(17,24,39,0.35)", borderColor: COLORS.measured }),
   ];
   // the reference first, so it is drawn on top: its dashes stay visible on the estimate
   if (output === "body_mass") weightSets.unshift(refLine);
@@ -180,8 +199,8 @@ function renderCharts(page, state) {
       (lastDxa ? `${measurements.length} DXA result(s), the latest ${num(lastDxa.fat_mass_kg, 2)} kg fat on ${lastDxa.date}.` : "No DXA result yet."),
   });
 
-  const recs = issued(state);
-  const firstX = dayNumber(subject.baseline.date);
+  const recs = issued(state).filter((r) => dayNumber(r.date) >= from);
+  const firstX = Math.max(dayNumber(subject.baseline.date), from);
   const lastX = Math.max(last ? dayNumber(last.date) : firstX, ...recs.map((r) => dayNumber(r.date)));
   const bounds = subject.plan.bounds;
   const intakeLogged = days.filter((d) => d.energy_intake_kcal !== null);
@@ -207,15 +226,20 @@ function renderCharts(page, state) {
     })
     .filter(Boolean);
   const lastActivity = activityLogged[activityLogged.length - 1];
+  // the axis follows the data (and the plan's minimum), not the plan's maximum far above it
+  const deltaBounds = bounds.activity_delta;
+  const top = Math.max(deltaBounds.min, ...activityLogged.map((p) => p.y), ...recs.map((r) => r.activity_delta));
+  const yMax = Math.min(deltaBounds.max, Math.ceil(top * 1.3 + 0.5));
+  const offScale = deltaBounds.max > yMax ? ` The plan's maximum δ ${num(deltaBounds.max, 1)} is above the chart.` : "";
   chartOf(page, "activity", [
     line("Logged activity δ", activityLogged, COLORS.logged),
     dots("Recommended activity δ", recs.map((r) => point(r.date, r.activity_delta)), COLORS.recommended, { pointStyle: "triangle", pointRadius: 6 }),
-    ...boundLines("Plan δ", bounds.activity_delta, firstX, lastX),
+    ...boundLines("Plan δ", deltaBounds, firstX, lastX).filter((d) => d.data[0].y <= yMax),
   ], {
     yTitle: "kcal/kg/day",
-    yOptions: { min: 0 },
+    yOptions: { min: 0, max: yMax },
     summary: (lastActivity ? `Logged δ ${num(lastActivity.y, 2)}. ` : "") +
-      (lastRec ? `Recommended δ ${num(lastRec.activity_delta, 2)} for ${lastRec.date}.` : ""),
+      (lastRec ? `Recommended δ ${num(lastRec.activity_delta, 2)} for ${lastRec.date}.` : "") + offScale,
   });
 }
 
@@ -228,8 +252,27 @@ function render(page, state) {
   const today = todayIso();
   const next = state.current?.date ?? today;
   dayDate.value = next < today ? next : today;
-  dayDate.max = today;
-  dayDate.min = state.subject.baseline.date;
+}
+
+function wireRange(page, state) {
+  const range = page.querySelector("#chart-range");
+  state.range = range.querySelector("input:checked").value;
+  range.addEventListener("change", (event) => {
+    state.range = event.target.value;
+    renderCharts(page, state);
+  });
+}
+
+/** Refuse a date not written YYYY-MM-DD at its field; true when it is one. */
+function checkDate(input) {
+  const error = isoDateError(input.value.trim());
+  if (error) {
+    setFieldError(input, error);
+    input.focus();
+    return false;
+  }
+  input.value = input.value.trim();
+  return true;
 }
 
 function wireDayForm(page, state) {
@@ -239,11 +282,7 @@ function wireDayForm(page, state) {
     event.preventDefault();
     clearErrors(form);
     const dateInput = form.elements.namedItem("date");
-    if (!dateInput.value) {
-      setFieldError(dateInput, "Choose a date.");
-      dateInput.focus();
-      return;
-    }
+    if (!checkDate(dateInput)) return;
     await busy(form, async () => {
       let saved;
       try {
@@ -275,6 +314,7 @@ function wireDxaForm(page, state) {
   form.addEventListener("submit", async (event) => {
     event.preventDefault();
     clearErrors(form);
+    if (!checkDate(form.elements.namedItem("date"))) return;
     await busy(form, async () => {
       let saved;
       try {
@@ -314,6 +354,7 @@ export async function showSubject(main, id) {
   main.replaceChildren(fromTemplate("tpl-subject"));
   const page = main.querySelector("#subject-page");
   const state = { id };
+  wireRange(page, state);
   await refresh(page, state);
   wireDayForm(page, state);
   wireDxaForm(page, state);

@@ -1,7 +1,7 @@
 // The subject list: one row per subject, filled in as each subject's summary arrives.
 import { api, eachLimited, listAll } from "./api.js";
 import { el, fromTemplate, slot, statusBadge } from "./dom.js";
-import { addDays, num, plural, signed, todayIso } from "./format.js";
+import { addDays, dxaText, num, plural, signed, todayIso } from "./format.js";
 import { OUTPUT_LABEL, summarize } from "./plan.js";
 
 const RECENT_DAYS = 60;
@@ -20,7 +20,12 @@ async function loadSummary(subject, today) {
 }
 
 function fillRow(row, summary) {
-  const [weight, distance, dxa, status] = row.querySelectorAll("td");
+  const [attention, weight, distance, dxa, status] = row.querySelectorAll("td");
+  attention.replaceChildren(
+    ...(summary.attention.length
+      ? summary.attention.map((r) => el("span", { className: "badge badge-warn", "data-reason": r.key }, r.text))
+      : [el("span", { className: "sub" }, "nothing")]),
+  );
   const latest = summary.latestWeight;
   weight.replaceChildren(
     latest ? `${num(latest.weight_kg, 1)} kg` : "no weigh-in",
@@ -30,7 +35,8 @@ function fillRow(row, summary) {
     summary.distanceKg === null ? "—" : `${signed(summary.distanceKg, 2)} kg`,
     el("span", { className: "sub" }, ` ${OUTPUT_LABEL[summary.output]}`),
   );
-  dxa.textContent = summary.daysSinceDxa === null ? "never" : String(summary.daysSinceDxa);
+  dxa.textContent = dxaText(summary.lastDxaDate, summary.daysSinceDxa);
+  dxa.dataset.days = summary.daysSinceDxa === null ? "" : String(summary.daysSinceDxa);
   status.replaceChildren();
   if (summary.status) status.append(statusBadge(summary.status));
   if (summary.missingDays > 0) {
@@ -41,6 +47,19 @@ function fillRow(row, summary) {
     );
   }
   row.dataset.loaded = "true";
+  row.dataset.attention = String(summary.attention.length);
+  row.dataset.missing = String(summary.missingDays);
+}
+
+/** Most reasons first, then the longest without a log, then by name: a clinic day's order. */
+function sortRows(tbody) {
+  const key = (row) => [Number(row.dataset.attention ?? -1), Number(row.dataset.missing ?? 0)];
+  const rows = [...tbody.rows].sort((a, b) => {
+    const [ra, ma] = key(a);
+    const [rb, mb] = key(b);
+    return rb - ra || mb - ma || a.dataset.name.localeCompare(b.dataset.name);
+  });
+  tbody.append(...rows);
 }
 
 export async function showSubjects(main) {
@@ -49,14 +68,15 @@ export async function showSubjects(main) {
   const subjects = await listAll("/v1/subjects");
   slot(main, "count").textContent = plural(subjects.length, "subject");
   if (!subjects.length) {
-    tbody.append(el("tr", {}, el("td", { colSpan: 5 }, "No subjects yet: create one with POST /v1/subjects (see the API docs at /docs).")));
+    tbody.append(el("tr", {}, el("td", { colSpan: 6 }, "No subjects yet: create one with POST /v1/subjects (see the API docs at /docs).")));
     return;
   }
   const rows = subjects.map((subject) => {
     const name = subject.external_id ?? `subject ${subject.id.slice(0, 8)}`;
     const link = el("a", { href: `#/subjects/${subject.id}` }, name);
-    const cells = Array.from({ length: 4 }, () => el("td", {}, "…"));
-    const row = el("tr", { "data-subject": subject.id }, el("th", { scope: "row" }, link), ...cells);
+    const labels = ["Needs attention", "Latest weight", "Distance to plan", "Latest DXA", "Status"];
+    const cells = labels.map((label) => el("td", { "data-label": label }, "…"));
+    const row = el("tr", { "data-subject": subject.id, "data-name": name }, el("th", { scope: "row" }, link), ...cells);
     tbody.append(row);
     return row;
   });
@@ -67,8 +87,10 @@ export async function showSubjects(main) {
     } catch (error) {
       const cells = rows[index].querySelectorAll("td");
       cells.forEach((cell) => { cell.textContent = ""; });
-      cells[3].textContent = `unavailable: ${error.message}`;
+      cells[4].textContent = `unavailable: ${error.message}`;
       rows[index].dataset.loaded = "error";
     }
   });
+  sortRows(tbody);
+  tbody.dataset.sorted = "true";
 }

@@ -137,6 +137,12 @@ export function setupWhatIf(page, state) {
       focusTarget.focus();
     }
   });
+  // unticking the box takes its refusal away with it
+  form.elements.namedItem("compare_hall").addEventListener("change", (event) => {
+    if (event.target.checked) return;
+    event.target.removeAttribute("aria-invalid");
+    form.querySelector("#fc-compare-hall-error").textContent = "";
+  });
   form.addEventListener("submit", async (event) => {
     event.preventDefault();
     clearErrors(form);
