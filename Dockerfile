@@ -29,8 +29,13 @@ COPY app ./app
 RUN /opt/venv/bin/pip install --quiet --no-deps . \
     && find /opt/venv/lib -depth -type d -name tests -exec rm -rf {} + \
     && /opt/venv/bin/pip uninstall --quiet --yes pip setuptools
+# The runtime's whole root file system: the interpreter, the venv, a shell, and the shared
+# libraries they load, nothing more (no package manager, no pip, no compiler).
+COPY scripts/image-rootfs.py /tmp/
+RUN /opt/venv/bin/python /tmp/image-rootfs.py /rootfs \
+    && mkdir -p /home-of/bodycomp && chown 10001:10001 /home-of/bodycomp
 
-FROM ${BASE_IMAGE} AS runtime
+FROM scratch AS runtime
 # One BLAS/OpenMP thread per process: scale with uvicorn workers (WEB_CONCURRENCY) or replicas.
 # The observer's compiled kernel is cached under /tmp (writable even with a read-only root, as
 # compose runs it): the first worker of a container compiles it (~1.3 s), later ones load it.
@@ -44,12 +49,10 @@ ENV PATH=/opt/venv/bin:$PATH \
     NUMBA_CACHE_DIR=/tmp/numba-cache \
     PORT=8000 \
     WEB_CONCURRENCY=1
-RUN groupadd --system --gid 10001 bodycomp \
-    && useradd --no-log-init --uid 10001 --gid bodycomp --home-dir /var/lib/bodycomp \
-       --create-home --shell /usr/sbin/nologin bodycomp
 # COPY --from, not a RUN with the builder's files bind-mounted: a cached RUN layer may be reused
 # after the stage it mounted was rebuilt or pruned, which left an image without the package.
-COPY --from=builder /opt/venv /opt/venv
+COPY --from=builder /rootfs /
+COPY --from=builder --chown=10001:10001 /home-of/bodycomp /var/lib/bodycomp
 # The working directory is the service user's own, so the default SQLite file can be written.
 WORKDIR /var/lib/bodycomp
 USER 10001:10001
