@@ -253,12 +253,9 @@ def advise_from(
     if stale or day < plan.start_day:
         return _held(day, prev_ei, prev_delta, est, yd, y, plan, "insufficient_data")
 
+    bounds_d = plan.delta_bounds
     delta_box = DeltaBounds(
-        max(plan.delta_bounds.lower, prev_delta - plan.rails.max_delta_step),
-        min(
-            plan.delta_bounds.upper,
-            max(plan.delta_bounds.lower, prev_delta + plan.rails.max_delta_step),
-        ),
+        *_rail(prev_delta, plan.rails.max_delta_step, bounds_d.lower, bounds_d.upper)
     )
     t_plan = day - plan.start_day
     if plan.controller in ("tdc", "switching"):
@@ -274,8 +271,9 @@ def advise_from(
         bounds = _active_delta(delta, delta_box) if clipped else ()
         status: Status = "saturated" if clipped else "ok"
         weight = est.measured_weight or est.weight
-        box = (base.EI, base.EI, delta_box.lower, delta_box.upper)
-        return Advice(day, base.EI, delta, delta * weight, yd, y, plan.controller, status,
+        ei = _clamp(base.EI, plan.ei_min, plan.ei_max)  # these laws hold the habitual intake
+        box = (ei, ei, delta_box.lower, delta_box.upper)
+        return Advice(day, ei, delta, delta * weight, yd, y, plan.controller, status,
                       bounds, 0.0, box)  # fmt: skip
 
     if allocator is None:
@@ -287,9 +285,7 @@ def advise_from(
                              plan.allocation_gains, integral)  # fmt: skip
     rho1 = plan.ei_max - plan.ei_min
     ei_low = ei_lower_bound(float(t_plan), plan.ei_max, rho1, plan.ei_rho2, plan.ei_tau)
-    ei_lo = max(ei_low, prev_ei - plan.rails.max_ei_step)
-    ei_hi = min(plan.ei_max, prev_ei + plan.rails.max_ei_step)
-    ei_lo = min(ei_lo, ei_hi)
+    ei_lo, ei_hi = _rail(prev_ei, plan.rails.max_ei_step, ei_low, plan.ei_max)
     limits = AllocationLimits(ei_min=ei_lo, ei_max=ei_hi, delta_min=delta_box.lower,
                               delta_max=delta_box.upper)  # fmt: skip
     res = allocator.solve(A, b, (base.EI, 0.0), limits)
@@ -308,6 +304,18 @@ def advise_from(
     )
 
 
+def _clamp(value: float, lower: float, upper: float) -> float:
+    return min(upper, max(lower, value))
+
+
+def _rail(previous: float, step: float, lower: float, upper: float) -> tuple[float, float]:
+    """The daily rail ``[previous - step, previous + step]`` clamped into the plan's
+    ``[lower, upper]``: never empty and never outside the plan, whatever was logged the day
+    before (a log outside the plan's bounds pulls the rail to the nearer bound; the plan wins).
+    """
+    return _clamp(previous - step, lower, upper), _clamp(previous + step, lower, upper)
+
+
 def _active_delta(delta: float, box: DeltaBounds) -> tuple[str, ...]:
     return ("delta_min",) if delta <= box.lower else ("delta_max",)
 
@@ -322,6 +330,9 @@ def _held(
     plan: PlanSpec,
     status: Status,
 ) -> Advice:
+    # the inputs held are yesterday's, clamped into the plan's bounds (a log may lie outside)
+    ei = _clamp(ei, plan.ei_min, plan.ei_max)
+    delta, _ = plan.delta_bounds.clip(delta)
     weight = est.measured_weight or est.weight
     held = (ei, ei, delta, delta)
     return Advice(day, ei, delta, delta * weight, yd, y, plan.controller, status, (), 0.0, held)
