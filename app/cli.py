@@ -85,6 +85,19 @@ def bounded_int(low: int, high: int | None = None) -> Callable[[str], int]:
     return parse
 
 
+def principal_name(text: str) -> str:
+    """An argparse ``type``: a principal's name under the API's rule (one line of 1 to 200
+    characters, no control characters)."""
+    from pydantic import TypeAdapter
+
+    from app.schemas.token import Name
+
+    try:
+        return TypeAdapter(Name).validate_python(text.strip())
+    except ValidationError as exc:
+        raise argparse.ArgumentTypeError(exc.errors()[0]["msg"]) from None
+
+
 def _settings() -> Settings:
     """The settings, with the mistakes a service command would trip over later as CliError."""
     try:
@@ -255,7 +268,7 @@ def _add_service_commands(sub: argparse._SubParsersAction[argparse.ArgumentParse
     token.add_argument(
         "--role", choices=("admin", "clinician"), required=True, help="the principal's role"
     )
-    token.add_argument("--name", help="principal name (default: the role)")
+    token.add_argument("--name", type=principal_name, help="principal name (default: the role)")
     token.add_argument(
         "--expires-in-days",
         type=bounded_int(1),

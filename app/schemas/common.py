@@ -6,7 +6,7 @@ import re
 from datetime import date
 from typing import Annotated, Any, Generic, TypeVar
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, Strict
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, Strict
 
 _ISO_DATE = re.compile(r"\d{4}-\d{2}-\d{2}")
 
@@ -19,6 +19,29 @@ def _iso_date_only(value: Any) -> Any:
     if not isinstance(value, str) or not _ISO_DATE.fullmatch(value):
         raise ValueError("must be an ISO 8601 date string (YYYY-MM-DD)")
     return value
+
+
+# Free text: Unicode control characters (category Cc: C0, DEL and C1) are refused, except tab,
+# line feed and carriage return in multi-line text (a note); lone surrogates never reach a
+# validator (pydantic refuses them as invalid strings). Format characters (category Cf, e.g.
+# the zero-width joiner of emoji and of some scripts) are text, not control (decision 0019).
+_CONTROL_IN_LINE = re.compile(r"[\x00-\x1f\x7f-\x9f]")
+_CONTROL_IN_TEXT = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f]")
+# the same rules as JSON Schema patterns, for the OpenAPI document
+LINE_PATTERN = r"^[^\u0000-\u001F\u007F-\u009F]*$"
+TEXT_PATTERN = r"^[^\u0000-\u0008\u000B\u000C\u000E-\u001F\u007F-\u009F]*$"
+
+
+def _refuse(pattern: re.Pattern[str], allowed: str) -> Any:
+    def check(value: str) -> str:
+        found = pattern.search(value)
+        if found is not None:
+            raise ValueError(
+                f"must not contain control characters{allowed} (found U+{ord(found.group()):04X})"
+            )
+        return value
+
+    return AfterValidator(check)
 
 
 class InputModel(BaseModel):
@@ -34,6 +57,25 @@ class ReadModel(BaseModel):
 
 
 IsoDate = Annotated[date, BeforeValidator(_iso_date_only)]
+# one line of text (names): no control character at all
+LineText = Annotated[
+    str,
+    _refuse(_CONTROL_IN_LINE, ""),
+    Field(
+        description="One line of text: no control characters (U+0000-U+001F, U+007F-U+009F)",
+        json_schema_extra={"pattern": LINE_PATTERN},
+    ),
+]
+# free text (notes): tab, line feed and carriage return allowed, no other control character
+FreeText = Annotated[
+    str,
+    _refuse(_CONTROL_IN_TEXT, " other than tab, line feed and carriage return"),
+    Field(
+        description="Free text: tab, line feed and carriage return allowed, no other control "
+        "characters (U+0000-U+001F, U+007F-U+009F)",
+        json_schema_extra={"pattern": TEXT_PATTERN},
+    ),
+]
 # Strict floats accept JSON numbers (ints too) but never strings or booleans.
 WeightKg = Annotated[float, Strict(), Field(ge=20, le=400, description="Body mass (kg)")]
 MassKg = Annotated[float, Strict(), Field(gt=0, lt=400, description="Compartment mass (kg)")]

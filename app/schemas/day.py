@@ -10,6 +10,7 @@ from pydantic import ConfigDict, Field, Strict, ValidationInfo, field_validator,
 from app.schemas.common import (
     ActivityDelta,
     ActivityKcal,
+    FreeText,
     InputModel,
     IntakeKcal,
     IsoDate,
@@ -20,7 +21,7 @@ from app.schemas.estimate import EstimateRead, RecommendationRead
 
 Grams = Annotated[float, Strict(), Field(ge=0, le=4000, description="grams per day")]
 FatGrams = Annotated[float, Strict(), Field(ge=0, le=2000, description="grams per day")]
-Note = Annotated[str, Field(min_length=1, max_length=500)]
+Note = Annotated[FreeText, Field(min_length=1, max_length=500)]
 DAY_FIELDS = (
     "weight_kg",
     "energy_intake_kcal",
@@ -52,7 +53,9 @@ class DayFields(InputModel):
     activity_delta: ActivityDelta | None = None
     physical_activity_kcal: ActivityKcal | None = None
     note: Note | None = Field(
-        default=None, description="Free text; required to accept a weight jump over 5 kg"
+        default=None,
+        description="Free text (tab, line feed and carriage return allowed, no other control "
+        "characters); required to accept a weight jump over 5 kg",
     )
 
     @field_validator("physical_activity_kcal")

@@ -8,9 +8,9 @@ from typing import Annotated, Literal
 
 from pydantic import ConfigDict, Field, Strict
 
-from app.schemas.common import InputModel, ReadModel
+from app.schemas.common import InputModel, LineText, ReadModel
 
-Name = Annotated[str, Field(min_length=1, max_length=200)]
+Name = Annotated[LineText, Field(min_length=1, max_length=200)]
 LifetimeDays = Annotated[
     int, Strict(), Field(ge=1, le=3650, description="Days until the token expires")
 ]

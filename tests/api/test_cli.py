@@ -170,6 +170,9 @@ def test_demo_says_what_it_is_doing_while_it_runs(
     (["serve", "--workers", "0"], "--workers"),
     (["serve", "--connection-max-age", "-1"], "--connection-max-age"),
     (["create-token", "--role", "admin", "--expires-in-days", "0"], "--expires-in-days"),
+    (["create-token", "--role", "admin", "--name", "dr\x1bone"], "--name"),
+    (["create-token", "--role", "admin", "--name", "dr\none"], "--name"),
+    (["create-token", "--role", "admin", "--name", "n" * 201], "--name"),
     ([], "command"),
 ])  # fmt: skip
 def test_a_bad_argument_is_one_error_line(
