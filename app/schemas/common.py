@@ -8,6 +8,8 @@ from typing import Annotated, Any, Generic, TypeVar
 
 from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, Strict
 
+from app import limits
+
 _ISO_DATE = re.compile(r"\d{4}-\d{2}-\d{2}")
 
 
@@ -44,6 +46,26 @@ def _refuse(pattern: re.Pattern[str], allowed: str) -> Any:
     return AfterValidator(check)
 
 
+def _whole_number(value: Any) -> Any:
+    # JSON Schema's integer is any number without a fractional part: 730.0 is 730, 730.5 no
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    return value
+
+
+def _not_before_1900(value: date) -> date:
+    if value < limits.EARLIEST_DATE:
+        raise ValueError(f"must not be before {limits.EARLIEST_DATE.isoformat()}")
+    return value
+
+
+def _not_after_today(value: date) -> date:
+    today = limits.today_utc()
+    if value > today:
+        raise ValueError(f"must not be in the future (today is {today.isoformat()} UTC)")
+    return value
+
+
 class InputModel(BaseModel):
     """Request bodies: unknown fields, NaN and infinities are errors."""
 
@@ -57,6 +79,12 @@ class ReadModel(BaseModel):
 
 
 IsoDate = Annotated[date, BeforeValidator(_iso_date_only)]
+# a date of the subject's life before its history: not before 1900-01-01, not in the future
+PastDate = Annotated[IsoDate, AfterValidator(_not_before_1900), AfterValidator(_not_after_today)]
+# After the constraints of a strict int (``Annotated[int, Strict(), Field(...), WholeNumber]``,
+# so the schema keeps minimum/maximum): a JSON integer, or a number with a zero fraction
+# (730.0, an integer to JSON Schema); never a string, a boolean or 730.5.
+WholeNumber = BeforeValidator(_whole_number)
 # one line of text (names): no control character at all
 LineText = Annotated[
     str,

@@ -7,6 +7,7 @@ from typing import Annotated, Any, Self
 
 from pydantic import ConfigDict, Field, Strict, ValidationInfo, field_validator, model_validator
 
+from app.limits import MAX_BATCH_DAYS, MAX_FUTURE_DAYS, MAX_HISTORY_DAYS
 from app.schemas.common import (
     ActivityDelta,
     ActivityKcal,
@@ -80,8 +81,14 @@ class DayPut(DayFields):
     model_config = ConfigDict(json_schema_extra={"examples": [DAY_EXAMPLE]})
 
 
+DAY_DATE_RULE = (
+    f"from the subject's baseline date to tomorrow (UTC; {MAX_FUTURE_DAYS} day ahead at most), "
+    f"and at most {MAX_HISTORY_DAYS} days after the baseline"
+)
+
+
 class DayBatchItem(DayFields):
-    date: IsoDate
+    date: IsoDate = Field(description=f"The calendar day (YYYY-MM-DD), {DAY_DATE_RULE}")
 
 
 class DayBatch(InputModel):
@@ -100,7 +107,9 @@ class DayBatch(InputModel):
         }
     )
 
-    days: list[DayBatchItem] = Field(min_length=1, max_length=1000)
+    days: list[DayBatchItem] = Field(
+        min_length=1, max_length=MAX_BATCH_DAYS, description=f"1 to {MAX_BATCH_DAYS} days"
+    )
 
 
 class DayRead(ReadModel):

@@ -6,6 +6,9 @@ from typing import Annotated, Literal, Self
 
 from pydantic import BaseModel, ConfigDict, Field, Strict, model_validator
 
+from app.limits import MAX_FORECAST_DAYS, MAX_SUBJECT_FORECAST_DAYS
+from app.schemas.common import WholeNumber
+
 # Strict: JSON numbers only (an int is a number); never strings or booleans
 Kg = Annotated[float, Strict(), Field(gt=0, le=400)]
 Kcal = Annotated[float, Strict(), Field(ge=0, le=15000)]
@@ -36,7 +39,12 @@ class ForecastBaseline(_Strict):
 class ScheduleItem(_Strict):
     """From ``from_day`` on (until the next item): intake and activity."""
 
-    from_day: Annotated[int, Strict(), Field(ge=0, le=3650)]
+    from_day: Annotated[
+        int,
+        Strict(),
+        Field(ge=0, le=MAX_FORECAST_DAYS, description="First day of the entry (0: day 0)"),
+        WholeNumber,
+    ]
     energy_intake_kcal: Kcal
     activity_delta: Delta
 
@@ -60,8 +68,17 @@ class ForecastRequest(_Strict):
     """
 
     baseline: ForecastBaseline
-    days: Annotated[int, Strict(), Field(ge=1, le=3650)]
-    schedule: Annotated[list[ScheduleItem], Field(max_length=3650)] = []
+    days: Annotated[
+        int,
+        Strict(),
+        Field(
+            ge=1,
+            le=MAX_FORECAST_DAYS,
+            description=f"Days to simulate, 1 to {MAX_FORECAST_DAYS} (a whole number; 90.0 is 90)",
+        ),
+        WholeNumber,
+    ]
+    schedule: Annotated[list[ScheduleItem], Field(max_length=MAX_FORECAST_DAYS)] = []
     model: ForecastModel = "paper"
     person: ForecastPerson | None = None
 
@@ -133,8 +150,20 @@ class SubjectForecastRequest(_Strict):
     every recommendation. ``model`` is the physiology that plays the subject.
     """
 
-    days: Annotated[int, Strict(), Field(ge=1, le=730)]
-    schedule: Annotated[list[ScheduleItem], Field(max_length=730)] | None = None
+    days: Annotated[
+        int,
+        Strict(),
+        Field(
+            ge=1,
+            le=MAX_SUBJECT_FORECAST_DAYS,
+            description=f"Days to forecast, 1 to {MAX_SUBJECT_FORECAST_DAYS} (a whole number; "
+            "60.0 is 60); the forecast must end by 9999-12-31",
+        ),
+        WholeNumber,
+    ]
+    schedule: Annotated[list[ScheduleItem], Field(max_length=MAX_SUBJECT_FORECAST_DAYS)] | None = (
+        None
+    )
     model: ForecastModel = Field(
         "paper",
         description=(

@@ -6,9 +6,10 @@ import uuid
 from datetime import date, datetime
 from typing import Literal
 
-from pydantic import ConfigDict
+from pydantic import ConfigDict, Field
 
 from app.schemas.common import InputModel, IsoDate, MassKg, ReadModel
+from app.schemas.day import DAY_DATE_RULE
 
 
 class MeasurementCreate(InputModel):
@@ -20,7 +21,7 @@ class MeasurementCreate(InputModel):
         }
     )
 
-    date: IsoDate
+    date: IsoDate = Field(description=f"The day of the scan (YYYY-MM-DD), {DAY_DATE_RULE}")
     method: Literal["dxa"]
     fat_mass_kg: MassKg
     lean_mass_kg: MassKg | None = None

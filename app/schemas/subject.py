@@ -8,12 +8,14 @@ from typing import Annotated, Any, Literal, Self
 
 from pydantic import ConfigDict, Field, Strict, ValidationInfo, field_validator, model_validator
 
+from app.limits import EARLIEST_DATE, MAX_HISTORY_DAYS
 from app.schemas.common import (
     ActivityDelta,
     InputModel,
     IntakeKcal,
     IsoDate,
     MassKg,
+    PastDate,
     ReadModel,
     WeightKg,
 )
@@ -23,6 +25,26 @@ Controller = Literal["allocation_fl", "allocation_smc", "tdc", "switching"]
 Sex = Literal["female", "male"]
 ExternalId = Annotated[str, Field(min_length=1, max_length=100, pattern=r"^[\x21-\x7e]+$")]
 HeightCm = Annotated[float, Strict(), Field(ge=50, le=272, description="Height (cm)")]
+BaselineDate = Annotated[
+    PastDate,
+    Field(
+        description=f"Day 0 of the subject's history: from {EARLIEST_DATE.isoformat()} to today "
+        f"(UTC), never in the future; days, measurements and plan targets may follow it by at "
+        f"most {MAX_HISTORY_DAYS} days (20 years)"
+    ),
+]
+BirthDate = Annotated[
+    PastDate,
+    Field(description=f"From {EARLIEST_DATE.isoformat()}, before the baseline date"),
+]
+TargetDate = Annotated[
+    IsoDate,
+    Field(
+        description="The day the reference reaches target_kg: after the plan's start (the "
+        f"baseline, or today for a new version) and at most {MAX_HISTORY_DAYS} days after the "
+        "baseline date"
+    ),
+]
 SlopeKgPerDay = Annotated[
     float, Strict(), Field(ge=-1, le=1, description="Planned slope at the start (kg/day)")
 ]
@@ -52,7 +74,7 @@ PLAN_EXAMPLE: dict[str, Any] = {
 class BaselineIn(InputModel):
     """The subject at steady state on day 0; missing lean/ECF are derived."""
 
-    date: IsoDate
+    date: BaselineDate
     weight_kg: WeightKg
     fat_mass_kg: MassKg
     lean_mass_kg: MassKg | None = None
@@ -102,7 +124,7 @@ class PlanIn(InputModel):
     output: Output
     controller: Controller
     target_kg: Annotated[float, Strict(), Field(gt=0, le=400)]
-    target_date: IsoDate
+    target_date: TargetDate
     initial_slope_kg_per_day: SlopeKgPerDay | None = None
     bounds: PlanBounds | None = None
 
@@ -125,7 +147,7 @@ class SubjectCreate(InputModel):
 
     external_id: ExternalId | None = None
     sex: Sex
-    birth_date: IsoDate | None = None
+    birth_date: BirthDate | None = None
     height_cm: HeightCm | None = None
     baseline: BaselineIn
     plan: PlanIn
@@ -138,7 +160,7 @@ class SubjectUpdate(InputModel):
 
     external_id: ExternalId | None = None
     sex: Sex | None = None
-    birth_date: IsoDate | None = None
+    birth_date: BirthDate | None = None
     height_cm: HeightCm | None = None
     plan: PlanIn | None = None
 

@@ -8,11 +8,14 @@ from typing import Annotated, Literal
 
 from pydantic import ConfigDict, Field, Strict
 
-from app.schemas.common import InputModel, LineText, ReadModel
+from app.schemas.common import InputModel, LineText, ReadModel, WholeNumber
 
 Name = Annotated[LineText, Field(min_length=1, max_length=200)]
 LifetimeDays = Annotated[
-    int, Strict(), Field(ge=1, le=3650, description="Days until the token expires")
+    int,
+    Strict(),
+    Field(ge=1, le=3650, description="Days until the token expires (whole number)"),
+    WholeNumber,
 ]
 
 

@@ -8,12 +8,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from datetime import UTC, date, datetime, timedelta
+from datetime import date, timedelta
 from types import SimpleNamespace
 from typing import Any
 
 from sqlalchemy.orm import Session
 
+from app import limits
 from app.core.allocation import Allocator
 from app.db import repository
 from app.db.base import utcnow
@@ -33,25 +34,28 @@ from app.schemas.estimate import EstimateRead, RecommendationRead
 from app.schemas.measurement import MeasurementCreate, MeasurementRead
 from app.services import estimation, idempotency
 
-MAX_FUTURE_DAYS = 1
 MAX_DAILY_WEIGHT_CHANGE_KG = 5.0
 Loc = list[str | int]
 Values = dict[str, Any]
 
 
-def today_utc() -> date:
-    return datetime.now(UTC).date()
-
-
 def check_date(subject: Subject, day: date, loc: Loc) -> None:
-    """A log date lies between the baseline and tomorrow (server UTC)."""
+    """A log date lies between the baseline and tomorrow (server UTC), and at most
+    ``limits.MAX_HISTORY_DAYS`` after the baseline."""
     if day < subject.baseline_date:
         raise ValidationProblem.single(
             loc, f"must not be before the baseline date {subject.baseline_date.isoformat()}"
         )
-    if day > today_utc() + timedelta(days=MAX_FUTURE_DAYS):
+    last = limits.last_history_date(subject.baseline_date)
+    if day > last:
         raise ValidationProblem.single(
-            loc, f"must not be more than {MAX_FUTURE_DAYS} day in the future"
+            loc,
+            f"must not be after {last.isoformat()}: a subject's history ends "
+            f"{limits.MAX_HISTORY_DAYS} days after its baseline",
+        )
+    if day > limits.today_utc() + timedelta(days=limits.MAX_FUTURE_DAYS):
+        raise ValidationProblem.single(
+            loc, f"must not be more than {limits.MAX_FUTURE_DAYS} day in the future"
         )
 
 

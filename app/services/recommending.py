@@ -8,6 +8,7 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
+from app import limits
 from app.core import advisor, hall_plant, model
 from app.core.allocation import Allocator
 from app.db import repository
@@ -31,9 +32,6 @@ def list_recommendations(session: Session, subject: Subject) -> Sequence[Recomme
     return [RecommendationRead.model_validate(estimation.recommendation_dict(r)) for r in rows]
 
 
-MAX_REFERENCE_DAYS = 3660
-
-
 def reference(
     session: Session, subject: Subject, from_date: date | None, to_date: date | None
 ) -> Sequence[ReferencePoint]:
@@ -47,9 +45,9 @@ def reference(
     first = estimation.day_index(subject, from_date) if from_date else int(ref.start_day)
     last = estimation.day_index(subject, to_date) if to_date else int(ref.start_day + ref.horizon)
     first = max(first, 0)
-    if last - first > MAX_REFERENCE_DAYS:
+    if last - first > limits.MAX_REFERENCE_DAYS:
         raise ValidationProblem.single(
-            ["query", "to"], f"at most {MAX_REFERENCE_DAYS} days per request"
+            ["query", "to"], f"at most {limits.MAX_REFERENCE_DAYS} days per request"
         )
     return [
         ReferencePoint(date=estimation.date_of(subject, d), day=d, reference_kg=ref.value(d))
@@ -78,6 +76,7 @@ def forecast(
     plan = repository.current_plan(session, subject.id)
     estimates = estimation.stored_estimates(session, subject, plan)
     start = estimates[-1]
+    _check_calendar(subject, start.day + request.days)
     plant = model.Plant(estimation.PARAMS, estimation.baseline_of(subject))
     person = (
         _hall_person(subject, estimation.date_of(subject, start.day))
@@ -130,6 +129,16 @@ def forecast(
         activity_delta=[a.delta for a in advice],
         model=request.model,
     )
+
+
+def _check_calendar(subject: Subject, last_day: int) -> None:
+    """422 at ``body.days`` when the forecast's last day falls after 9999-12-31 (a subject
+    stored before the baseline bounds of decision 0019 may sit near the calendar's end)."""
+    if subject.baseline_date.toordinal() + last_day > date.max.toordinal():
+        raise ValidationProblem.single(
+            ["body", "days"],
+            f"the forecast would end after {date.max.isoformat()}, the calendar's last day",
+        )
 
 
 _ADULT_AGE = 18

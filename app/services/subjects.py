@@ -5,10 +5,11 @@ from __future__ import annotations
 import math
 import uuid
 from collections.abc import Sequence
-from datetime import UTC, date, datetime
+from datetime import date
 
 from sqlalchemy.orm import Session
 
+from app import limits
 from app.core.errors import ParameterError, PlanError
 from app.core.parameters import Baseline
 from app.core.trajectory import CubicReference
@@ -146,6 +147,13 @@ def _new_plan(
         raise ValidationProblem.single(
             ["body", "plan", "target_date"], f"must be after {start.isoformat()}"
         )
+    last = limits.last_history_date(subject.baseline_date)
+    if spec.target_date > last:
+        raise ValidationProblem.single(
+            ["body", "plan", "target_date"],
+            f"must not be after {last.isoformat()} (the baseline date + "
+            f"{limits.MAX_HISTORY_DAYS} days)",
+        )
     slope = spec.initial_slope_kg_per_day
     if slope is None:
         slope = _default_slope(spec.output, spec.target_kg - y0_kg, horizon)
@@ -260,7 +268,7 @@ def update_subject(
         if payload.plan is not None:
             # a new version starts today (the baseline day at the earliest) from the latest
             # estimate
-            start = max(subject.baseline_date, datetime.now(UTC).date())
+            start = max(subject.baseline_date, limits.today_utc())
             known = repository.list_estimates(session, subject.id, to_date=start)
             weight = known[-1].weight_kg if known else subject.baseline_weight_kg
             fat = known[-1].fat_mass_kg if known else subject.baseline_fat_mass_kg

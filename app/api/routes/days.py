@@ -18,7 +18,14 @@ from app.deps import (
     get_principal,
 )
 from app.schemas.common import IsoDate
-from app.schemas.day import DayBatch, DayBatchResponse, DayPut, DayRead, DayWriteResponse
+from app.schemas.day import (
+    DAY_DATE_RULE,
+    DayBatch,
+    DayBatchResponse,
+    DayPut,
+    DayRead,
+    DayWriteResponse,
+)
 from app.schemas.problem import AUTH, BODY, problems
 from app.services import logs
 from app.services.idempotency import Replay
@@ -28,7 +35,7 @@ router = APIRouter(
     tags=["days"],
     dependencies=[Depends(get_principal)],
 )
-DayPath = Annotated[IsoDate, Path(description="The calendar day (YYYY-MM-DD)")]
+DayPath = Annotated[IsoDate, Path(description=f"The calendar day (YYYY-MM-DD), {DAY_DATE_RULE}")]
 
 
 @router.put(
