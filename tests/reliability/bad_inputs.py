@@ -3,7 +3,8 @@ naming the field. Compact on purpose, one case a line.
 
 A body is JSON, or a ``bytes`` object sent as is (non-finite numbers, broken JSON), or
 ``None`` for no body at all. ``{d0}``..``{d2}`` are days from the baseline, ``{before}`` the
-day before it, ``{ahead}`` two days after today. A subject case's body is merged into a
+day before it, ``{ahead}`` two days after today, ``{cap}`` the first day past the history
+cap (``app.limits.MAX_HISTORY_DAYS`` after the baseline). A subject case's body is merged into a
 valid subject (one level down), so it changes only what it names. ``loc`` is dotted.
 """
 
@@ -61,6 +62,11 @@ PUT_DAY: dict[str, tuple[Any, str]] = {
     "note-empty": ({"note": ""}, "body.note"),
     "note-501": ({"note": "n" * 501}, "body.note"),
     "note-number": ({"note": 5}, "body.note"),
+    "note-nul": ({"note": "a\u0000b"}, "body.note"),
+    "note-escape": ({"note": "a\u001b[31mb"}, "body.note"),
+    "note-del": ({"note": "a\u007fb"}, "body.note"),
+    "note-c1": ({"note": "a\u0085b"}, "body.note"),
+    "note-surrogate": ({"note": "a\ud800b"}, "body.note"),
     "unknown-field": ({"weight_kg": 99.0, "weigth": 1}, "body.weigth"),
     "empty-object": ({}, "body"),
     "no-body": (None, "body"),
@@ -103,6 +109,7 @@ POST_DAYS: dict[str, tuple[Any, str]] = {
     ),
     "NaN": (b'{"days": [{"date": "{d1}", "weight_kg": NaN}]}', "body.days.0.weight_kg"),
     "unknown-field": ({"days": [{"date": "{d1}", "mood": 3}]}, "body.days.0.mood"),
+    "note-nul": ({"days": [{"date": "{d1}", "note": "a\u0000b"}]}, "body.days.0.note"),
     "too-many": ({"days": [{"date": "{d1}", "weight_kg": 99.0}] * 1001}, "body.days"),
 }
 POST_DXA: dict[str, tuple[Any, str]] = {
@@ -155,6 +162,14 @@ POST_SUBJECT: dict[str, tuple[Any, str]] = {
     "no-plan": ({"plan": None}, "body.plan"),
     "empty": (b"{}", "body.sex"),
     "external-id-spaces": ({"external_id": "a b"}, "body.external_id"),
+    "external-id-nul": ({"external_id": "a\u0000b"}, "body.external_id"),
+    "baseline-1899-12-31": ({"baseline": {"date": "1899-12-31"}}, "body.baseline.date"),
+    "baseline-0001-01-01": ({"baseline": {"date": "0001-01-01"}}, "body.baseline.date"),
+    "baseline-two-days-ahead": ({"baseline": {"date": "{ahead}"}}, "body.baseline.date"),
+    "baseline-2100-01-01": ({"baseline": {"date": "2100-01-01"}}, "body.baseline.date"),
+    "baseline-9999-12-31": ({"baseline": {"date": "9999-12-31"}}, "body.baseline.date"),
+    "birth-1899-12-31": ({"birth_date": "1899-12-31"}, "body.birth_date"),
+    "target-past-the-cap": ({"plan": {"target_date": "{cap}"}}, "body.plan.target_date"),
     "target-before-baseline": ({"plan": {"target_date": "{before}"}}, "body.plan.target_date"),
 }
 PATCH_SUBJECT: dict[str, tuple[Any, str]] = {
@@ -162,6 +177,19 @@ PATCH_SUBJECT: dict[str, tuple[Any, str]] = {
     "height": ({"height_cm": 10.0}, "body.height_cm"),
     "clear-sex": ({"sex": None}, "body"),
     "unknown": ({"weight_kg": 90.0}, "body.weight_kg"),
+    "external-id-nul": ({"external_id": "p\u0000"}, "body.external_id"),
+    "birth-1899-12-31": ({"birth_date": "1899-12-31"}, "body.birth_date"),
+    "target-past-the-cap": (
+        {
+            "plan": {
+                "output": "body_mass",
+                "controller": "tdc",
+                "target_kg": 90.0,
+                "target_date": "{cap}",
+            }
+        },
+        "body.plan.target_date",
+    ),
     "target-nan": (
         b'{"plan": {"output": "body_mass", "controller": "tdc", "target_kg": NaN,'
         b' "target_date": "2030-01-01"}}',
@@ -172,6 +200,26 @@ OTHER: list[Bad] = [
     Bad("device-name-empty", "POST", "/device-tokens", {"name": ""}, _loc("body.name")),
     Bad("device-days-string", "POST", "/device-tokens", {"expires_in_days": "30"},
         _loc("body.expires_in_days")),
+    Bad("device-days-30.5", "POST", "/device-tokens", {"expires_in_days": 30.5},
+        _loc("body.expires_in_days")),
+    Bad("device-name-nul", "POST", "/device-tokens", {"name": "my\u0000phone"},
+        _loc("body.name")),
+    Bad("device-name-line-feed", "POST", "/device-tokens", {"name": "my\nphone"},
+        _loc("body.name")),
+    Bad("forecast-days-3651", "POST", "/v1/forecast", {"baseline": FORECAST_BASE, "days": 3651},
+        _loc("body.days")),
+    Bad("forecast-days-730.5", "POST", "/v1/forecast", {"baseline": FORECAST_BASE, "days": 730.5},
+        _loc("body.days")),
+    Bad("forecast-days-1e309", "POST", "/v1/forecast",
+        b'{"baseline": {"weight_kg": 100, "fat_mass_kg": 30, "energy_intake_kcal": 3500},'
+        b' "days": 1e309}', _loc("body.days")),
+    Bad("forecast-from-day-3651", "POST", "/v1/forecast",
+        {"baseline": FORECAST_BASE, "days": 3,
+         "schedule": [{"from_day": 3651, "energy_intake_kcal": 3000, "activity_delta": 0}]},
+        _loc("body.schedule.0.from_day")),
+    Bad("subject-forecast-days-731", "POST", "/forecast", {"days": 731}, _loc("body.days")),
+    Bad("subject-forecast-days-730.5", "POST", "/forecast", {"days": 730.5}, _loc("body.days")),
+    Bad("subject-forecast-days-string", "POST", "/forecast", {"days": "30"}, _loc("body.days")),
     Bad("forecast-NaN", "POST", "/v1/forecast",
         b'{"baseline": {"weight_kg": NaN, "fat_mass_kg": 30, "energy_intake_kcal": 3500},'
         b' "days": 3}', _loc("body.baseline.weight_kg")),

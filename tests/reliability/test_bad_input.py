@@ -19,6 +19,7 @@ from fastapi.testclient import TestClient
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
+from app import limits
 from app.db import models
 from app.db.migrations import upgrade_head
 from app.db.session import build_engine, build_sessionmaker
@@ -74,6 +75,7 @@ def _request(case: Bad, subject: dict[str, Any]) -> tuple[str, dict[str, Any]]:
     dates = {f"d{k}": (baseline + timedelta(days=k)).isoformat() for k in range(3)}
     dates["before"] = (baseline - timedelta(days=1)).isoformat()
     dates["ahead"] = (today() + timedelta(days=2)).isoformat()
+    dates["cap"] = (baseline + timedelta(days=limits.MAX_HISTORY_DAYS + 1)).isoformat()
     path = case.path if case.path.startswith("/v1/") else f"/v1/subjects/{subject['id']}{case.path}"
     body = case.body
     if body is None:
@@ -110,6 +112,7 @@ def test_the_catalogue_covers_every_kind_the_issue_names() -> None:
     names = " ".join(c.name for c in CASES)
     kinds = "NaN Infinity 1e309 string date-number zero negative 19.99 400.01 fat-above-weight"
     kinds += " intake-negative 15000.1 before-baseline two-days-ahead jump unknown empty"
+    kinds += " nul surrogate 1899-12-31 9999-12-31 past-the-cap 3651 730.5 731"
     for kind in kinds.split():
         assert kind in names, kind
     assert len(CASES) >= 100
