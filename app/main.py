@@ -13,6 +13,7 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.openapi.utils import get_openapi
 from fastapi_offline import FastAPIOffline
 
+from app import limits
 from app.api.routes import (
     dashboard,
     days,
@@ -33,11 +34,21 @@ from app.middleware import BodyLimitMiddleware, RequestContextMiddleware
 from app.schemas.problem import Problem
 from app.settings import Settings, get_settings
 
-API_DESCRIPTION = """Decision support for steering body weight and body composition.
+API_DESCRIPTION = f"""Decision support for steering body weight and body composition.
 
 Every error is an RFC 9457 problem document (`application/problem+json`) with a stable `type`,
 and a `request_id` that is also in the `X-Request-ID` header. Authenticate with
-`Authorization: Bearer <token>`."""
+`Authorization: Bearer <token>`.
+
+Limits (each refused with 422 naming the field; the schemas below carry them too): a baseline
+date from {limits.EARLIEST_DATE.isoformat()} to today (UTC); a subject's days, measurements
+and plan targets at most {limits.MAX_HISTORY_DAYS} days (20 years) after its baseline, days
+and measurements no later than tomorrow; forecasts of 1 to {limits.MAX_FORECAST_DAYS} days
+(a subject's: 1 to {limits.MAX_SUBJECT_FORECAST_DAYS}); batches of 1 to
+{limits.MAX_BATCH_DAYS} days. Names refuse every control character; notes keep tab, line
+feed and carriage return and refuse the others. Integers may be written as numbers with a
+zero fraction (`30.0`). A day log is stored whatever the plan's bounds: they bound the
+recommendations, never the logs."""
 
 
 def build_allocator() -> Allocator:
