@@ -99,6 +99,25 @@ def test_stale_weighings_give_insufficient_data_and_hold_inputs() -> None:
     assert (a.energy_intake, a.delta) == (3400.0, 3.0)
 
 
+@pytest.mark.parametrize("controller", ["tdc", "switching", "allocation_fl", "allocation_smc"])
+@pytest.mark.parametrize("logged", [(0.0, 0.0), (15000.0, 100.0), (3050.0, 21.0)])
+def test_a_log_outside_the_plan_leaves_the_advice_inside_it(
+    controller: str, logged: tuple[float, float]
+) -> None:
+    """The rail around yesterday's logged inputs is clamped into the plan's bounds (a log of
+    delta 21 under a delta maximum of 15 made an empty box: ParameterError at delta_min)."""
+    model, plan, hist = _simple()
+    plan = replace(plan, controller=controller, ei_min=3000.0, ei_max=3100.0,
+                   delta_bounds=DeltaBounds(0.0, 15.0))  # type: ignore[arg-type]  # fmt: skip
+    allocator = Allocator() if controller.startswith("allocation") else None
+    for history in (hist, hist + [replace(hist[-1], day=d, measured_weight=None)
+                                  for d in range(4, 13)]):  # fmt: skip
+        a = advise(model, plan, history, {history[-1].day - 1: logged}, allocator)
+        ei_lo, ei_hi, d_lo, d_hi = a.limits
+        assert 3000.0 <= ei_lo <= a.energy_intake <= ei_hi <= 3100.0
+        assert 0.0 <= d_lo <= a.delta <= d_hi <= 15.0
+
+
 def test_projection_under_the_plan_moves_towards_the_target() -> None:
     model, plan, hist = _simple()
     plan = replace(plan, controller="allocation_fl")
