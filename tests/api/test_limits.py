@@ -362,3 +362,19 @@ def test_the_openapi_schema_shows_every_limit(client: TestClient) -> None:
     assert prop("SubjectForecastRequest", "days")["maximum"] == limits.MAX_SUBJECT_FORECAST_DAYS
     assert prop("ForecastRequest", "days")["type"] == "integer"
     assert prop("DayBatch", "days")["maxItems"] == limits.MAX_BATCH_DAYS
+
+
+def test_the_reference_span_is_capped(
+    client: TestClient, clinician_token: str, subject: dict[str, Any]
+) -> None:
+    url = f"/v1/subjects/{subject['id']}/reference?from={_after_baseline(subject, 0)}"
+    h = bearer(clinician_token)
+    at_cap = client.get(
+        f"{url}&to={_after_baseline(subject, limits.MAX_REFERENCE_DAYS)}", headers=h
+    )
+    assert at_cap.status_code == 200, at_cap.text
+    assert len(at_cap.json()) == limits.MAX_REFERENCE_DAYS + 1
+    over = client.get(
+        f"{url}&to={_after_baseline(subject, limits.MAX_REFERENCE_DAYS + 1)}", headers=h
+    )
+    assert _locs(over) == ["query.to"]
