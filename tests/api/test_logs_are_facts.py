@@ -31,6 +31,9 @@ LIMITS: dict[str, dict[str, Any]] = {
     "delta-max": {"activity_delta": 100.0},
     "activity-kcal-min": {"physical_activity_kcal": 0.0},
     "activity-kcal-max": {"physical_activity_kcal": 20000.0},
+    "activity-kcal-max-on-the-lightest-body": {
+        "weight_kg": 20.0, "physical_activity_kcal": 20000.0, "note": "delta 1000",
+    },
     "note-max": {"note": "n" * 500},
     "all-at-max": {
         "weight_kg": 400.0, "energy_intake_kcal": 15000.0, "carbohydrate_g": 4000.0,
