@@ -7,9 +7,11 @@ from typing import Annotated, Any, Self
 
 from pydantic import ConfigDict, Field, Strict, ValidationInfo, field_validator, model_validator
 
+from app.limits import MAX_BATCH_DAYS, MAX_FUTURE_DAYS, MAX_HISTORY_DAYS
 from app.schemas.common import (
     ActivityDelta,
     ActivityKcal,
+    FreeText,
     InputModel,
     IntakeKcal,
     IsoDate,
@@ -20,7 +22,7 @@ from app.schemas.estimate import EstimateRead, RecommendationRead
 
 Grams = Annotated[float, Strict(), Field(ge=0, le=4000, description="grams per day")]
 FatGrams = Annotated[float, Strict(), Field(ge=0, le=2000, description="grams per day")]
-Note = Annotated[str, Field(min_length=1, max_length=500)]
+Note = Annotated[FreeText, Field(min_length=1, max_length=500)]
 DAY_FIELDS = (
     "weight_kg",
     "energy_intake_kcal",
@@ -52,7 +54,9 @@ class DayFields(InputModel):
     activity_delta: ActivityDelta | None = None
     physical_activity_kcal: ActivityKcal | None = None
     note: Note | None = Field(
-        default=None, description="Free text; required to accept a weight jump over 5 kg"
+        default=None,
+        description="Free text (tab, line feed and carriage return allowed, no other control "
+        "characters); required to accept a weight jump over 5 kg",
     )
 
     @field_validator("physical_activity_kcal")
@@ -77,8 +81,14 @@ class DayPut(DayFields):
     model_config = ConfigDict(json_schema_extra={"examples": [DAY_EXAMPLE]})
 
 
+DAY_DATE_RULE = (
+    f"from the subject's baseline date to tomorrow (UTC; {MAX_FUTURE_DAYS} day ahead at most), "
+    f"and at most {MAX_HISTORY_DAYS} days after the baseline"
+)
+
+
 class DayBatchItem(DayFields):
-    date: IsoDate
+    date: IsoDate = Field(description=f"The calendar day (YYYY-MM-DD), {DAY_DATE_RULE}")
 
 
 class DayBatch(InputModel):
@@ -97,7 +107,9 @@ class DayBatch(InputModel):
         }
     )
 
-    days: list[DayBatchItem] = Field(min_length=1, max_length=1000)
+    days: list[DayBatchItem] = Field(
+        min_length=1, max_length=MAX_BATCH_DAYS, description=f"1 to {MAX_BATCH_DAYS} days"
+    )
 
 
 class DayRead(ReadModel):
