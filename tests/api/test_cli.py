@@ -10,18 +10,22 @@ import json
 import subprocess
 import sys
 from collections.abc import Iterator
+from datetime import timedelta
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
-from sqlalchemy import create_engine, inspect
+from sqlalchemy import create_engine, inspect, select
+from sqlalchemy.orm import Session
 
 from app import cli
+from app.db.models import ApiToken
 from app.main import create_app
+from app.services import auth
 from app.settings import Settings, get_settings
-from tests.conftest import postgres_base_url
+from tests.conftest import ENGINES, empty_database, postgres_base_url
 from tests.support import bearer
 
 
@@ -66,6 +70,62 @@ def test_create_token_reuses_the_named_principal(
     cli.main(["create-token", "--role", "clinician", "--name", "dr-a"])
     second = capsys.readouterr().err
     assert first.split("(")[1] == second.split("(")[1]  # same principal id
+
+
+def _expiry_of(url: str, secret: str) -> timedelta | None:
+    """The stored lifetime of the token ``secret`` (expiry minus creation)."""
+    engine = create_engine(url)
+    try:
+        with Session(engine) as session:
+            token = session.scalars(
+                select(ApiToken).where(ApiToken.token_hash == auth.hash_secret(secret))
+            ).one()
+            if token.expires_at is None:
+                return None
+            return token.expires_at - token.created_at
+    finally:
+        engine.dispose()
+
+
+@pytest.fixture(params=ENGINES)
+def any_database(
+    request: pytest.FixtureRequest, tmp_path: Path, env: pytest.MonkeyPatch
+) -> Iterator[str]:
+    """A fresh database of each engine, named by DATABASE_URL."""
+    with empty_database(request.param, tmp_path) as url:
+        env.setenv("DATABASE_URL", url)
+        yield url
+
+
+@pytest.mark.parametrize(("setting", "days"), [(None, 365), ("7", 7)])
+def test_create_token_without_an_expiry_gets_the_default_lifetime(
+    any_database: str,
+    env: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    setting: str | None,
+    days: int,
+) -> None:
+    if setting is not None:
+        env.setenv("APP_TOKEN_LIFETIME_DAYS", setting)
+    assert cli.main(["create-token", "--role", "admin"]) == 0
+    secret = capsys.readouterr().out.strip().splitlines()[-1]
+    assert _expiry_of(any_database, secret) == timedelta(days=days)
+
+
+def test_create_token_takes_an_explicit_lifetime(
+    any_database: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert cli.main(["create-token", "--role", "admin", "--expires-in-days", "3"]) == 0
+    secret = capsys.readouterr().out.strip().splitlines()[-1]
+    assert _expiry_of(any_database, secret) == timedelta(days=3)
+
+
+def test_the_demo_token_gets_the_default_lifetime(
+    any_database: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert cli.main(["demo", "--days", "1"]) == 0
+    secret = capsys.readouterr().out.strip().splitlines()[-1]
+    assert _expiry_of(any_database, secret) == timedelta(days=365)
 
 
 def test_create_token_refuses_other_roles(database_file: str) -> None:

@@ -3,8 +3,12 @@ write locks, UTC timestamps, CHECK constraints and immutable recommendations."""
 
 from __future__ import annotations
 
+import logging
+import os
 import sqlite3
+import stat
 import uuid
+from collections.abc import Iterator
 from datetime import UTC, date, datetime
 from pathlib import Path
 
@@ -210,3 +214,72 @@ def test_issued_recommendations_cannot_be_updated(savepoint_session: Session) ->
     rec.energy_intake_kcal = 1000.0
     with pytest.raises(ValueError, match="immutable"):
         savepoint_session.flush()
+
+
+# the SQLite file holds health data: only its owner may read it (issue 21, item 9)
+
+
+@pytest.fixture
+def open_umask() -> Iterator[None]:
+    """The usual umask (022), under which sqlite3 creates files world-readable (0644)."""
+    previous = os.umask(0o022)
+    try:
+        yield
+    finally:
+        os.umask(previous)
+
+
+def _mode(path: Path) -> int:
+    return stat.S_IMODE(path.stat().st_mode)
+
+
+@pytest.mark.usefixtures("open_umask")
+@pytest.mark.parametrize("create", ["engine", "migrations"])
+def test_a_new_sqlite_database_and_its_wal_files_are_private(tmp_path: Path, create: str) -> None:
+    path = tmp_path / "private.db"
+    url = f"sqlite:///{path}"
+    if create == "migrations":
+        upgrade_head(url)  # alembic's own engine makes the file
+    engine = build_engine(url)
+    try:
+        with engine.begin() as connection:  # a write: WAL and shared-memory files exist
+            connection.exec_driver_sql("CREATE TABLE IF NOT EXISTS probe (x INTEGER)")
+            connection.exec_driver_sql("INSERT INTO probe VALUES (1)")
+            files = [path, path.with_name("private.db-wal"), path.with_name("private.db-shm")]
+            for file in files:
+                assert file.exists(), file
+                assert _mode(file) == 0o600, (file, oct(_mode(file)))
+    finally:
+        engine.dispose()
+
+
+@pytest.mark.usefixtures("open_umask")
+def test_an_existing_database_keeps_its_mode_and_is_reported(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    path = tmp_path / "shared.db"
+    sqlite3.connect(path).close()
+    path.chmod(0o644)
+    engine = build_engine(f"sqlite:///{path}")
+    try:
+        with engine.connect() as connection:
+            connection.exec_driver_sql("SELECT 1")
+    finally:
+        engine.dispose()
+    assert _mode(path) == 0o644  # never changed behind the operator's back
+    warned = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert any(str(path) in m and "0644" in m for m in warned), warned
+
+
+@pytest.mark.parametrize("url", ["sqlite://", "sqlite:///:memory:"])
+def test_an_in_memory_database_creates_no_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, url: str
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    engine = build_engine(url)
+    try:
+        with engine.connect() as connection:
+            assert connection.exec_driver_sql("SELECT 1").scalar() == 1
+    finally:
+        engine.dispose()
+    assert list(tmp_path.iterdir()) == []

@@ -248,6 +248,21 @@ def test_tokens_get_the_asked_or_the_default_lifetime(
     assert lifetime == timedelta(days=days)
 
 
+def test_an_admin_issued_token_without_an_expiry_gets_the_default_lifetime(
+    client: TestClient, db_session: Session, admin_token: str, clinician_token: str
+) -> None:
+    clinician = db_session.scalars(select(Principal.id).where(Principal.name == "dr-one")).one()
+    response = client.post(
+        "/v1/tokens", json={"principal_id": str(clinician)}, headers=bearer(admin_token)
+    )
+    assert response.status_code == 201, response.text
+    created = response.json()
+    lifetime = datetime.fromisoformat(created["expires_at"]) - datetime.fromisoformat(
+        created["created_at"]
+    )
+    assert lifetime == timedelta(days=365)
+
+
 @pytest.mark.parametrize("days", [0, -1, 3651, "30", 1.5, True])
 def test_a_token_lifetime_out_of_range_is_422(
     client: TestClient, clinician_token: str, subject: dict[str, Any], days: Any

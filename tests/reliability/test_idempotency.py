@@ -112,6 +112,8 @@ def test_same_key_same_body_answers_the_stored_response_once(
     assert again.status_code == status
     assert again.json() == first.json()
     assert again.headers["idempotent-replayed"] == "true"
+    for name in ("location", "etag"):  # the original headers too (issue 21, item 9)
+        assert again.headers.get(name) == first.headers.get(name), name
 
 
 @pytest.mark.parametrize("route", list(KEYED))
@@ -132,6 +134,68 @@ def test_same_key_other_body_is_422_and_stores_nothing(
     other = client.post(_url(path, subject), json=body(subject, 2), headers=headers)
     assert_problem(other, 422, "/problems/idempotency-key-reused")
     assert (_count(db_session, model), _count(db_session, AuditEntry)) == before
+
+
+def test_a_replayed_201_carries_the_location_and_etag_of_the_first_answer(
+    client: TestClient, clinician_token: str
+) -> None:
+    """The replay repeats the original headers, not the subject's headers now."""
+    headers = {**bearer(clinician_token), "Idempotency-Key": "created-then-changed"}
+    payload = subject_payload()
+    first = client.post("/v1/subjects", json=payload, headers=headers)
+    assert first.status_code == 201, first.text
+    assert first.headers["location"] == f"/v1/subjects/{first.json()['id']}"
+    changed = client.patch(
+        first.headers["location"],
+        json={"height_cm": 181.0},
+        headers={**bearer(clinician_token), "If-Match": first.headers["etag"]},
+    )
+    assert changed.status_code == 200, changed.text
+    again = client.post("/v1/subjects", json=payload, headers=headers)
+    assert again.status_code == 201
+    assert again.headers["location"] == first.headers["location"]
+    assert again.headers["etag"] == first.headers["etag"] != changed.headers["etag"]
+    assert again.json() == first.json()
+
+
+def test_an_explicit_null_is_another_request_than_an_absent_field(
+    client: TestClient, db_session: Session, clinician_token: str, subject: dict[str, Any]
+) -> None:
+    """For a day, ``null`` clears a field and absence keeps it: the same key with the other
+    form must not replay the first answer (issue 21, item 4)."""
+    url = f"/v1/subjects/{subject['id']}/days"
+    day = _day(subject, 1)
+    stored = {"date": day, "weight_kg": 99.0, "energy_intake_kcal": 3100.0}
+    assert client.post(url, json={"days": [stored]}, headers=bearer(clinician_token)).is_success
+    headers = {**bearer(clinician_token), "Idempotency-Key": "null-or-absent"}
+    keep = client.post(url, json={"days": [{"date": day, "weight_kg": 98.0}]}, headers=headers)
+    assert keep.status_code == 200, keep.text
+    assert keep.json()["days"][0]["energy_intake_kcal"] == 3100.0
+    before = _count(db_session, AuditEntry)
+    clear = {"date": day, "weight_kg": 98.0, "energy_intake_kcal": None}
+    other = client.post(url, json={"days": [clear]}, headers=headers)
+    assert_problem(other, 422, "/problems/idempotency-key-reused")
+    assert _count(db_session, AuditEntry) == before
+    row = db_session.scalars(select(DayLog)).one()
+    assert row.energy_intake_kcal == 3100.0
+
+
+def test_key_order_does_not_make_another_request(
+    client: TestClient, clinician_token: str, subject: dict[str, Any]
+) -> None:
+    url = f"/v1/subjects/{subject['id']}/measurements"
+    headers = {**bearer(clinician_token), "Idempotency-Key": "reordered"}
+    body = {"date": _day(subject, 3), "method": "dxa", "fat_mass_kg": 29.0, "lean_mass_kg": None}
+    first = client.post(url, json=body, headers=headers)
+    assert first.status_code == 201, first.text
+    reordered = dict(reversed(list(body.items())))
+    assert list(reordered) != list(body)
+    again = client.post(url, json=reordered, headers=headers)
+    assert again.status_code == 201
+    assert again.headers["idempotent-replayed"] == "true"
+    without_null = {k: v for k, v in body.items() if v is not None}
+    other = client.post(url, json=without_null, headers=headers)
+    assert_problem(other, 422, "/problems/idempotency-key-reused")
 
 
 def test_the_token_route_refuses_a_replay_and_another_body(
@@ -307,11 +371,13 @@ def test_two_editors_with_one_etag_the_second_gets_412(
     ("make", "status"),
     [
         (lambda tag: tag, 200),
-        (lambda tag: tag.removeprefix("W/"), 200),  # weak comparison, as for a PATCH
+        (lambda tag: f"W/{tag}", 412),  # If-Match compares strongly (RFC 9110, 13.1.1)
         (lambda tag: "*", 200),
-        (lambda tag: f'W/"0-0", {tag}', 200),
-        (lambda tag: 'W/"0-0"', 412),
+        (lambda tag: f'"0-0", {tag}', 200),
+        (lambda tag: f'W/"0-0",{tag} ', 200),
+        (lambda tag: '"0-0"', 412),
         (lambda tag: "garbage", 412),
+        (lambda tag: tag.strip('"'), 412),  # not an entity tag: unquoted
     ],
 )
 def test_if_match_forms(
@@ -329,3 +395,84 @@ def test_if_match_forms(
     assert response.status_code == status, response.text
     if status == 200:
         assert response.headers["etag"] != etag
+
+
+def test_the_subject_etag_is_strong(
+    client: TestClient, clinician_token: str, subject: dict[str, Any]
+) -> None:
+    """The subject's JSON is serialised deterministically from its stored row and plan
+    version, so its ETag is strong: an If-Match can match it."""
+    response = client.get(f"/v1/subjects/{subject['id']}", headers=bearer(clinician_token))
+    etag = response.headers["etag"]
+    assert etag.startswith('"') and etag.endswith('"'), etag
+    again = client.get(f"/v1/subjects/{subject['id']}", headers=bearer(clinician_token))
+    assert again.headers["etag"] == etag
+    assert again.content == response.content
+
+
+def _new_plan(subject: dict[str, Any], target_kg: float) -> dict[str, Any]:
+    plan = {k: subject["plan"][k] for k in ("output", "controller", "target_date")}
+    return {**plan, "target_kg": target_kg}
+
+
+def test_a_plan_change_without_if_match_is_428_and_changes_nothing(
+    client: TestClient, db_session: Session, clinician_token: str, subject: dict[str, Any]
+) -> None:
+    url = f"/v1/subjects/{subject['id']}"
+    before = (_count(db_session, Plan), _count(db_session, AuditEntry))
+    response = client.patch(
+        url, json={"plan": _new_plan(subject, 80.0)}, headers=bearer(clinician_token)
+    )
+    problem = assert_problem(response, 428, "/problems/precondition-required")
+    assert "If-Match" in problem["detail"]
+    assert (_count(db_session, Plan), _count(db_session, AuditEntry)) == before
+    assert client.get(url, headers=bearer(clinician_token)).json()["plan"]["version"] == 1
+
+
+def test_a_plan_change_with_the_weak_form_of_the_etag_is_412(
+    client: TestClient, db_session: Session, clinician_token: str, subject: dict[str, Any]
+) -> None:
+    url = f"/v1/subjects/{subject['id']}"
+    etag = client.get(url, headers=bearer(clinician_token)).headers["etag"]
+    response = client.patch(
+        url,
+        json={"plan": _new_plan(subject, 80.0)},
+        headers={**bearer(clinician_token), "If-Match": f"W/{etag.removeprefix('W/')}"},
+    )
+    assert_problem(response, 412, "/problems/precondition-failed")
+    assert _count(db_session, Plan) == 1
+
+
+def test_the_428_is_documented_on_the_patch(client: TestClient) -> None:
+    operation = client.get("/openapi.json").json()["paths"]["/v1/subjects/{subject_id}"]["patch"]
+    assert "428" in operation["responses"]
+    if_match = next(p for p in operation["parameters"] if p["name"] == "If-Match")
+    assert "428" in if_match["description"]
+
+
+@pytest.mark.parametrize(
+    ("make", "status"),
+    [
+        (lambda tag: tag, 304),
+        (lambda tag: f"W/{tag}", 304),  # If-None-Match compares weakly (RFC 9110, 13.1.2)
+        (lambda tag: f'"0-0", {tag}', 304),
+        (lambda tag: "*", 304),
+        (lambda tag: '"0-0"', 200),
+    ],
+)
+def test_a_conditional_get_of_an_unchanged_subject_is_304(
+    client: TestClient,
+    clinician_token: str,
+    subject: dict[str, Any],
+    make: Callable[[str], str],
+    status: int,
+) -> None:
+    url = f"/v1/subjects/{subject['id']}"
+    etag = client.get(url, headers=bearer(clinician_token)).headers["etag"]
+    response = client.get(url, headers={**bearer(clinician_token), "If-None-Match": make(etag)})
+    assert response.status_code == status, response.text
+    assert response.headers["etag"] == etag
+    if status == 304:
+        assert response.content == b""
+    else:
+        assert response.json()["id"] == subject["id"]

@@ -97,17 +97,62 @@ UNKNOWN = "00000000-0000-4000-8000-000000000000"
 @pytest.mark.parametrize(
     ("path", "allowed"),
     [
-        ("/v1/subjects", "GET, POST"),
-        (f"/v1/subjects/{UNKNOWN}", "DELETE, GET, PATCH"),
-        (f"/v1/subjects/{UNKNOWN}/days", "GET, POST"),
+        ("/v1/subjects", "GET, HEAD, POST"),
+        (f"/v1/subjects/{UNKNOWN}", "DELETE, GET, HEAD, PATCH"),
+        (f"/v1/subjects/{UNKNOWN}/days", "GET, HEAD, POST"),
         (f"/v1/subjects/{UNKNOWN}/days/2026-01-01", "PUT"),
-        ("/healthz", "GET"),
+        ("/healthz", "GET, HEAD"),
     ],
 )
 def test_a_405_names_every_method_of_the_path(client: TestClient, path: str, allowed: str) -> None:
     response = client.request("OPTIONS", path)  # no Origin: not a CORS preflight
     assert_problem(response, 405, "/problems/method-not-allowed")
     assert response.headers["allow"] == allowed
+
+
+# HEAD answers like GET without the body (RFC 9110, 9.3.2)
+
+
+@pytest.mark.parametrize("path", ["/healthz", "/v1/subjects", "/v1/subjects/{id}", "/dashboard/"])
+def test_head_answers_like_get_without_a_body(
+    client: TestClient, clinician_token: str, subject: dict[str, Any], path: str
+) -> None:
+    url = path.format(id=subject["id"])
+    got = client.get(url, headers=bearer(clinician_token))
+    head = client.head(url, headers=bearer(clinician_token))
+    assert got.status_code == head.status_code == 200, head.text
+    assert head.content == b""
+    for name in ("content-type", "content-length", "etag", "cache-control"):
+        assert head.headers.get(name) == got.headers.get(name), name
+    assert int(head.headers["content-length"]) == len(got.content)
+
+
+def test_head_of_a_missing_subject_is_a_404_without_a_body(
+    client: TestClient, clinician_token: str
+) -> None:
+    response = client.head(f"/v1/subjects/{UNKNOWN}", headers=bearer(clinician_token))
+    assert response.status_code == 404
+    assert response.headers["content-type"].startswith("application/problem+json")
+    assert response.content == b""
+    assert response.headers["x-request-id"]
+
+
+def test_head_of_a_path_without_get_is_405(client: TestClient, clinician_token: str) -> None:
+    response = client.head(
+        f"/v1/subjects/{UNKNOWN}/days/2026-01-01", headers=bearer(clinician_token)
+    )
+    assert response.status_code == 405
+    assert response.headers["allow"] == "PUT"
+    assert response.content == b""
+
+
+def test_head_is_logged_as_head_and_writes_nothing(
+    client: TestClient, clinician_token: str, caplog: pytest.LogCaptureFixture
+) -> None:
+    caplog.set_level(logging.INFO, logger="bodycomp.access")
+    assert client.head("/v1/subjects", headers=bearer(clinician_token)).status_code == 200
+    (line,) = _access_lines(caplog)
+    assert (line["method"], line["status"]) == ("HEAD", 200)
 
 
 def test_a_request_id_is_made_when_none_is_sent(client: TestClient) -> None:
@@ -301,8 +346,39 @@ def test_cors_refuses_other_origins(client: TestClient, origin: str) -> None:
     preflight = client.options(
         "/v1/subjects", headers={"Origin": origin, "Access-Control-Request-Method": "GET"}
     )
-    assert preflight.status_code == 400
+    problem = assert_problem(preflight, 400, "/problems/cors-refused")
+    assert "origin" in problem["detail"]
+    assert problem["instance"] == "/v1/subjects"
     assert "access-control-allow-origin" not in preflight.headers
+
+
+@pytest.mark.parametrize(
+    ("request_headers", "refused"),
+    [
+        ({"Access-Control-Request-Method": "TRACE"}, "method"),
+        (
+            {"Access-Control-Request-Method": "GET", "Access-Control-Request-Headers": "x-evil"},
+            "headers",
+        ),
+    ],
+)
+def test_a_refused_preflight_is_a_problem_document(
+    client: TestClient, request_headers: dict[str, str], refused: str
+) -> None:
+    response = client.options(
+        "/v1/subjects", headers={"Origin": DASHBOARD_ORIGIN, **request_headers}
+    )
+    problem = assert_problem(response, 400, "/problems/cors-refused")
+    assert refused in problem["detail"]
+    assert response.headers["vary"].startswith("Origin")
+    assert int(response.headers["content-length"]) == len(response.content)
+
+
+def test_a_preflight_for_head_is_allowed(client: TestClient) -> None:
+    response = client.options(
+        "/v1/subjects", headers={"Origin": DASHBOARD_ORIGIN, "Access-Control-Request-Method": "HEAD"}
+    )
+    assert response.status_code == 200
 
 
 def test_cors_is_off_without_an_allow_list(tmp_path: Path) -> None:
