@@ -15,7 +15,7 @@ def model_response(model: BaseModel, status_code: int = 200) -> Response:
 
 
 def replay_response(replay: Replay) -> JSONResponse:
-    """The stored response of an earlier request with the same Idempotency-Key."""
-    return JSONResponse(
-        replay.body, status_code=replay.status_code, headers={"Idempotent-Replayed": "true"}
-    )
+    """The stored response of an earlier request with the same Idempotency-Key: its status,
+    body and headers (``Location``, ``ETag``)."""
+    headers = {**replay.headers, "Idempotent-Replayed": "true"}
+    return JSONResponse(replay.body, status_code=replay.status_code, headers=headers)

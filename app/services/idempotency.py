@@ -1,9 +1,14 @@
 """Idempotency-Key handling for POST routes, stored in the same transaction as the write.
 
 A claim is scoped to the caller and the subject. Same key and same request: the stored
-response is replayed. Same key, other request: 422. A key is claimed as in flight for the rest of
-the write transaction (``repository.claim_key_in_flight``): a concurrent retry gets 409 at
-once, or, where the engine's writers queue anyway, waits and then gets the replay.
+response (status, body and headers) is replayed. Same key, other request: 422. A key is claimed
+as in flight for the rest of the write transaction (``repository.claim_key_in_flight``): a
+concurrent retry gets 409 at once, or, where the engine's writers queue anyway, waits and then
+gets the replay.
+
+"Same request" is the body as sent (decision 0020): the fields the client sent, explicit nulls
+kept, absent fields absent, in any key order. For a day ``null`` clears a field and absence
+keeps it, so the two are different requests.
 """
 
 from __future__ import annotations
@@ -11,8 +16,8 @@ from __future__ import annotations
 import hashlib
 import json
 import uuid
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 from pydantic import BaseModel
@@ -27,6 +32,7 @@ from app.errors import IdempotencyKeyReused, RequestInFlight
 class Replay:
     status_code: int
     body: Any
+    headers: Mapping[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True, slots=True)
@@ -38,8 +44,11 @@ class Claim:
     replay: Replay | None
 
 
-def _request_hash(scope: str, payload: BaseModel | None) -> str:
-    body = None if payload is None else payload.model_dump(mode="json")
+def request_fingerprint(scope: str, payload: BaseModel | None) -> str:
+    """SHA-256 of the canonical JSON of the route's scope and the body as sent: the fields the
+    client set, nested models too (explicit nulls kept, absent fields left out), keys sorted.
+    Values are the validated ones, so 99 and 99.0 are one request."""
+    body = None if payload is None else payload.model_dump(mode="json", exclude_unset=True)
     canonical = json.dumps({"scope": scope, "body": body}, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(canonical.encode()).hexdigest()
 
@@ -60,7 +69,7 @@ def claim(
     """Check ``key`` before a write; None when the request carries no key."""
     if key is None:
         return None
-    request_hash = _request_hash(scope, payload)
+    request_hash = request_fingerprint(scope, payload)
     if not repository.claim_key_in_flight(session, _lock_id(principal_id, subject_id, key)):
         raise RequestInFlight("A request with this Idempotency-Key is still in flight; retry.")
     stored = repository.get_idempotency_key(session, principal_id, subject_id, key)
@@ -70,12 +79,19 @@ def claim(
             raise IdempotencyKeyReused(
                 "This Idempotency-Key was used for a different request; use a new key."
             )
-        replay = Replay(stored.status_code, stored.response_body)
+        replay = Replay(stored.status_code, stored.response_body, stored.response_headers or {})
     return Claim(principal_id, subject_id, key, request_hash, replay)
 
 
-def record(session: Session, claim_: Claim | None, status_code: int, body: Any) -> None:
-    """Store the response under the claimed key (before the write's commit)."""
+def record(
+    session: Session,
+    claim_: Claim | None,
+    status_code: int,
+    body: Any,
+    headers: Mapping[str, str] | None = None,
+) -> None:
+    """Store the response (status, body and the headers a replay repeats, such as
+    ``Location`` and ``ETag``) under the claimed key, before the write's commit."""
     if claim_ is None:
         return
     if isinstance(body, BaseModel):
@@ -88,6 +104,7 @@ def record(session: Session, claim_: Claim | None, status_code: int, body: Any) 
             request_hash=claim_.request_hash,
             status_code=status_code,
             response_body=body,
+            response_headers=dict(headers or {}),
         )
     )
 
@@ -104,12 +121,14 @@ def once(
     payload: BaseModel,
     status_code: int,
     write: Callable[[], R],
+    headers: Callable[[R], Mapping[str, str]] | None = None,
 ) -> R | Replay:
     """In the caller's write transaction: the stored response when ``key`` was seen with this
-    request, else ``write()``'s result, recorded under ``key`` (if any)."""
+    request, else ``write()``'s result, recorded under ``key`` (if any) with ``headers`` of
+    it."""
     claimed = claim(session, principal_id, subject_id, key, scope, payload)
     if claimed is not None and claimed.replay is not None:
         return claimed.replay
     result = write()
-    record(session, claimed, status_code, result)
+    record(session, claimed, status_code, result, None if headers is None else headers(result))
     return result

@@ -6,7 +6,7 @@ Each write holds the subject's lock, re-runs the observer from the earliest chan
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, date, datetime, timedelta
 from types import SimpleNamespace
@@ -291,14 +291,15 @@ def add_measurement(
     payload: MeasurementCreate,
     allocator: Allocator | None,
     key: str | None,
+    headers: Callable[[MeasurementRead], Mapping[str, str]] | None = None,
 ) -> MeasurementRead | idempotency.Replay:
     """Store a DXA result (one per date), re-estimate from its date, commit. A retry with the
-    same ``key`` answers the stored response."""
+    same ``key`` answers the stored response, with the ``headers`` the first answer had."""
     check_date(subject, payload.date, ["body", "date"])
     with write_transaction(session, subject) as plan:
         return idempotency.once(
             session, principal.id, subject.id, key, "measurements", payload, 201,
-            lambda: _store_measurement(session, principal, subject, plan, payload),
+            lambda: _store_measurement(session, principal, subject, plan, payload), headers,
         )  # fmt: skip
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import uuid
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from datetime import UTC, date, datetime
 
 from sqlalchemy.orm import Session
@@ -177,14 +177,20 @@ def _check_external_id(session: Session, owner_id: uuid.UUID, external_id: str |
         raise Conflict(f"A subject with external_id {external_id!r} already exists.")
 
 
+def _no_headers(_view: SubjectRead, _tag: str) -> Mapping[str, str]:
+    return {}
+
+
 def create_subject(
     session: Session,
     owner: Principal,
     payload: SubjectCreate,
     key: str | None,
+    headers: Callable[[SubjectRead, str], Mapping[str, str]] = _no_headers,
 ) -> tuple[SubjectRead, str] | idempotency.Replay:
     """Store a subject (missing lean/ECF derived and marked) with plan version 1. Commits; a
-    retry with the same ``key`` answers the stored response."""
+    retry with the same ``key`` answers the stored response, with the ``headers`` the first
+    answer had (given its body and ETag)."""
     baseline = _baseline(payload)
     _check_birth_date(payload.birth_date, payload.baseline.date)
     with write_transaction(session):
@@ -193,9 +199,9 @@ def create_subject(
             return claim.replay
         _check_external_id(session, owner.id, payload.external_id)
         subject, plan = _store_subject(session, owner, payload, baseline)
-        result = view(subject, plan)
-        idempotency.record(session, claim, 201, result)
-    return result, etag(subject, plan)
+        result, tag = view(subject, plan), etag(subject, plan)
+        idempotency.record(session, claim, 201, result, headers(result, tag))
+    return result, tag
 
 
 def _store_subject(

@@ -7,6 +7,7 @@ write stores no key. A PUT of a day is idempotent by nature; ``If-Match`` guards
 
 from __future__ import annotations
 
+import re
 import uuid
 from collections.abc import Callable
 from datetime import date, timedelta
@@ -404,7 +405,7 @@ def test_the_subject_etag_is_strong(
     version, so its ETag is strong: an If-Match can match it."""
     response = client.get(f"/v1/subjects/{subject['id']}", headers=bearer(clinician_token))
     etag = response.headers["etag"]
-    assert etag.startswith('"') and etag.endswith('"'), etag
+    assert re.fullmatch(r'"[^"]+"', etag), etag  # no W/ prefix
     again = client.get(f"/v1/subjects/{subject['id']}", headers=bearer(clinician_token))
     assert again.headers["etag"] == etag
     assert again.content == response.content

@@ -375,9 +375,8 @@ def test_a_refused_preflight_is_a_problem_document(
 
 
 def test_a_preflight_for_head_is_allowed(client: TestClient) -> None:
-    response = client.options(
-        "/v1/subjects", headers={"Origin": DASHBOARD_ORIGIN, "Access-Control-Request-Method": "HEAD"}
-    )
+    preflight = {"Origin": DASHBOARD_ORIGIN, "Access-Control-Request-Method": "HEAD"}
+    response = client.options("/v1/subjects", headers=preflight)
     assert response.status_code == 200
 
 

@@ -47,10 +47,16 @@ def create_measurement(
 ) -> MeasurementRead | JSONResponse:
     """One result per date; send an Idempotency-Key so a retry cannot store it twice.
     Re-estimates from the measurement's date."""
-    created = logs.add_measurement(session, principal, subject, payload, allocator, idempotency_key)
+
+    def created_headers(created: MeasurementRead) -> dict[str, str]:
+        return {"Location": f"/v1/subjects/{subject.id}/measurements/{created.id}"}
+
+    created = logs.add_measurement(
+        session, principal, subject, payload, allocator, idempotency_key, created_headers
+    )
     if isinstance(created, Replay):
         return replay_response(created)
-    response.headers["Location"] = f"/v1/subjects/{subject.id}/measurements/{created.id}"
+    response.headers.update(created_headers(created))
     return created
 
 

@@ -49,13 +49,17 @@ def create_subject(
     idempotency_key: IdempotencyKey = None,
 ) -> SubjectRead | JSONResponse:
     """Missing lean mass / ECF are derived from the weight and marked as derived."""
-    answer = subjects.create_subject(session, clinician, payload, idempotency_key)
+    answer = subjects.create_subject(session, clinician, payload, idempotency_key, _created)
     if isinstance(answer, Replay):
         return replay_response(answer)
     created, tag = answer
-    response.headers["Location"] = f"/v1/subjects/{created.id}"
-    response.headers["ETag"] = tag
+    response.headers.update(_created(created, tag))
     return created
+
+
+def _created(view: SubjectRead, tag: str) -> dict[str, str]:
+    """The headers of a 201 (a replay repeats them)."""
+    return {"Location": f"/v1/subjects/{view.id}", "ETag": tag}
 
 
 @router.get(
