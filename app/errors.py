@@ -79,6 +79,12 @@ class PreconditionFailed(AppError):
     status = 412
 
 
+class PreconditionRequired(AppError):
+    type = "/problems/precondition-required"
+    title = "Precondition required"
+    status = 428
+
+
 class Unauthorized(AppError):
     type = "/problems/unauthorized"
     title = "Unauthorized"

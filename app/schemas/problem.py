@@ -33,6 +33,7 @@ _DESCRIPTIONS = {
     412: "If-Match does not match the current ETag",
     413: "Request body too large",
     422: "Invalid request (fields named in `errors`)",
+    428: "A plan change without If-Match (send the ETag from a GET)",
     500: "Unexpected error (quote the request id)",
     503: "Not ready",
 }

@@ -16,7 +16,13 @@ from app.db import repository
 from app.db.base import utcnow
 from app.db.models import Plan, Principal, Subject
 from app.db.session import write_transaction
-from app.errors import Conflict, InvalidPlan, PreconditionFailed, ValidationProblem
+from app.errors import (
+    Conflict,
+    InvalidPlan,
+    PreconditionFailed,
+    PreconditionRequired,
+    ValidationProblem,
+)
 from app.schemas.common import Page
 from app.schemas.subject import (
     BaselineRead,
@@ -47,25 +53,41 @@ _PLAN_FIELDS = {"y1": "target_kg", "s0": "initial_slope_kg_per_day", "horizon": 
 
 
 def etag(subject: Subject, plan: Plan) -> str:
-    """Weak ETag of a subject: its plan version and last change (microseconds)."""
+    """Strong ETag of a subject: its plan version and last change (microseconds). Every write
+    to what a subject's JSON shows sets ``updated_at`` or adds a plan version, and that JSON is
+    serialised deterministically, so equal tags mean byte-equal bodies (decision 0020)."""
     stamp = round(subject.updated_at.timestamp() * 1_000_000)
-    return f'W/"{plan.version}-{stamp}"'
+    return f'"{plan.version}-{stamp}"'
 
 
-def check_if_match(if_match: str | None, current: str) -> None:
-    """412 unless ``If-Match`` is absent, ``*`` or lists the current ETag (W/ ignored)."""
+def _tags(header: str) -> list[str]:
+    # the ETags here never hold a comma, so a list splits on commas
+    return [tag.strip() for tag in header.split(",") if tag.strip()]
+
+
+def check_if_match(if_match: str | None, current: str, *, required: bool) -> None:
+    """428 when ``required`` and ``If-Match`` is absent; 412 unless it is ``*`` or lists the
+    current ETag under strong comparison (RFC 9110, 13.1.1: a weak ``W/`` tag never matches)."""
     if if_match is None:
+        if required:
+            raise PreconditionRequired(
+                "A plan change needs If-Match with the ETag from a GET of the subject."
+            )
         return
-
-    def opaque(tag: str) -> str:
-        tag = tag.strip()
-        return tag[2:] if tag.startswith("W/") else tag
-
-    given = [opaque(tag) for tag in if_match.split(",")]
-    if "*" not in given and opaque(current) not in given:
+    given = _tags(if_match)
+    if "*" not in given and current not in given:
         raise PreconditionFailed(
             "The subject changed since it was read (ETag mismatch); read it again and retry."
         )
+
+
+def not_modified(if_none_match: str | None, current: str) -> bool:
+    """True (a GET answers 304) when ``If-None-Match`` is ``*`` or lists the current ETag under
+    weak comparison (RFC 9110, 13.1.2: ``W/`` ignored)."""
+    if if_none_match is None:
+        return False
+    given = [tag.removeprefix("W/") for tag in _tags(if_none_match)]
+    return "*" in given or current in given
 
 
 def view(subject: Subject, plan: Plan) -> SubjectRead:
@@ -247,10 +269,11 @@ def update_subject(
     payload: SubjectUpdate,
     if_match: str | None,
 ) -> tuple[SubjectRead, str]:
-    """Change descriptive fields and/or add a plan version, under If-Match. Commits."""
+    """Change descriptive fields and/or add a plan version, under If-Match (required for a
+    plan: a new plan replaces the whole plan read before). Commits."""
     with write_transaction(session, subject) as plan:
         assert plan is not None, "every subject is created with a plan"
-        check_if_match(if_match, etag(subject, plan))
+        check_if_match(if_match, etag(subject, plan), required=payload.plan is not None)
         fields = payload.model_fields_set
         if "external_id" in fields and payload.external_id != subject.external_id:
             _check_external_id(session, subject.owner_id, payload.external_id)

@@ -29,7 +29,7 @@ def test_create_returns_201_with_location_and_etag(
     assert response.status_code == 201, response.text
     body = response.json()
     assert response.headers["location"] == f"/v1/subjects/{body['id']}"
-    assert response.headers["etag"].startswith('W/"1-')
+    assert response.headers["etag"].startswith('"1-')  # strong: no W/ (decision 0020)
     assert body["plan"]["version"] == 1
     assert body["baseline"]["lean_derived"] is False
 
@@ -170,7 +170,7 @@ def test_get_returns_the_etag(
 ) -> None:
     response = client.get(f"/v1/subjects/{subject['id']}", headers=bearer(clinician_token))
     assert response.status_code == 200
-    assert response.headers["etag"].startswith('W/"1-')
+    assert response.headers["etag"].startswith('"1-')  # strong: no W/ (decision 0020)
     assert response.json()["id"] == subject["id"]
 
 

@@ -29,7 +29,22 @@ router = APIRouter(
 )
 IfMatch = Annotated[
     str | None,
-    Header(alias="If-Match", max_length=200, description="The ETag from a GET of the subject"),
+    Header(
+        alias="If-Match",
+        max_length=200,
+        description="The ETag from a GET of the subject (compared strongly: a `W/` tag never "
+        "matches); required when the body has `plan` (428 without it), 412 when stale",
+        examples=['"1-1767254400000000"'],
+    ),
+]
+IfNoneMatch = Annotated[
+    str | None,
+    Header(
+        alias="If-None-Match",
+        max_length=200,
+        description="ETags already held (compared weakly): 304 without a body when one is current",
+        examples=['"1-1767254400000000"'],
+    ),
 ]
 PAGE_SIZE_LIMIT = 100
 
@@ -83,11 +98,19 @@ def list_subjects(
     "/{subject_id}",
     summary="Read a subject and its current plan",
     response_model=SubjectRead,
-    responses=problems(*AUTH, 404, 422),
+    responses={304: {"description": "Not modified: If-None-Match holds the current ETag"}}
+    | problems(*AUTH, 404, 422),
 )
-def read_subject(subject: OwnedSubjectDep, session: SessionDep, response: Response) -> SubjectRead:
+def read_subject(
+    subject: OwnedSubjectDep,
+    session: SessionDep,
+    response: Response,
+    if_none_match: IfNoneMatch = None,
+) -> SubjectRead | Response:
     """The ETag header is what a later PATCH sends back in If-Match."""
     view, tag = subjects.read_subject(session, subject)
+    if subjects.not_modified(if_none_match, tag):
+        return Response(status_code=status.HTTP_304_NOT_MODIFIED, headers={"ETag": tag})
     response.headers["ETag"] = tag
     return view
 
@@ -96,7 +119,7 @@ def read_subject(subject: OwnedSubjectDep, session: SessionDep, response: Respon
     "/{subject_id}",
     summary="Change a subject; a plan makes a new plan version",
     response_model=SubjectRead,
-    responses=problems(*AUTH, 404, 409, 412, *BODY),
+    responses=problems(*AUTH, 404, 409, 412, 428, *BODY),
 )
 def update_subject(
     payload: SubjectUpdate,
@@ -106,7 +129,8 @@ def update_subject(
     response: Response,
     if_match: IfMatch = None,
 ) -> SubjectRead:
-    """Send If-Match with the ETag you read; a stale one is 412. Plan history is kept."""
+    """Send If-Match with the ETag you read (required with a plan: 428 without it); a stale
+    one is 412. Plan history is kept."""
     view, tag = subjects.update_subject(session, clinician, subject, payload, if_match)
     response.headers["ETag"] = tag
     return view
