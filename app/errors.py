@@ -101,6 +101,12 @@ class Forbidden(AppError):
     status = 403
 
 
+class CorsRefused(AppError):
+    type = "/problems/cors-refused"
+    title = "Cross-origin request refused"
+    status = 400
+
+
 class PayloadTooLarge(AppError):
     type = "/problems/payload-too-large"
     title = "Payload too large"
@@ -314,6 +320,8 @@ def _allowed_methods(request: Request, given: str | None) -> list[str]:
         pattern = re.sub(r"\\{[^/]+?\\}", "[^/]+", re.escape(template))
         if re.fullmatch(pattern, request.url.path):
             methods |= {method.upper() for method in operations if method.isalpha()}
+    if "GET" in methods:
+        methods.add("HEAD")  # answered as GET without the body (app.middleware)
     return sorted(methods)
 
 

@@ -9,7 +9,6 @@ from contextlib import asynccontextmanager
 from typing import Any
 
 from fastapi import FastAPI
-from fastapi.middleware.cors import CORSMiddleware
 from fastapi.openapi.utils import get_openapi
 from fastapi_offline import FastAPIOffline
 
@@ -29,7 +28,12 @@ from app.core.allocation import Allocator
 from app.db import migrations
 from app.db.session import Timeouts, build_engine, build_sessionmaker
 from app.errors import install_error_handlers
-from app.middleware import BodyLimitMiddleware, RequestContextMiddleware
+from app.middleware import (
+    BodyLimitMiddleware,
+    HeadAsGetMiddleware,
+    ProblemCORSMiddleware,
+    RequestContextMiddleware,
+)
 from app.schemas.problem import Problem
 from app.settings import Settings, get_settings
 
@@ -116,17 +120,19 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.include_router(module.router)
     app.include_router(tokens.router)
     app.include_router(dashboard.router)
-    # added innermost first: request context wraps CORS wraps the body limit
+    # added innermost first: request context wraps CORS wraps the body limit wraps HEAD
+    app.add_middleware(HeadAsGetMiddleware)
     app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
     app.add_middleware(
-        CORSMiddleware,
+        ProblemCORSMiddleware,
         allow_origins=settings.cors_origins,
-        allow_methods=["GET", "POST", "PUT", "PATCH", "DELETE"],
+        allow_methods=["GET", "HEAD", "POST", "PUT", "PATCH", "DELETE"],
         allow_headers=[
             "Authorization",
             "Content-Type",
             "Idempotency-Key",
             "If-Match",
+            "If-None-Match",
             "X-Request-ID",
         ],
         expose_headers=["ETag", "Location", "X-Request-ID", "Idempotent-Replayed"],

@@ -1,4 +1,5 @@
-"""Pure ASGI middleware: request id + access log + security headers, and the body-size limit."""
+"""Pure ASGI middleware: request id + access log + security headers, CORS with refusals as
+problem documents, the body-size limit, and HEAD answered as GET without the body."""
 
 from __future__ import annotations
 
@@ -9,10 +10,12 @@ import time
 import uuid
 from typing import Any
 
-from starlette.datastructures import MutableHeaders
+from starlette.datastructures import Headers, MutableHeaders
+from starlette.middleware.cors import CORSMiddleware
+from starlette.responses import Response
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from app.errors import PROBLEM_MEDIA_TYPE, PayloadTooLarge, problem_body
+from app.errors import PROBLEM_MEDIA_TYPE, CorsRefused, PayloadTooLarge, problem_body
 
 access_log = logging.getLogger("bodycomp.access")
 _REQUEST_ID = re.compile(r"^[A-Za-z0-9._\-]{1,128}$")
@@ -156,3 +159,68 @@ class BodyLimitMiddleware:
             }
         )
         await send({"type": "http.response.body", "body": payload})
+
+
+class HeadAsGetMiddleware:
+    """Answers HEAD like GET without the body (RFC 9110, 9.3.2): the routes declare GET only.
+
+    The app sees a GET, so a HEAD is routed and authorised as one and never writes; the status
+    and headers, ``Content-Length`` included, are the GET's, and the body is dropped. A path
+    without GET answers 405 as a GET would. The access log, outside, still says HEAD."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or scope["method"] != "HEAD":
+            await self.app(scope, receive, send)
+            return
+
+        async def send_without_body(message: Message) -> None:
+            if message["type"] == "http.response.body":
+                if message.get("more_body", False):
+                    return
+                message = {"type": "http.response.body", "body": b"", "more_body": False}
+            await send(message)
+
+        await self.app({**scope, "method": "GET"}, receive, send_without_body)
+
+
+class ProblemCORSMiddleware(CORSMiddleware):
+    """The framework's CORS middleware, with a refused preflight (origin, method or headers not
+    allowed) answered as a problem document instead of plain text; its headers (``Vary``, the
+    allowed methods and headers) are kept."""
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or scope["method"] != "OPTIONS":
+            await super().__call__(scope, receive, send)
+            return
+        headers = Headers(scope=scope)
+        if "origin" not in headers or "access-control-request-method" not in headers:
+            await super().__call__(scope, receive, send)
+            return
+        response = self.preflight_response(request_headers=headers)
+        if response.status_code == 400:
+            response = self._refusal(scope, response)
+        await response(scope, receive, send)
+
+    @staticmethod
+    def _refusal(scope: Scope, plain: Response) -> Response:
+        refused = bytes(plain.body).decode().removeprefix("Disallowed CORS ")
+        body = problem_body(
+            None,
+            type_=CorsRefused.type,
+            title=CorsRefused.title,
+            status=CorsRefused.status,
+            detail=f"The cross-origin preflight was refused: {refused} not allowed.",
+            path=scope.get("path", ""),
+            request_id=scope.get("state", {}).get("request_id"),
+        )
+        kept = {
+            name: value
+            for name, value in plain.headers.items()
+            if name not in ("content-length", "content-type")
+        }
+        return Response(
+            json.dumps(body), status_code=400, headers=kept, media_type=PROBLEM_MEDIA_TYPE
+        )
