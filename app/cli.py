@@ -201,8 +201,9 @@ def _create_token(args: argparse.Namespace) -> int:
     from app.db.session import build_engine, build_sessionmaker
     from app.services import auth
 
-    url = _settings().database_url
-    lifetime = None if args.expires_in_days is None else timedelta(days=args.expires_in_days)
+    settings = _settings()
+    url = settings.database_url
+    lifetime = timedelta(days=args.expires_in_days or settings.token_lifetime_days)
     with _database(url):
         migrations.upgrade_head(url)
         engine = build_engine(url)
@@ -261,7 +262,7 @@ def _add_service_commands(sub: argparse._SubParsersAction[argparse.ArgumentParse
         type=bounded_int(1),
         default=None,
         metavar="DAYS",
-        help="token lifetime (default: never expires)",
+        help="token lifetime (default: APP_TOKEN_LIFETIME_DAYS, 365 unless set)",
     )
     token.set_defaults(func=_create_token)
 
@@ -275,14 +276,18 @@ def _demo(args: argparse.Namespace) -> int:
     from app.db.session import build_engine, build_sessionmaker
     from app.services.demo import create_demo
 
-    url = _settings().database_url
+    settings = _settings()
+    url = settings.database_url
+    lifetime = timedelta(days=settings.token_lifetime_days)
     with _database(url):
         migrations.upgrade_head(url)
         print(f"demo: simulating and storing {args.days} days ...", file=sys.stderr, flush=True)
         engine = build_engine(url)
         try:
             with build_sessionmaker(engine)() as session:
-                token, subject_id = create_demo(session, Allocator(), days=args.days)
+                token, subject_id = create_demo(
+                    session, Allocator(), days=args.days, token_lifetime=lifetime
+                )
         finally:
             engine.dispose()
     print(f"demo subject {subject_id} with {args.days} simulated days", file=sys.stderr)

@@ -27,7 +27,8 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(default=1024 * 1024, ge=1)
     cors_origins: list[str] = Field(default_factory=list)
     page_size_max: int = Field(default=100, ge=1)
-    token_lifetime_days: int | None = Field(default=365, ge=1)
+    # the lifetime of a token created without one (the API and `bodycomp create-token`)
+    token_lifetime_days: int = Field(default=365, ge=1, le=3650)
     log_level: str = "INFO"
 
 

@@ -58,9 +58,8 @@ def _issue(
     return token, secret
 
 
-def _lifetime(days: int | None, default_days: int | None) -> timedelta | None:
-    chosen = days if days is not None else default_days
-    return None if chosen is None else timedelta(days=chosen)
+def _lifetime(days: int | None, default_days: int) -> timedelta:
+    return timedelta(days=days if days is not None else default_days)
 
 
 def created(token: ApiToken, principal: Principal, secret: str) -> TokenCreated:
@@ -101,9 +100,10 @@ def authenticate(session: Session, secret: str, *, touch: bool) -> Principal:
 def create_token(
     session: Session, role: str, name: str, lifetime: timedelta | None = None
 ) -> tuple[Principal, str]:
-    """Create (or reuse, by role and name) an admin or clinician and issue it a token.
+    """Create (or reuse, by role and name) an admin or clinician and issue it a token that
+    lasts ``lifetime`` (None: never expires; the commands pass the configured default).
 
-    Used by ``bodycomp create-token``; commits.
+    Used by ``bodycomp create-token`` and ``bodycomp demo``; commits.
     """
     if role not in ("admin", "clinician"):
         raise ValueError(f"role must be admin or clinician, got {role!r}")
@@ -161,7 +161,7 @@ def mint_token(
     session: Session,
     admin: Principal,
     payload: TokenCreate,
-    default_days: int | None,
+    default_days: int,
     key: str | None,
 ) -> TokenCreated:
     """An admin issues a token to an admin or clinician. Commits."""
@@ -187,7 +187,7 @@ def mint_device_token(
     clinician: Principal,
     subject: Subject,
     payload: DeviceTokenCreate,
-    default_days: int | None,
+    default_days: int,
     key: str | None,
 ) -> TokenCreated:
     """A new device principal bound to ``subject`` and its token. Commits."""

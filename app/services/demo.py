@@ -24,14 +24,20 @@ DEMO_DAYS = 120
 DEMO_DXA_DAYS = (0, 90)
 
 
-def create_demo(session: Session, allocator: Allocator, days: int = DEMO_DAYS) -> tuple[str, str]:
-    """Create the demo data and return ``(token, subject_id)``.
+def create_demo(
+    session: Session,
+    allocator: Allocator,
+    days: int = DEMO_DAYS,
+    token_lifetime: timedelta | None = None,
+) -> tuple[str, str]:
+    """Create the demo data and return ``(token, subject_id)``; the token lasts
+    ``token_lifetime`` (None: never expires).
 
     The subject is the paper's 100 kg body on an allocation plan to 70 kg in 500 days; its
     ``days`` days of weigh-ins, intake and activity come from the closed-loop simulator with the
     paper's disturbances (seed 0), with DXA results on days 0 and 90, ending yesterday.
     """
-    principal, token = auth.create_token(session, "clinician", "demo-clinician")
+    principal, token = auth.create_token(session, "clinician", "demo-clinician", token_lifetime)
     principal_id = principal.id
     today = datetime.now(UTC).date()
     base = today - timedelta(days=days)

@@ -47,6 +47,7 @@ IfNoneMatch = Annotated[
     ),
 ]
 PAGE_SIZE_LIMIT = 100
+NOT_MODIFIED = {"description": "Not modified: If-None-Match holds the current ETag (no body)"}
 
 
 @router.post(
@@ -98,8 +99,7 @@ def list_subjects(
     "/{subject_id}",
     summary="Read a subject and its current plan",
     response_model=SubjectRead,
-    responses={304: {"description": "Not modified: If-None-Match holds the current ETag"}}
-    | problems(*AUTH, 404, 422),
+    responses={**problems(*AUTH, 404, 422), 304: NOT_MODIFIED},
 )
 def read_subject(
     subject: OwnedSubjectDep,
