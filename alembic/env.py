@@ -9,6 +9,7 @@ from sqlalchemy import Connection, create_engine, pool
 
 from app.db import models  # noqa: F401  (registers every table on Base.metadata)
 from app.db.base import Base
+from app.db.session import create_private_sqlite_file
 from app.settings import get_settings
 
 config = context.config
@@ -51,6 +52,7 @@ def run_migrations_online() -> None:
         with context.begin_transaction():
             context.run_migrations()
         return
+    create_private_sqlite_file(_url())  # SQLite: a new database file is 0600
     engine = create_engine(_url(), poolclass=pool.NullPool)
     with engine.connect() as connection:
         _configure(connection)

@@ -131,6 +131,9 @@ def _check_connection(url: str) -> None:
     """Opens and closes one connection (serve --no-migrate: fail here, not in each worker)."""
     from sqlalchemy import create_engine, pool
 
+    from app.db.session import create_private_sqlite_file
+
+    create_private_sqlite_file(url)
     engine = create_engine(url, poolclass=pool.NullPool)
     try:
         with engine.connect():

@@ -10,20 +10,27 @@ on connect and SQLAlchemy emits BEGIN itself (the recipe from SQLAlchemy's SQLit
 from __future__ import annotations
 
 import asyncio
+import logging
+import os
+import stat
 import threading
 import weakref
 from collections.abc import AsyncIterator, Iterator
 from contextlib import asynccontextmanager, contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from sqlalchemy import Connection, Engine, create_engine, event
+from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db import repository
 from app.db.models import Plan, Subject
 
+logger = logging.getLogger("bodycomp.db")
 SQLITE_BUSY_TIMEOUT_MS = 30_000
+SQLITE_FILE_MODE = 0o600  # health data: the owner alone reads the database file
 # Sessions open at once per process (requests beyond queue in the event loop, first come first
 # served). A request holds its session while it computes (a forecast, a replay), so the slots
 # are a few more than the cores: a long computation must not shut every other request out.
@@ -79,6 +86,46 @@ def _is_sqlite(url: str) -> bool:
     return url.startswith("sqlite")
 
 
+def sqlite_file(url: str) -> Path | None:
+    """The database file a SQLite URL names; None for another engine or a memory database."""
+    if not _is_sqlite(url):
+        return None
+    parsed = make_url(url)
+    database = parsed.database
+    if not database or database == ":memory:" or database.startswith("file:"):
+        return None
+    if parsed.query.get("mode") == "memory":
+        return None
+    return Path(database)
+
+
+def create_private_sqlite_file(url: str) -> None:
+    """Create a new SQLite database file as 0600 before SQLite opens it (sqlite3 would create
+    it 0644 under the usual umask); SQLite gives its -wal and -shm files the database file's
+    mode. An existing file is left as it is, with a warning when others may read it."""
+    path = sqlite_file(url)
+    if path is None:
+        return
+    try:
+        descriptor = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, SQLITE_FILE_MODE)
+    except FileExistsError:
+        mode = stat.S_IMODE(path.stat().st_mode)
+        if mode & 0o077:
+            logger.warning(
+                "the SQLite database %s may be read by others (mode %04o); its mode is left "
+                "as it is: chmod 600 it and its -wal and -shm files to make it private",
+                path,
+                mode,
+            )
+        return
+    except OSError:
+        return  # a missing folder, say: SQLite's own error names it when it connects
+    try:
+        os.fchmod(descriptor, SQLITE_FILE_MODE)  # exactly 0600, whatever the umask
+    finally:
+        os.close(descriptor)
+
+
 def build_engine(
     url: str,
     *,
@@ -87,8 +134,9 @@ def build_engine(
     pool_size: int = POOL_SIZE,
     max_overflow: int = POOL_OVERFLOW,
 ) -> Engine:
-    """The engine for ``url``: on SQLite the pragmas and the BEGIN recipe, on PostgreSQL the
-    connect, statement, lock and TCP timeouts."""
+    """The engine for ``url``: on SQLite a new database file created private (0600), the
+    pragmas and the BEGIN recipe; on PostgreSQL the connect, statement, lock and TCP
+    timeouts."""
     # hide_parameters: a database error's message (logged with its traceback) never carries
     # the statement's values, which are health data
     options: dict[str, Any] = {"echo": echo, "hide_parameters": True}
@@ -96,6 +144,7 @@ def build_engine(
     if _is_sqlite(url):
         if ":memory:" in url or "mode=memory" in url or url.rstrip("/") == "sqlite:":
             del options["pool_size"], options["max_overflow"]  # SQLAlchemy picks the pool
+        create_private_sqlite_file(url)
         engine = create_engine(url, connect_args={"check_same_thread": False}, **options)
         event.listen(engine, "connect", _on_sqlite_connect)
         event.listen(engine, "begin", _on_sqlite_begin)
