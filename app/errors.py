@@ -79,6 +79,12 @@ class PreconditionFailed(AppError):
     status = 412
 
 
+class PreconditionRequired(AppError):
+    type = "/problems/precondition-required"
+    title = "Precondition required"
+    status = 428
+
+
 class Unauthorized(AppError):
     type = "/problems/unauthorized"
     title = "Unauthorized"
@@ -93,6 +99,12 @@ class Forbidden(AppError):
     type = "/problems/forbidden"
     title = "Forbidden for this role"
     status = 403
+
+
+class CorsRefused(AppError):
+    type = "/problems/cors-refused"
+    title = "Cross-origin request refused"
+    status = 400
 
 
 class PayloadTooLarge(AppError):
@@ -308,6 +320,8 @@ def _allowed_methods(request: Request, given: str | None) -> list[str]:
         pattern = re.sub(r"\\{[^/]+?\\}", "[^/]+", re.escape(template))
         if re.fullmatch(pattern, request.url.path):
             methods |= {method.upper() for method in operations if method.isalpha()}
+    if "GET" in methods:
+        methods.add("HEAD")  # answered as GET without the body (app.middleware)
     return sorted(methods)
 
 
