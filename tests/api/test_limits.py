@@ -206,8 +206,10 @@ def test_a_new_plan_version_past_the_cap_is_refused(
         **subject_payload()["plan"],
         "target_date": _after_baseline(subject, limits.MAX_HISTORY_DAYS + 1),
     }
+    url = f"/v1/subjects/{subject['id']}"
+    etag = client.get(url, headers=bearer(clinician_token)).headers["etag"]
     response = client.patch(
-        f"/v1/subjects/{subject['id']}", json={"plan": plan}, headers=bearer(clinician_token)
+        url, json={"plan": plan}, headers={**bearer(clinician_token), "If-Match": etag}
     )
     assert _locs(response) == ["body.plan.target_date"]
     assert _count(db_session, models.Plan) == 1

@@ -99,6 +99,8 @@ def test_bad_input_is_422_naming_the_field_and_stores_nothing(
     path, kwargs = _request(case, subject)
     before = _counts(db_session)
     headers = {**bearer(clinician_token), **kwargs.pop("headers", {})}
+    if case.method == "PATCH":  # a plan change needs the current ETag (else 428, decision 0020)
+        headers["If-Match"] = client.get(path, headers=bearer(clinician_token)).headers["etag"]
     response = client.request(case.method, path, headers=headers, **kwargs)
     body = assert_problem(response, 422, "/problems/validation-error")
     locs = [tuple(loc) for loc in error_locs(body)]
