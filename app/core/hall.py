@@ -58,10 +58,10 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from app.core.anthropometry import Sex, body_fat_percent, ecf_silva, rmr_mifflin
 from app.core.errors import ParameterError
 
 FloatArray = npt.NDArray[np.float64]
-Sex = Literal["male", "female"]
 HallVector = tuple[float, float, float, float, float]
 
 
@@ -111,27 +111,6 @@ class HallParameters:
     def C(self) -> float:
         """Forbes constant C = 10.4 rho_L / rho_F (kg), about 2.0 kg."""
         return self.forbes_kk * self.rho_L / self.rho_F
-
-
-def rmr_mifflin(sex: Sex, age: float, height_m: float, weight_kg: float) -> float:
-    """Resting metabolic rate (kcal/day), Mifflin-St Jeor (Am J Clin Nutr 1990)."""
-    base = 9.99 * weight_kg + 625.0 * height_m - 4.92 * age
-    return base + 5.0 if sex == "male" else base - 161.0
-
-
-def body_fat_percent(sex: Sex, age: float, height_m: float, weight_kg: float) -> float:
-    """Body fat (% of weight) from age and BMI (Jackson et al., Int J Obes 2002), as bw uses."""
-    log_bmi = math.log(weight_kg / height_m**2)
-    if sex == "male":
-        return 0.14 * age + 37.31 * log_bmi - 103.94
-    return 0.14 * age + 39.96 * log_bmi - 102.01
-
-
-def ecf_silva(sex: Sex, age: float, height_m: float, weight_kg: float) -> float:
-    """Extracellular fluid (kg) at baseline (Silva et al.), as bw uses."""
-    if sex == "male":
-        return 0.025 * age + 9.57 * height_m + 0.191 * weight_kg - 12.4
-    return -4.0 + 5.98 * height_m + 0.167 * weight_kg
 
 
 @dataclass(frozen=True, slots=True)

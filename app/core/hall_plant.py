@@ -21,7 +21,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from app.core import hall
+from app.core import anthropometry, hall
 from app.core.errors import ParameterError
 from app.core.model import Forecast, ScheduleEntry, State
 
@@ -30,7 +30,7 @@ from app.core.model import Forecast, ScheduleEntry, State
 class HallSubject:
     """Who the simulated person is, beyond the scenario's weight, fat and intake."""
 
-    sex: hall.Sex = "male"
+    sex: anthropometry.Sex = "male"
     age: float = 40.0  # years
     height_m: float = 1.80
 
@@ -54,7 +54,7 @@ class HallPlant:
         cls, subject: HallSubject, weight: float, fat: float, ei_bar: float, delta_bar: float = 0.0
     ) -> HallPlant:
         """The person of ``weight`` and ``fat`` kg in balance at ``ei_bar`` kcal/day."""
-        rmr = hall.rmr_mifflin(subject.sex, subject.age, subject.height_m, weight)
+        rmr = anthropometry.rmr_mifflin(subject.sex, subject.age, subject.height_m, weight)
         baseline = hall.HallBaseline.build(
             subject.sex, subject.age, subject.height_m, weight, PAL=ei_bar / rmr,
             fat_mass_kg=fat, energy_intake=ei_bar,

@@ -5,7 +5,8 @@ it); on DXA days the fat mass is measured; the observer moves its estimate from 
 with the commanded inputs of day k-1; the controller computes day k's command from the output (the
 measured weight, or the estimated fat mass); the plant moves to morning k+1 under the command with
 the disturbances applied. Disturbances hit the plant only: controllers and observer see their own
-commands. ``rand`` is uniform on [0, 1), drawn from the passed Generator.
+commands, while the plant, its fluid term included (carbohydrate held at its share of what was
+eaten), is driven by what the subject actually ate. ``rand`` is uniform on [0, 1), drawn from the passed Generator.
 """
 
 from __future__ import annotations
@@ -216,7 +217,7 @@ def run(
             x = hall_plant.compartments(xs)
         else:
             day_plant = plant if r_scale == 1.0 else replace(plant, r_scale=r_scale)
-            x = day_plant.step_day(x, ei_true, delta_true, ci_ratio=EI / cfg.ei_bar)
+            x = day_plant.step_day(x, ei_true, delta_true, ci_ratio=ei_true / cfg.ei_bar)
         u_prev = (EI, delta)
         y_prev, out_prev = y, out
         if on_day is not None:

@@ -16,6 +16,7 @@ from sqlalchemy import (
     String,
     UniqueConstraint,
     event,
+    false,
     text,
 )
 from sqlalchemy.orm import Mapped, mapped_column, relationship
@@ -100,6 +101,9 @@ class Subject(Base):
             name="baseline_intake",
         ),
         CheckConstraint(_between("baseline_activity_delta", 0, 100, False), name="baseline_delta"),
+        CheckConstraint(
+            _between("baseline_physical_activity_level", 1.2, 2.5), name="baseline_pal"
+        ),
         Index(
             "uq_subjects_owner_id_external_id",
             "owner_id",
@@ -125,6 +129,10 @@ class Subject(Base):
     ecf_derived: Mapped[bool]
     baseline_energy_intake_kcal: Mapped[float] = mapped_column(Double)
     baseline_activity_delta: Mapped[float] = mapped_column(Double)
+    # estimated from sex, age, height and weight (app.core.anthropometry) rather than measured
+    fat_estimated: Mapped[bool] = mapped_column(default=False, server_default=false())
+    intake_estimated: Mapped[bool] = mapped_column(default=False, server_default=false())
+    baseline_physical_activity_level: Mapped[float | None] = mapped_column(Double)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(default=utcnow)
     deleted_at: Mapped[datetime | None]
@@ -146,6 +154,11 @@ class Plan(Base):
         CheckConstraint(
             "delta_min >= 0 AND delta_min <= delta_max AND delta_max <= 100", name="delta_bounds"
         ),
+        CheckConstraint(_between("ei_change_weight", 0, 1000), name="ei_change_weight"),
+        CheckConstraint(_between("delta_change_weight", 0, 1e6), name="delta_change_weight"),
+        CheckConstraint(
+            _between("max_lean_fraction_of_loss", 0, 1), name="max_lean_fraction_of_loss"
+        ),
     )
 
     id: Mapped[uuid.UUID] = mapped_column(primary_key=True, default=uuid.uuid4)
@@ -161,6 +174,10 @@ class Plan(Base):
     ei_max: Mapped[float] = mapped_column(Double)
     delta_min: Mapped[float] = mapped_column(Double)
     delta_max: Mapped[float] = mapped_column(Double)
+    # the allocator's day-to-day change weights (None: the defaults) and composition goal
+    ei_change_weight: Mapped[float | None] = mapped_column(Double)
+    delta_change_weight: Mapped[float | None] = mapped_column(Double)
+    max_lean_fraction_of_loss: Mapped[float | None] = mapped_column(Double)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 

@@ -49,22 +49,50 @@ PLAN_EXAMPLE: dict[str, Any] = {
 }
 
 
+PhysicalActivityLevel = Annotated[
+    float,
+    Strict(),
+    Field(
+        ge=1.2,
+        le=2.5,
+        description=(
+            "Physical-activity level (total over resting expenditure, 1.2 bed rest to 2.5 very"
+            " active); the estimated habitual intake is this times the Mifflin-St Jeor resting"
+            " rate. Used only when energy_intake_kcal is left out."
+        ),
+        examples=[1.6],
+    ),
+]
+
+
 class BaselineIn(InputModel):
-    """The subject at steady state on day 0; missing lean/ECF are derived."""
+    """The subject at steady state on day 0. Missing lean/ECF are derived; missing fat mass is
+    estimated from sex, age (birth_date) and BMI (height_cm), missing intake from the resting
+    rate times the activity level (decision 0022); a DXA on the baseline date replaces an
+    estimated fat mass."""
 
     date: IsoDate
     weight_kg: WeightKg
-    fat_mass_kg: MassKg
+    fat_mass_kg: MassKg | None = Field(
+        default=None,
+        description="Fat mass (kg), e.g. by DXA; left out: estimated (needs birth_date and "
+        "height_cm)",
+    )
     lean_mass_kg: MassKg | None = None
     ecf_kg: MassKg | None = None
-    energy_intake_kcal: Annotated[IntakeKcal, Field(gt=0)]
+    energy_intake_kcal: Annotated[IntakeKcal, Field(gt=0)] | None = Field(
+        default=None,
+        description="Habitual energy intake (kcal/day); left out: estimated (needs birth_date "
+        "and height_cm)",
+    )
+    physical_activity_level: PhysicalActivityLevel = 1.6
     activity_delta: ActivityDelta = 0.0
 
     @field_validator("fat_mass_kg")
     @classmethod
-    def _fat_below_weight(cls, value: float, info: ValidationInfo) -> float:
+    def _fat_below_weight(cls, value: float | None, info: ValidationInfo) -> float | None:
         weight = info.data.get("weight_kg")
-        if weight is not None and value >= weight:
+        if value is not None and weight is not None and value >= weight:
             raise ValueError(f"must be below weight_kg ({weight} kg)")
         return value
 
@@ -153,6 +181,32 @@ class SubjectUpdate(InputModel):
         return self
 
 
+Source = Literal["measured", "estimated", "derived"]
+
+
+class FigureSource(ReadModel):
+    """Where one baseline figure comes from."""
+
+    source: Source = Field(
+        description="measured (given, or a DXA on the baseline date), estimated (a published "
+        "equation) or derived (the remainder of the weight)"
+    )
+    equation: str | None = Field(
+        default=None,
+        description="The equation, when not measured: jackson-2002-bmi-age (body fat from age "
+        "and BMI), mifflin-st-jeor-1990-x-pal (resting rate times activity level), "
+        "ecf-25/70-of-fat-free-mass, weight-minus-fat-and-ecf; publications in decision 0022",
+        examples=["jackson-2002-bmi-age"],
+    )
+
+
+class BaselineSources(ReadModel):
+    fat_mass_kg: FigureSource
+    lean_mass_kg: FigureSource
+    ecf_kg: FigureSource
+    energy_intake_kcal: FigureSource
+
+
 class BaselineRead(ReadModel):
     date: date
     weight_kg: float
@@ -162,7 +216,11 @@ class BaselineRead(ReadModel):
     lean_derived: bool
     ecf_derived: bool
     energy_intake_kcal: float
+    physical_activity_level: float | None = Field(
+        description="The activity level the intake was estimated with (None: intake measured)"
+    )
     activity_delta: float
+    sources: BaselineSources
 
 
 class Range(ReadModel):

@@ -31,7 +31,7 @@ from app.schemas.day import (
 )
 from app.schemas.estimate import EstimateRead, RecommendationRead
 from app.schemas.measurement import MeasurementCreate, MeasurementRead
-from app.services import estimation, idempotency
+from app.services import estimation, idempotency, subjects
 
 MAX_FUTURE_DAYS = 1
 MAX_DAILY_WEIGHT_CHANGE_KG = 5.0
@@ -319,6 +319,8 @@ def _store_measurement(
         raise ValidationProblem.single(
             ["body", field], f"fat (+ lean) mass must be below the body weight ({weight:.1f} kg)"
         )
+    if payload.date == subject.baseline_date:
+        subjects.measured_baseline_fat(subject, payload.fat_mass_kg, payload.lean_mass_kg)
     row = Measurement(
         subject_id=subject.id,
         date=payload.date,

@@ -9,6 +9,7 @@ from datetime import UTC, date, datetime
 
 from sqlalchemy.orm import Session
 
+from app.core import anthropometry
 from app.core.errors import ParameterError, PlanError
 from app.core.parameters import Baseline
 from app.core.trajectory import CubicReference
@@ -20,7 +21,9 @@ from app.errors import Conflict, InvalidPlan, PreconditionFailed, ValidationProb
 from app.schemas.common import Page
 from app.schemas.subject import (
     BaselineRead,
+    BaselineSources,
     BoundsRead,
+    FigureSource,
     PlanIn,
     PlanRead,
     Range,
@@ -68,6 +71,22 @@ def check_if_match(if_match: str | None, current: str) -> None:
         )
 
 
+_MEASURED = FigureSource(source="measured")
+_DERIVED_LEAN = FigureSource(source="derived", equation="weight-minus-fat-and-ecf")
+_DERIVED_ECF = FigureSource(source="derived", equation="ecf-25/70-of-fat-free-mass")
+_ESTIMATED_FAT = FigureSource(source="estimated", equation=anthropometry.FAT_EQUATION)
+_ESTIMATED_INTAKE = FigureSource(source="estimated", equation=anthropometry.INTAKE_EQUATION)
+
+
+def _sources(subject: Subject) -> BaselineSources:
+    return BaselineSources(
+        fat_mass_kg=_ESTIMATED_FAT if subject.fat_estimated else _MEASURED,
+        lean_mass_kg=_DERIVED_LEAN if subject.lean_derived else _MEASURED,
+        ecf_kg=_DERIVED_ECF if subject.ecf_derived else _MEASURED,
+        energy_intake_kcal=_ESTIMATED_INTAKE if subject.intake_estimated else _MEASURED,
+    )
+
+
 def view(subject: Subject, plan: Plan) -> SubjectRead:
     return SubjectRead(
         id=subject.id,
@@ -84,7 +103,9 @@ def view(subject: Subject, plan: Plan) -> SubjectRead:
             lean_derived=subject.lean_derived,
             ecf_derived=subject.ecf_derived,
             energy_intake_kcal=subject.baseline_energy_intake_kcal,
+            physical_activity_level=subject.baseline_physical_activity_level,
             activity_delta=subject.baseline_activity_delta,
+            sources=_sources(subject),
         ),
         plan=PlanRead(
             version=plan.version,
@@ -104,16 +125,80 @@ def view(subject: Subject, plan: Plan) -> SubjectRead:
     )
 
 
+def _age_years(birth_date: date, on: date) -> float:
+    return (on - birth_date).days / 365.25
+
+
+def _estimated_figures(payload: SubjectCreate) -> tuple[float, float]:
+    """(fat kg, intake kcal/day): the given ones, the missing ones by the published equations
+    (app.core.anthropometry) from sex, age at the baseline date, height and weight."""
+    b = payload.baseline
+    fat, intake = b.fat_mass_kg, b.energy_intake_kcal
+    if fat is not None and intake is not None:
+        return fat, intake
+    missing = "fat_mass_kg" if fat is None else "energy_intake_kcal"
+    for name in ("birth_date", "height_cm"):
+        if getattr(payload, name) is None:
+            raise ValidationProblem.single(
+                ["body", name], f"required when baseline.{missing} is not given (it is estimated)"
+            )
+    assert payload.birth_date is not None and payload.height_cm is not None
+    args = (
+        payload.sex,
+        _age_years(payload.birth_date, b.date),
+        payload.height_cm / 100.0,
+        b.weight_kg,
+    )
+    try:
+        if fat is None:
+            fat = anthropometry.fat_mass(*args)
+        if intake is None:
+            intake = anthropometry.steady_state_intake(*args, pal=b.physical_activity_level)
+    except ParameterError as exc:
+        raise ValidationProblem.single(["body", "baseline", exc.field], exc.message) from exc
+    return fat, intake
+
+
 def _baseline(payload: SubjectCreate) -> Baseline:
     b = payload.baseline
+    _check_birth_date(payload.birth_date, b.date)
+    fat, intake = _estimated_figures(payload)
     try:
         return Baseline.from_weight(
-            b.weight_kg, b.fat_mass_kg, b.energy_intake_kcal, b.activity_delta,
-            L=b.lean_mass_kg, ECF=b.ecf_kg,
+            b.weight_kg, fat, intake, b.activity_delta, L=b.lean_mass_kg, ECF=b.ecf_kg,
         )  # fmt: skip
     except ParameterError as exc:
         field = _BASELINE_FIELDS.get(exc.field, exc.field)
         raise ValidationProblem.single(["body", "baseline", field], exc.message) from exc
+
+
+def measured_baseline_fat(subject: Subject, fat_kg: float, lean_kg: float | None) -> bool:
+    """A DXA on the baseline date replaces an estimated baseline fat (and lean, if measured);
+    derived lean/ECF are derived again. False (nothing changed) when the fat was measured.
+
+    Raises ValidationProblem at ``fat_mass_kg``/``lean_mass_kg`` when the compartments no longer
+    fit the baseline weight."""
+    if not subject.fat_estimated:
+        return False
+    given_lean = lean_kg if lean_kg is not None else (
+        None if subject.lean_derived else subject.baseline_lean_mass_kg
+    )  # fmt: skip
+    given_ecf = None if subject.ecf_derived else subject.baseline_ecf_kg
+    try:
+        baseline = Baseline.from_weight(
+            subject.baseline_weight_kg, fat_kg, subject.baseline_energy_intake_kcal,
+            subject.baseline_activity_delta, L=given_lean, ECF=given_ecf,
+        )  # fmt: skip
+    except ParameterError as exc:
+        field = "lean_mass_kg" if exc.field in ("L", "lean_mass_kg") else "fat_mass_kg"
+        raise ValidationProblem.single(["body", field], exc.message) from exc
+    subject.baseline_fat_mass_kg = baseline.F
+    subject.baseline_lean_mass_kg = baseline.L
+    subject.baseline_ecf_kg = baseline.ECF
+    subject.lean_derived = given_lean is None
+    subject.fat_estimated = False
+    subject.updated_at = utcnow()
+    return True
 
 
 def _default_slope(output: str, gap_kg: float, horizon_days: int) -> float:
@@ -186,7 +271,6 @@ def create_subject(
     """Store a subject (missing lean/ECF derived and marked) with plan version 1. Commits; a
     retry with the same ``key`` answers the stored response."""
     baseline = _baseline(payload)
-    _check_birth_date(payload.birth_date, payload.baseline.date)
     with write_transaction(session):
         claim = idempotency.claim(session, owner.id, None, key, "subjects", payload)
         if claim is not None and claim.replay is not None:
@@ -209,6 +293,10 @@ def _store_subject(
         baseline_lean_mass_kg=baseline.L, baseline_ecf_kg=baseline.ECF,
         lean_derived=b.lean_mass_kg is None, ecf_derived=b.ecf_kg is None,
         baseline_energy_intake_kcal=baseline.EI, baseline_activity_delta=baseline.delta,
+        fat_estimated=b.fat_mass_kg is None, intake_estimated=b.energy_intake_kcal is None,
+        baseline_physical_activity_level=(
+            b.physical_activity_level if b.energy_intake_kcal is None else None
+        ),
     )  # fmt: skip
     session.add(subject)
     session.flush()

@@ -76,3 +76,15 @@ def test_soft_fallback_reports_saturated_days_with_tight_activity_bounds() -> No
 def test_unknown_scenario_is_a_key_error() -> None:
     with pytest.raises(KeyError):
         configure("no-such-scenario")
+
+
+def test_the_intake_disturbance_reaches_the_fluid_compartment() -> None:
+    # TDC commands the habitual intake every day; the subject eats up to 2% more. With the
+    # carbohydrate ratio of what was eaten (ci > 1 on most days) ECF rises above its baseline
+    # value by about zeta_ci / zeta_Na * 1% = 0.013 kg on average; driven by the commanded
+    # intake (ci = 1) it would stay at exactly 25 kg.
+    cfg = replace(configure("tdc-body-mass", horizon_days=100), duration_days=60)
+    ecf = run(cfg, np.random.default_rng(0)).x[:, 2]
+    assert ecf[0] == 25.0
+    assert ecf[10:].min() > 25.0
+    assert 0.005 < float(np.mean(ecf[10:] - 25.0)) < 0.03
