@@ -6,7 +6,8 @@ with the commanded inputs of day k-1; the controller computes day k's command fr
 measured weight, or the estimated fat mass); the plant moves to morning k+1 under the command with
 the disturbances applied. Disturbances hit the plant only: controllers and observer see their own
 commands, while the plant, its fluid term included (carbohydrate held at its share of what was
-eaten), is driven by what the subject actually ate. ``rand`` is uniform on [0, 1), drawn from the passed Generator.
+eaten), is driven by what the subject actually ate. ``rand`` is uniform on [0, 1), drawn from
+the passed Generator.
 """
 
 from __future__ import annotations

@@ -142,7 +142,8 @@ def _estimated_figures(payload: SubjectCreate) -> tuple[float, float]:
             raise ValidationProblem.single(
                 ["body", name], f"required when baseline.{missing} is not given (it is estimated)"
             )
-    assert payload.birth_date is not None and payload.height_cm is not None
+    assert payload.birth_date is not None
+    assert payload.height_cm is not None
     args = (
         payload.sex,
         _age_years(payload.birth_date, b.date),
