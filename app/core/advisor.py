@@ -7,11 +7,14 @@ baseline, the plan and the logs. Only that day's QP is solved; past advice is ne
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Literal, Protocol, TypeVar
 
-from app.core.allocation import AllocationLimits, Allocator, ei_lower_bound
+import numpy as np
+
+from app.core.allocation import AllocationLimits, Allocator, Smoothing, ei_lower_bound
 from app.core.control import (
     AllocationGains,
     DeltaBounds,
@@ -55,21 +58,44 @@ class SafetyRails:
     """Limits every recommendation respects whatever the controller asks.
 
     ``max_ei_step`` (kcal/day) and ``max_delta_step`` (kcal/kg/day) cap the change from the
-    previous day's applied input; ``stale_weight_days`` is how old the latest weigh-in may be
-    before the advice is ``insufficient_data`` (inputs held instead of a new command).
+    previous day's applied input, inside the plan's bounds (a rail never pushes the advice out
+    of them); ``stale_weight_days`` is how old the latest weigh-in may be before the advice is
+    ``insufficient_data`` (inputs held instead of a new command). ``clinical_floor`` (kcal/day)
+    is the lowest intake ever advised, whatever the plan's bounds; ``max_weekly_loss`` the
+    largest planned loss of body mass per week as a share of the body mass (the allocation
+    controllers never ask for a faster one).
     """
 
     max_ei_step: float = 300.0
     max_delta_step: float = 5.0
     stale_weight_days: int = 7
+    clinical_floor: float = 1200.0
+    max_weekly_loss: float = 0.01
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.clinical_floor) and self.clinical_floor >= 0):
+            raise ParameterError("clinical_floor", f"must be >= 0, got {self.clinical_floor!r}")
+        if not (math.isfinite(self.max_weekly_loss) and 0 < self.max_weekly_loss <= 0.05):
+            raise ParameterError(
+                "max_weekly_loss", f"must be in (0, 0.05], got {self.max_weekly_loss!r}"
+            )
         if not self.max_ei_step > 0:
             raise ParameterError("max_ei_step", f"must be > 0, got {self.max_ei_step!r}")
         if not self.max_delta_step > 0:
             raise ParameterError("max_delta_step", f"must be > 0, got {self.max_delta_step!r}")
         if self.stale_weight_days < 1:
             raise ParameterError("stale_weight_days", "must be >= 1")
+
+
+DEFAULT_CHANGE_WEIGHTS: tuple[float, float] = (200.0, 2e6)
+"""The allocation controllers' day-to-day change weights R: per (kcal/day)^2 and per
+(kcal/kg/day)^2 (:class:`app.core.allocation.Smoothing`). 1000 times the habit weights W
+(0.2, 1000) with their 1:10^4 ratio kept (a change of 50 kcal/day costs as much as one of 0.5
+kcal/kg/day), so the pull back to the habit is 0.1% a day (decision 0022)."""
+
+DEFAULT_TRACKING: float = 0.05
+"""Share-setting weight of the demanded slope when the change is penalised: each day the advice
+moves about 5% of the way to the slope the feedback law asks (decision 0022)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -88,10 +114,16 @@ class PlanSpec:
     switching_gains: SwitchingGains = field(default_factory=SwitchingGains)
     allocation_gains: AllocationGains = field(default_factory=AllocationGains)
     rails: SafetyRails = field(default_factory=SafetyRails)
+    change_weights: tuple[float, float] | None = DEFAULT_CHANGE_WEIGHTS
+    tracking: float = DEFAULT_TRACKING
+    max_lean_fraction_of_loss: float | None = None
 
     def __post_init__(self) -> None:
         if not self.ei_min <= self.ei_max:
             raise ParameterError("energy_intake_kcal.min", "must be <= energy_intake_kcal.max")
+        f = self.max_lean_fraction_of_loss
+        if f is not None and not 0.0 < f <= 1.0:
+            raise ParameterError("max_lean_fraction_of_loss", f"must be in (0, 1], got {f!r}")
 
     @property
     def start_day(self) -> int:
@@ -138,6 +170,10 @@ class AdviceInputs:
         The latest weighed morning on or before the advised one.
     previous_inputs : tuple of float
         (EI, delta) that drove the day before.
+    previous_advice : tuple of float or None
+        (EI, delta) advised for the day before, if any: the allocation controllers' daily rails
+        and change penalty start from it (a subject who under-logs is not walked down to the
+        floor by his own logs); else from ``previous_inputs``.
     """
 
     estimate: StateEstimate
@@ -145,6 +181,7 @@ class AdviceInputs:
     memory: float
     last_weighed: int | None
     previous_inputs: tuple[float, float]
+    previous_advice: tuple[float, float] | None = None
 
 
 def output_of(output: Output, estimate: StateEstimate) -> float:
@@ -253,13 +290,8 @@ def advise_from(
     if stale or day < plan.start_day:
         return _held(day, prev_ei, prev_delta, est, yd, y, plan, "insufficient_data")
 
-    delta_box = DeltaBounds(
-        max(plan.delta_bounds.lower, prev_delta - plan.rails.max_delta_step),
-        min(
-            plan.delta_bounds.upper,
-            max(plan.delta_bounds.lower, prev_delta + plan.rails.max_delta_step),
-        ),
-    )
+    delta_box = DeltaBounds(*_railed(plan.delta_bounds.lower, plan.delta_bounds.upper,
+                                     prev_delta, plan.rails.max_delta_step))  # fmt: skip
     t_plan = day - plan.start_day
     if plan.controller in ("tdc", "switching"):
         if plan.controller == "tdc":
@@ -274,25 +306,37 @@ def advise_from(
         bounds = _active_delta(delta, delta_box) if clipped else ()
         status: Status = "saturated" if clipped else "ok"
         weight = est.measured_weight or est.weight
-        box = (base.EI, base.EI, delta_box.lower, delta_box.upper)
-        return Advice(day, base.EI, delta, delta * weight, yd, y, plan.controller, status,
+        ei = max(base.EI, plan.rails.clinical_floor)
+        if ei > base.EI:
+            bounds = (*bounds, "clinical_floor")
+        box = (ei, ei, delta_box.lower, delta_box.upper)
+        return Advice(day, ei, delta, delta * weight, yd, y, plan.controller, status,
                       bounds, 0.0, box)  # fmt: skip
 
     if allocator is None:
         raise ParameterError("allocator", "the allocation controllers need an allocator")
+    if inputs.previous_advice is not None:
+        prev_ei, prev_delta = inputs.previous_advice
+        delta_box = DeltaBounds(*_railed(plan.delta_bounds.lower, plan.delta_bounds.upper,
+                                         prev_delta, plan.rails.max_delta_step))  # fmt: skip
     y_bm = est.measured_weight if est.measured_weight is not None else est.weight
     integral = memory_after(plan, inputs.memory, day, y)
     mode: Literal["fl", "smc"] = "fl" if plan.controller == "allocation_fl" else "smc"
     A, b = allocation_demand(model, plan.output, est.x, y_bm, ref.slope(day), e, mode,
                              plan.allocation_gains, integral)  # fmt: skip
-    rho1 = plan.ei_max - plan.ei_min
-    ei_low = ei_lower_bound(float(t_plan), plan.ei_max, rho1, plan.ei_rho2, plan.ei_tau)
-    ei_lo = max(ei_low, prev_ei - plan.rails.max_ei_step)
-    ei_hi = min(plan.ei_max, prev_ei + plan.rails.max_ei_step)
-    ei_lo = min(ei_lo, ei_hi)
+    b, limited = _safe_slope(model, plan, est, y_bm, b)
+    # The plan's floor that day and the clinical floor; the daily rails only inside them.
+    floor = max(plan_floor(plan, day), plan.rails.clinical_floor)
+    ei_lo, ei_hi = _railed(floor, max(plan.ei_max, floor), prev_ei, plan.rails.max_ei_step)
     limits = AllocationLimits(ei_min=ei_lo, ei_max=ei_hi, delta_min=delta_box.lower,
                               delta_max=delta_box.upper)  # fmt: skip
-    res = allocator.solve(A, b, (base.EI, 0.0), limits)
+    smoothing = None
+    if plan.change_weights is not None:
+        smoothing = Smoothing((prev_ei, prev_delta), plan.change_weights, plan.tracking)
+    res = allocator.solve(A, b, (base.EI, 0.0), limits, smoothing)
+    bounds = res.active_bounds
+    if "ei_min" in bounds and floor > plan_floor(plan, day) and ei_lo == floor:
+        bounds = (*bounds, "clinical_floor")
     return Advice(
         day=day,
         energy_intake=res.energy_intake,
@@ -302,10 +346,57 @@ def advise_from(
         output=y,
         controller=plan.controller,
         status=res.status,
-        active_bounds=res.active_bounds,
+        active_bounds=(*bounds, *limited),
         residual_slope=res.residual,
         limits=(ei_lo, ei_hi, delta_box.lower, delta_box.upper),
     )
+
+
+def _railed(low: float, high: float, previous: float, step: float) -> tuple[float, float]:
+    """The bounds ``[low, high]`` narrowed to ``previous +- step``; when the rail lies wholly
+    outside them (yesterday far out of the plan's range), the nearest bound alone: a rail never
+    pushes the advice out of the plan's bounds."""
+    lo, hi = max(low, previous - step), min(high, previous + step)
+    if lo <= hi:
+        return lo, hi
+    edge = low if previous + step < low else high
+    return edge, edge
+
+
+def _safe_slope(
+    model: ControlModel, plan: PlanSpec, est: StateEstimate, y_bm: float, b: float
+) -> tuple[float, tuple[str, ...]]:
+    """The demanded slope ``b`` (of ``A u = b``) raised so that the output's slope stays within
+    the weekly loss cap (and at zero when the lean share of a loss exceeds the plan's goal);
+    with the names of the limits that raised it.
+
+    The output's slope is ``C f + A u``. Body mass: at least ``-max_weekly_loss * BM / 7``; fat
+    mass: that times fat's share of the fat and lean an intake change moves (``g``'s first column). The
+    model's lean share of a loss, ``g_L / (g_F + g_L)`` for intake, depends on the fat mass only
+    (Forbes), so a goal it exceeds can only be kept by not losing more (slope >= 0)."""
+    g = model.g(est.x, y_bm)
+    f = model.f(est.x, y_bm)
+    row = (1.0, 1.0, 1.0) if plan.output == "body_mass" else (1.0, 0.0, 0.0)
+    Cf = float(np.dot(row, f))
+    share = 1.0 if plan.output == "body_mass" else float(g[0, 0] / (g[0, 0] + g[1, 0]))
+    limited: list[str] = []
+    cap = -plan.rails.max_weekly_loss * y_bm / 7.0 * share - Cf
+    if b < cap:
+        b = cap
+        limited.append("max_weekly_loss")
+    goal = plan.max_lean_fraction_of_loss
+    if goal is not None and float(g[1, 0] / (g[0, 0] + g[1, 0])) > goal and b < -Cf:
+        b = -Cf
+        limited.append("max_lean_fraction_of_loss")
+    return b, tuple(limited)
+
+
+def plan_floor(plan: PlanSpec, day: int) -> float:
+    """The plan's intake floor on ``day`` (kcal/day): from EI max on the plan's first day down
+    to EI min with the plan's time constant (:func:`ei_lower_bound`)."""
+    t_plan = max(0.0, float(day - plan.start_day))
+    return ei_lower_bound(t_plan, plan.ei_max, plan.ei_max - plan.ei_min, plan.ei_rho2,
+                          plan.ei_tau)  # fmt: skip
 
 
 def _active_delta(delta: float, box: DeltaBounds) -> tuple[str, ...]:

@@ -181,6 +181,48 @@ class AllocationResult:
         return np.array([self.energy_intake, self.delta], dtype=np.float64)
 
 
+@dataclass(frozen=True, slots=True)
+class Smoothing:
+    """A penalty on the day-to-day change of the input, with the demanded slope made soft.
+
+    The objective becomes ``1/2 (u - u_bar)^T W (u - u_bar) + 1/2 (u - u_prev)^T R (u - u_prev)
+    + tracking/2 (A u - b)^2 / (A W'^-1 A^T)`` with ``W' = W + R``: the same QP with weights
+    ``W'`` centred on ``(W u_bar + R u_prev) / W'``, whose slope is soft with the dimensionless
+    weight ``tracking``. Each day the input moves from that centre a share
+    ``tracking / (1 + tracking)`` of the way (in the ``W'`` metric) to the line ``A u = b``: a
+    demand that swings from day to day (a noisy weigh-in times the feedback gain) moves the
+    advice by that share only, and a steady one is reached over ``(1 + tracking) / tracking``
+    days. ``R`` much larger than ``W`` keeps the pull back to the habit small.
+
+    Parameters
+    ----------
+    previous : tuple of float
+        ``u_prev``, yesterday's input [EI, delta].
+    weights : tuple of float
+        Diagonal of R, per (kcal/day)^2 and per (kcal/kg/day)^2, both > 0.
+    tracking : float
+        Dimensionless weight of the slope residual, > 0.
+    """
+
+    previous: tuple[float, float]
+    weights: tuple[float, float] = (200.0, 2e6)
+    tracking: float = 0.05
+
+    def __post_init__(self) -> None:
+        _check_weights(self.weights)
+        _as_pair("previous", self.previous, allow_row=False)
+        if not (math.isfinite(self.tracking) and self.tracking > 0.0):
+            raise ParameterError("tracking", f"must be finite and > 0, got {self.tracking!r}")
+
+    def apply(self, weights: FloatArray, u_bar: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """The weights ``W + R`` and the centre ``(W u_bar + R u_prev) / (W + R)``."""
+        r = np.asarray(self.weights, dtype=np.float64)
+        total = weights + r
+        centre = (weights * _as_pair("u_bar", u_bar, allow_row=False) + r * np.asarray(
+            self.previous, dtype=np.float64)) / total  # fmt: skip
+        return total, centre
+
+
 def ei_lower_bound(
     t_days: float, ei_bar: float, rho1: float = 500.0, rho2: float = 1.0, tau: float = 5.0
 ) -> float:
@@ -373,6 +415,13 @@ def _result(
     )
 
 
+def _smoothed_status(inst: _Instance, active: tuple[str, ...]) -> Status:
+    """A smoothed day is saturated when a bound stops the advice short of a slope the box
+    cannot deliver; a demand out of reach that the day's step does not even get to the bound
+    (one noisy weigh-in) is not saturation."""
+    return "saturated" if active and not _reachable(inst) else "ok"
+
+
 def _degenerate_result(inst: _Instance) -> AllocationResult:
     """No slope authority: keep the closest point to u_bar; ok only if the slope is already met."""
     u = np.clip(inst.u_bar, inst.lower, inst.upper)
@@ -452,6 +501,7 @@ def solve_closed_form(
     weights: tuple[float, float] = DEFAULT_WEIGHTS,
     *,
     penalty: float = DEFAULT_PENALTY,
+    smoothing: Smoothing | None = None,
 ) -> AllocationResult:
     """Solve the allocation QP exactly (no solver); the oracle for :class:`Allocator`.
 
@@ -474,6 +524,9 @@ def solve_closed_form(
         Diagonal of W, both > 0.
     penalty : float
         Dimensionless weight of the soft form's residual (same meaning as in :class:`Allocator`).
+    smoothing : Smoothing or None
+        A day-to-day change penalty with a soft slope (:class:`Smoothing`): the status is then
+        ``"saturated"`` only when no input in the box delivers the slope.
 
     Returns
     -------
@@ -487,12 +540,18 @@ def solve_closed_form(
     ParameterError
         If an input is not finite, or a weight or the penalty is not positive.
     """
-    sqrt_w = np.sqrt(_check_weights(weights))
+    w = _check_weights(weights)
     if not (math.isfinite(penalty) and penalty > 0.0):
         raise ParameterError("penalty", f"must be finite and > 0, got {penalty!r}")
-    inst = _prepare(A, b, u_bar, limits, sqrt_w)
+    if smoothing is not None:
+        w, u_bar = smoothing.apply(w, u_bar)
+    inst = _prepare(A, b, u_bar, limits, np.sqrt(w))
     if inst.degenerate:
         return _degenerate_result(inst)
+    if smoothing is not None:
+        z = _soft_closed_form(inst, smoothing.tracking)
+        result = _result(inst, inst.to_u(z), "ok", "closed_form")
+        return replace(result, status=_smoothed_status(inst, result.active_bounds))
     z = _hard_closed_form(inst) if _reachable(inst) else None
     if z is not None:
         return _result(inst, inst.to_u(z), "ok", "closed_form")
@@ -736,9 +795,19 @@ class Allocator:
         return self._hard, self._soft
 
     def solve(
-        self, A: npt.ArrayLike, b: float, u_bar: npt.ArrayLike, limits: AllocationLimits
+        self,
+        A: npt.ArrayLike,
+        b: float,
+        u_bar: npt.ArrayLike,
+        limits: AllocationLimits,
+        smoothing: Smoothing | None = None,
     ) -> AllocationResult:
         """Allocate one day's input; never fails because the bounds cannot deliver the slope.
+
+        With ``smoothing`` (:class:`Smoothing`) the day-to-day change is penalised and the slope
+        is soft: the soft form is solved with the smoothing's weights, centre and tracking
+        weight, and the status is ``"saturated"`` only when no input in the box delivers the
+        slope.
 
         If the box can reach the slope, solves the hard form. Otherwise, or if the hard form
         reports ``infeasible`` or ``infeasible_inaccurate``, solves the soft form, polishes its
@@ -757,6 +826,8 @@ class Allocator:
             Habitual input ``[EI_bar, delta_bar]``.
         limits : AllocationLimits
             The day's bounds.
+        smoothing : Smoothing or None
+            The change penalty and soft slope, or None (the paper's QP).
 
         Returns
         -------
@@ -771,6 +842,8 @@ class Allocator:
         SolverFailure
             If Clarabel fails for any reason other than infeasibility.
         """
+        if smoothing is not None:
+            return self._solve_smoothed(A, b, u_bar, limits, smoothing)
         inst = _prepare(A, b, u_bar, limits, self._sqrt_w)
         if inst.degenerate:
             return _degenerate_result(inst)
@@ -790,6 +863,29 @@ class Allocator:
             solver_status=soft.solver_status,
             inaccurate=soft.inaccurate or polished.inaccurate,
         )
+
+    def _solve_smoothed(
+        self,
+        A: npt.ArrayLike,
+        b: float,
+        u_bar: npt.ArrayLike,
+        limits: AllocationLimits,
+        smoothing: Smoothing,
+    ) -> AllocationResult:
+        """The soft form with the smoothing's metric, centre and tracking weight (see
+        :class:`Smoothing`); polished like a saturated day."""
+        w, centre = smoothing.apply(np.square(self._sqrt_w), u_bar)
+        inst = _prepare(A, b, centre, limits, np.sqrt(w))
+        if inst.degenerate:
+            return _degenerate_result(inst)
+        with self._lock:
+            self._assign(inst, smoothing.tracking)
+            status, z = self._run(self._soft)
+            soft = self._accept(inst, status, z, "saturated")
+            polished = None if z is None else self._polish(inst, z)
+        result = soft if polished is None else replace(polished, solver_status=soft.solver_status)
+        outcome = _smoothed_status(inst, result.active_bounds)
+        return replace(result, status=outcome, inaccurate=result.inaccurate or polished is None)
 
     def solve_hard(
         self, A: npt.ArrayLike, b: float, u_bar: npt.ArrayLike, limits: AllocationLimits
@@ -849,6 +945,7 @@ class Allocator:
         to its usual accuracy. ``t`` is clipped onto the slopes the box can reach.
         """
         reach_lo, reach_hi = inst.reach
+        self._set(self._row, inst.row)
         self._set(self._rhs, min(max(float(inst.row @ z_soft), reach_lo), reach_hi))
         try:
             status, z = self._run(self._hard)
@@ -862,12 +959,17 @@ class Allocator:
             inst, inst.to_u(z), "saturated", status, inaccurate=status == cp.OPTIMAL_INACCURATE
         )
 
-    def _assign(self, inst: _Instance) -> None:
-        self._set(self._row, inst.row)
-        self._set(self._rhs, inst.rhs)
+    def _assign(self, inst: _Instance, penalty: float | None = None) -> None:
+        """Set the parameters for ``inst``. A ``penalty`` other than the soft form's compiled
+        one is had by scaling the row and right-hand side by sqrt(penalty / self.penalty)
+        (the row parameter need not be a unit vector)."""
+        k = 1.0 if penalty is None else math.sqrt(penalty / self.penalty)
+        self._set(self._row, k * inst.row)
+        self._set(self._rhs, k * inst.rhs)
         self._set(self._z_mid, 0.5 * (inst.z_lower + inst.z_upper))
         self._set(self._z_half, np.maximum(0.5 * (inst.z_upper - inst.z_lower), 0.0))
-        self._set(self._soft_scale, 1.0 / (1.0 + self.penalty * inst.min_residual))
+        p = self.penalty if penalty is None else penalty
+        self._set(self._soft_scale, 1.0 / (1.0 + p * inst.min_residual))
 
     def _set(self, param: cp.Parameter, value: FloatArray | float) -> None:
         """Give a parameter its value for the next solve. The direct path reads ``_values``;
