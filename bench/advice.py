@@ -24,14 +24,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from app.core import advisor  # noqa: E402
-from app.core.allocation import Allocator  # noqa: E402
-from app.core.control import DeltaBounds  # noqa: E402
-from app.core.hall_plant import HallPlant, HallSubject  # noqa: E402
-from app.core.model import ControlModel, Plant  # noqa: E402
-from app.core.observer import Measurement, StateEstimate, observer_day  # noqa: E402
-from app.core.parameters import Baseline, ModelParameters, ObserverGains  # noqa: E402
-from app.core.trajectory import CubicReference  # noqa: E402
+from app.core import advisor
+from app.core.allocation import Allocator
+from app.core.control import DeltaBounds
+from app.core.hall_plant import HallPlant, HallSubject
+from app.core.model import ControlModel, Plant
+from app.core.observer import Measurement, StateEstimate, observer_day
+from app.core.parameters import Baseline, ModelParameters, ObserverGains
+from app.core.trajectory import CubicReference
 
 
 @dataclass(frozen=True)

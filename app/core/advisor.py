@@ -292,7 +292,6 @@ def advise_from(
 
     delta_box = DeltaBounds(*_railed(plan.delta_bounds.lower, plan.delta_bounds.upper,
                                      prev_delta, plan.rails.max_delta_step))  # fmt: skip
-    t_plan = day - plan.start_day
     if plan.controller in ("tdc", "switching"):
         if plan.controller == "tdc":
             y_prev = inputs.previous_output
@@ -371,9 +370,10 @@ def _safe_slope(
     with the names of the limits that raised it.
 
     The output's slope is ``C f + A u``. Body mass: at least ``-max_weekly_loss * BM / 7``; fat
-    mass: that times fat's share of the fat and lean an intake change moves (``g``'s first column). The
-    model's lean share of a loss, ``g_L / (g_F + g_L)`` for intake, depends on the fat mass only
-    (Forbes), so a goal it exceeds can only be kept by not losing more (slope >= 0)."""
+    mass: that times fat's share of the fat and lean an intake change moves (``g``'s first
+    column). The model's lean share of a loss, ``g_L / (g_F + g_L)`` for intake, depends on the
+    fat mass only (Forbes), so a goal it exceeds can only be kept by not losing more (slope >=
+    0)."""
     g = model.g(est.x, y_bm)
     f = model.f(est.x, y_bm)
     row = (1.0, 1.0, 1.0) if plan.output == "body_mass" else (1.0, 0.0, 0.0)

@@ -25,7 +25,7 @@ from app.core.scenarios import configure
 from app.core.simulation import SimulationResult, run
 from app.core.trajectory import CubicReference
 
-WIDE = SafetyRails(max_ei_step=1e9, max_delta_step=1e9, stale_weight_days=7)
+WIDE = SafetyRails(max_ei_step=1e9, max_delta_step=1e9, stale_weight_days=7, max_weekly_loss=0.05)
 
 
 def _history(r: SimulationResult, upto: int, weights: np.ndarray) -> list[StateEstimate]:
@@ -62,8 +62,10 @@ def test_allocation_advice_equals_the_simulator_qp() -> None:
     r, model, w = _setup("allocation-smc")
     cfg = r.config
     ref = CubicReference(cfg.y0, cfg.s0, cfg.y1, cfg.s1, float(cfg.horizon_days))
+    # the paper's QP: no change penalty
     plan = PlanSpec(cfg.output, cfg.controller, ref, cfg.ei_bar - 500.0, cfg.ei_bar,
-                    delta_bounds=DeltaBounds(0.0, 30.0), rails=WIDE)  # fmt: skip
+                    delta_bounds=DeltaBounds(0.0, 30.0), rails=WIDE,
+                    change_weights=None)  # fmt: skip
     applied = {k: (float(r.energy_intake[k]), float(r.delta[k])) for k in range(60)}
     allocator = Allocator()
     for day in (3, 20, 59):
@@ -154,3 +156,75 @@ def test_memory_after_follows_each_controller() -> None:
     sw = replace(spec, controller="switching", switching_gains=SwitchingGains())
     step = switching(0.5, ref.y0, 101.0, 101.0 - ref.y1, sw.switching_gains, sw.delta_bounds)
     assert memory_after(sw, 0.5, 12, 101.0) == step.integral
+
+
+def _clinic(
+    ei_min: float = 1200.0, ei_max: float = 2300.0, **kw: object
+) -> tuple[ControlModel, PlanSpec, StateEstimate]:
+    base = Baseline(30.0, 45.0, 25.0, EI=ei_max)
+    model = ControlModel.fitted(ModelParameters(), base, 10.0, 35.0)
+    ref = CubicReference(100.0, -0.05, 90.0, 0.0, 200.0)
+    plan = PlanSpec("body_mass", "allocation_fl", ref, ei_min, ei_max, **kw)  # type: ignore[arg-type]
+    est = StateEstimate(40, 30.0, 45.0, 25.0, 100.0, 0.0, None, False, 0.0)
+    return model, plan, est
+
+
+def test_a_logged_700_kcal_day_never_takes_the_advice_below_the_plan_floor() -> None:
+    # bounds [1200, 2300]; yesterday 700 kcal logged: the rail (700 + 300) lies below the plan's
+    # floor, which wins (the advice used to be 1000 kcal)
+    model, plan, est = _clinic()
+    for weights in (None, (200.0, 2e6)):
+        p = replace(plan, change_weights=weights)
+        a = advise_from(model, p, AdviceInputs(est, 100.0, 0.0, 40, (700.0, 0.0)), Allocator())
+        assert a.energy_intake >= 1200.0 - 1e-6
+        assert a.limits[0] >= 1200.0
+
+
+def test_the_clinical_floor_wins_over_a_lower_plan_bound_and_says_so() -> None:
+    # a plan that allows 800 kcal, a subject far above the reference: the advice goes down to
+    # the clinical floor, not below
+    model, plan, est = _clinic(
+        ei_min=800.0,
+        rails=SafetyRails(max_ei_step=1e9, max_weekly_loss=0.05),
+        change_weights=None,
+        delta_bounds=DeltaBounds(0.0, 0.0),
+    )
+    est = replace(est, measured_weight=110.0, F=40.0)
+    a = advise_from(model, plan, AdviceInputs(est, 110.0, 0.0, 40, (900.0, 0.0)), Allocator())
+    assert a.energy_intake == pytest.approx(1200.0, abs=0.05)
+    assert "clinical_floor" in a.active_bounds
+
+
+def test_the_weekly_loss_cap_bounds_the_demanded_slope() -> None:
+    model, plan, est = _clinic(
+        ei_min=1200.0, rails=SafetyRails(max_ei_step=1e9), change_weights=None
+    )
+    far = replace(est, measured_weight=115.0, F=45.0)  # 15 kg above the plan: FL asks -10 kg/day
+    a = advise_from(model, plan, AdviceInputs(far, 115.0, 0.0, 40, (2300.0, 0.0)), Allocator())
+    assert "max_weekly_loss" in a.active_bounds
+    # the slope delivered is the cap: 1% of 115 kg a week
+    g, f = model.g(far.x, 115.0), model.f(far.x, 115.0)
+    slope = float(np.sum(f) + np.sum(g @ np.array([a.energy_intake, a.delta])))
+    assert slope == pytest.approx(-0.01 * 115.0 / 7.0, abs=1e-6)
+
+
+def test_a_lean_share_goal_the_loss_would_exceed_holds_the_loss_and_says_so() -> None:
+    # at 30 kg of fat about a quarter of a loss is lean in the model: a goal of 10% is exceeded
+    model, plan, est = _clinic(max_lean_fraction_of_loss=0.1, change_weights=None)
+    a = advise_from(model, plan, AdviceInputs(est, 100.2, 0.0, 40, (2300.0, 0.0)), Allocator())
+    assert "max_lean_fraction_of_loss" in a.active_bounds
+    g, f = model.g(est.x, 100.0), model.f(est.x, 100.0)
+    slope = float(np.sum(f) + np.sum(g @ np.array([a.energy_intake, a.delta])))
+    assert slope >= -1e-6
+    relaxed = replace(plan, max_lean_fraction_of_loss=0.5)
+    b = advise_from(model, relaxed, AdviceInputs(est, 100.2, 0.0, 40, (2300.0, 0.0)), Allocator())
+    assert "max_lean_fraction_of_loss" not in b.active_bounds
+
+
+def test_rails_and_change_penalty_start_from_yesterdays_advice_when_given() -> None:
+    # an under-logger: logged 1400 kcal, advised (and eaten) 2000: the advice stays near 2000
+    model, plan, est = _clinic()
+    inputs = AdviceInputs(est, 100.0, 0.0, 40, (1400.0, 0.0), previous_advice=(2000.0, 1.0))
+    a = advise_from(model, plan, inputs, Allocator())
+    assert abs(a.energy_intake - 2000.0) <= 50.0
+    assert abs(a.delta - 1.0) <= 0.5
