@@ -29,6 +29,9 @@ class Settings(BaseSettings):
     page_size_max: int = Field(default=100, ge=1)
     token_lifetime_days: int | None = Field(default=365, ge=1)
     log_level: str = "INFO"
+    # safety limits of every recommendation (decision 0022), passed to the core as plain values
+    clinical_floor_kcal: float = Field(default=1200.0, ge=0, le=3000)
+    max_weekly_loss_fraction: float = Field(default=0.01, gt=0, le=0.05)
 
 
 @lru_cache

@@ -133,6 +133,41 @@ class PlanIn(InputModel):
     target_date: IsoDate
     initial_slope_kg_per_day: SlopeKgPerDay | None = None
     bounds: PlanBounds | None = None
+    ei_change_weight: Annotated[float, Strict()] | None = Field(
+        default=None,
+        ge=0,
+        le=1000,
+        description="Allocation controllers: weight of the day-to-day change of the intake, per "
+        "(kcal/day)^2 (default 200; 0 with delta_change_weight 0: the paper's QP, no change "
+        "penalty)",
+        examples=[200.0],
+    )
+    delta_change_weight: Annotated[float, Strict()] | None = Field(
+        default=None,
+        ge=0,
+        le=1e6,
+        description="Allocation controllers: weight of the day-to-day change of delta, per "
+        "(kcal/kg/day)^2 (default 2e6: a change of 0.5 costs as much as one of 50 kcal/day)",
+        examples=[2e6],
+    )
+    max_lean_fraction_of_loss: Annotated[float, Strict()] | None = Field(
+        default=None,
+        gt=0,
+        le=1,
+        description="Largest share of a loss that may be lean mass; when the model's share at "
+        "the current fat mass exceeds it, the allocation controllers ask for no further loss "
+        "and say so (active bound max_lean_fraction_of_loss)",
+        examples=[0.25],
+    )
+
+    @model_validator(mode="after")
+    def _both_change_weights_or_neither(self) -> Self:
+        given = (self.ei_change_weight is None, self.delta_change_weight is None)
+        if given[0] != given[1]:
+            raise ValueError("give both ei_change_weight and delta_change_weight, or neither")
+        if (self.ei_change_weight == 0) != (self.delta_change_weight == 0):
+            raise ValueError("change weights are both 0 (no penalty) or both > 0")
+        return self
 
 
 class SubjectCreate(InputModel):
@@ -241,6 +276,9 @@ class PlanRead(ReadModel):
     target_date: date
     initial_slope_kg_per_day: float
     bounds: BoundsRead
+    ei_change_weight: float = Field(description="Day-to-day change weight of the intake in use")
+    delta_change_weight: float = Field(description="Day-to-day change weight of delta in use")
+    max_lean_fraction_of_loss: float | None = None
     created_at: datetime
 
 
@@ -254,8 +292,29 @@ class SubjectRead(ReadModel):
                     "sex": "male",
                     "birth_date": "1980-03-14",
                     "height_cm": 180.0,
-                    "baseline": {**BASELINE_EXAMPLE, "lean_derived": False, "ecf_derived": False},
-                    "plan": {**PLAN_EXAMPLE, "version": 1, "created_at": "2026-01-01T08:00:00Z"},
+                    "baseline": {
+                        **BASELINE_EXAMPLE,
+                        "lean_derived": False,
+                        "ecf_derived": False,
+                        "physical_activity_level": None,
+                        "sources": {
+                            name: {"source": "measured", "equation": None}
+                            for name in (
+                                "fat_mass_kg",
+                                "lean_mass_kg",
+                                "ecf_kg",
+                                "energy_intake_kcal",
+                            )
+                        },
+                    },
+                    "plan": {
+                        **PLAN_EXAMPLE,
+                        "version": 1,
+                        "ei_change_weight": 200.0,
+                        "delta_change_weight": 2e6,
+                        "max_lean_fraction_of_loss": None,
+                        "created_at": "2026-01-01T08:00:00Z",
+                    },
                     "created_at": "2026-01-01T08:00:00Z",
                     "updated_at": "2026-01-01T08:00:00Z",
                 }

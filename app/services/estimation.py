@@ -24,6 +24,7 @@ from app.core.parameters import Baseline, ModelParameters, ObserverGains
 from app.core.trajectory import CubicReference
 from app.db import models, repository
 from app.db.base import utcnow
+from app.settings import get_settings
 
 MODEL_VERSION = "bodycomp-core/1"
 PARAMS = ModelParameters()
@@ -585,7 +586,28 @@ def spec_of(
     return _spec(
         plan.output, plan.controller, y0, plan.initial_slope_kg_per_day, plan.target_kg,
         horizon, start_day, plan.ei_min, plan.ei_max, plan.delta_min, plan.delta_max,
+        _change_weights(plan), plan.max_lean_fraction_of_loss, _rails(),
     )  # fmt: skip
+
+
+def _change_weights(plan: models.Plan) -> tuple[float, float] | None:
+    """The plan's change weights: the defaults when not stated, None (the paper's QP) at 0."""
+    if plan.ei_change_weight is None or plan.delta_change_weight is None:
+        return advisor.DEFAULT_CHANGE_WEIGHTS
+    if plan.ei_change_weight == 0:
+        return None
+    return (plan.ei_change_weight, plan.delta_change_weight)
+
+
+def _rails() -> advisor.SafetyRails:
+    """The safety limits from the settings (decision 0022)."""
+    settings = get_settings()
+    return _rails_of(settings.clinical_floor_kcal, settings.max_weekly_loss_fraction)
+
+
+@lru_cache(maxsize=16)
+def _rails_of(floor: float, weekly: float) -> advisor.SafetyRails:
+    return advisor.SafetyRails(clinical_floor=floor, max_weekly_loss=weekly)
 
 
 @lru_cache(maxsize=4096)
@@ -601,6 +623,9 @@ def _spec(
     ei_max: float,
     delta_min: float,
     delta_max: float,
+    change_weights: tuple[float, float] | None = advisor.DEFAULT_CHANGE_WEIGHTS,
+    max_lean_fraction_of_loss: float | None = None,
+    rails: advisor.SafetyRails | None = None,
 ) -> advisor.PlanSpec:
     reference = CubicReference(y0, slope, target, 0.0, float(horizon), float(start_day))
     return advisor.PlanSpec(
@@ -610,6 +635,9 @@ def _spec(
         ei_min=ei_min,
         ei_max=ei_max,
         delta_bounds=DeltaBounds(delta_min, delta_max),
+        rails=rails or advisor.SafetyRails(),
+        change_weights=change_weights,
+        max_lean_fraction_of_loss=max_lean_fraction_of_loss,
     )
 
 

@@ -9,7 +9,7 @@ from datetime import UTC, date, datetime
 
 from sqlalchemy.orm import Session
 
-from app.core import anthropometry
+from app.core import advisor, anthropometry
 from app.core.errors import ParameterError, PlanError
 from app.core.parameters import Baseline
 from app.core.trajectory import CubicReference
@@ -87,6 +87,10 @@ def _sources(subject: Subject) -> BaselineSources:
     )
 
 
+def _weight(stored: float | None, i: int) -> float:
+    return advisor.DEFAULT_CHANGE_WEIGHTS[i] if stored is None else stored
+
+
 def view(subject: Subject, plan: Plan) -> SubjectRead:
     return SubjectRead(
         id=subject.id,
@@ -118,6 +122,9 @@ def view(subject: Subject, plan: Plan) -> SubjectRead:
                 energy_intake_kcal=Range(min=plan.ei_min, max=plan.ei_max),
                 activity_delta=Range(min=plan.delta_min, max=plan.delta_max),
             ),
+            ei_change_weight=_weight(plan.ei_change_weight, 0),
+            delta_change_weight=_weight(plan.delta_change_weight, 1),
+            max_lean_fraction_of_loss=plan.max_lean_fraction_of_loss,
             created_at=plan.created_at,
         ),
         created_at=subject.created_at,
@@ -247,7 +254,9 @@ def _new_plan(
         subject_id=subject.id, version=version, output=spec.output,
         controller=spec.controller, target_kg=spec.target_kg, target_date=spec.target_date,
         initial_slope_kg_per_day=slope, ei_min=intake[0], ei_max=intake[1],
-        delta_min=delta[0], delta_max=delta[1],
+        delta_min=delta[0], delta_max=delta[1], ei_change_weight=spec.ei_change_weight,
+        delta_change_weight=spec.delta_change_weight,
+        max_lean_fraction_of_loss=spec.max_lean_fraction_of_loss,
     )  # fmt: skip
 
 

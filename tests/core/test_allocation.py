@@ -408,3 +408,27 @@ def test_bad_shapes_and_values_are_rejected(allocator: Allocator) -> None:
     with pytest.raises(ParameterError) as err:
         solve_closed_form([np.inf, 0.0], 0.0, U_BAR, LIMITS)
     assert err.value.field == "A"
+
+
+def test_smoothing_agrees_with_its_closed_form_and_moves_a_share_of_the_way() -> None:
+    from app.core.allocation import Smoothing, solve_closed_form
+
+    allocator = Allocator()
+    limits = AllocationLimits(ei_min=2000.0, ei_max=3500.0, delta_min=0.0, delta_max=20.0)
+    A, u_bar, prev = (8e-5, -1.3e-2), (3500.0, 0.0), (3000.0, 2.0)
+    smooth = Smoothing(prev, (200.0, 2e6), 0.05)
+    for b in (-0.2, -0.05, 0.0, 0.05):
+        got = allocator.solve(A, b, u_bar, limits, smooth)
+        want = solve_closed_form(A, b, u_bar, limits, smoothing=smooth)
+        assert got.energy_intake == pytest.approx(want.energy_intake, abs=0.05)
+        assert got.delta == pytest.approx(want.delta, abs=5e-4)
+        assert got.status == want.status
+    # a demand far from yesterday's input moves the input a small share of the way
+    hard = allocator.solve(A, -0.2, u_bar, limits)
+    soft = allocator.solve(A, -0.2, u_bar, limits, smooth)
+    assert abs(soft.energy_intake - prev[0]) < 0.2 * abs(hard.energy_intake - prev[0])
+    assert soft.status == "ok"
+    # yesterday's input on the line: the advice stays there
+    b_on = float(np.dot(A, prev))
+    stay = allocator.solve(A, b_on, u_bar, limits, smooth)
+    assert stay.energy_intake == pytest.approx(prev[0], abs=2.0)
