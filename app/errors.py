@@ -147,6 +147,11 @@ CORE_PROBLEMS: dict[type[core_errors.CoreError], tuple[str, str, int]] = {
         422,
     ),
     core_errors.SolverFailure: ("/problems/solver-failure", "Solver failure", 500),
+    core_errors.OutOfPhysicalRange: (
+        "/problems/out-of-physical-range",
+        "The forecast leaves the physical ranges",
+        422,
+    ),
     core_errors.CoreError: ("/problems/internal-error", "Internal server error", 500),
 }
 

@@ -25,7 +25,7 @@ from app.core.control import (
     tdc,
 )
 from app.core.errors import ParameterError
-from app.core.model import ControlModel, State
+from app.core.model import ControlModel, State, check_physical
 from app.core.observer import StateEstimate
 from app.core.trajectory import CubicReference
 
@@ -227,9 +227,10 @@ def advice_inputs(
     estimates: Sequence[StateEstimate],
     applied: Mapping[int, tuple[float, float]],
     baseline_inputs: tuple[float, float],
+    advised: Mapping[int, tuple[float, float]] | None = None,
 ) -> AdviceInputs:
     """The advice inputs for ``estimates[-1].day`` from consecutive mornings (from day 0, or at
-    least from the plan's start)."""
+    least from the plan's start); ``advised``: the advice issued per past day, if known."""
     if not estimates:
         raise ParameterError("estimates", "need at least one estimate")
     day = estimates[-1].day
@@ -243,6 +244,7 @@ def advice_inputs(
         memory=mem[-1] if mem else 0.0,
         last_weighed=last_weighed,
         previous_inputs=applied.get(day - 1, baseline_inputs),
+        previous_advice=None if advised is None else advised.get(day - 1),
     )
 
 
@@ -252,6 +254,7 @@ def advise(
     estimates: Sequence[StateEstimate],
     applied: Mapping[int, tuple[float, float]],
     allocator: Allocator | None,
+    advised: Mapping[int, tuple[float, float]] | None = None,
 ) -> Advice:
     """Advice for the day of the last estimate, ``estimates[-1].day`` (its morning is predicted).
 
@@ -267,9 +270,11 @@ def advise(
         The inputs that drove each past day (logged, else assumed).
     allocator : Allocator or None
         Needed for the allocation controllers.
+    advised : mapping day -> (EI, delta), optional
+        The advice issued for past days (see :attr:`AdviceInputs.previous_advice`).
     """
     base = model.baseline
-    inputs = advice_inputs(plan, estimates, applied, (base.EI, base.delta))
+    inputs = advice_inputs(plan, estimates, applied, (base.EI, base.delta), advised)
     return advise_from(model, plan, inputs, allocator)
 
 
@@ -450,6 +455,7 @@ def project(
         inputs[a.day] = (a.energy_intake, a.delta)
         body = plant.step_day(body, a.energy_intake, a.delta)
         x = plant.compartments(body)
+        check_physical(x, a.day + 1)
         nxt = StateEstimate(
             day=a.day + 1, F=x[0], L=x[1], ECF=x[2], measured_weight=x[0] + x[1] + x[2],
             q=0.0, days_since_measurement=None, inputs_assumed=True, weight_residual=0.0,

@@ -33,3 +33,13 @@ class InfeasibleAllocation(CoreError):
 
 class SolverFailure(CoreError):
     """The QP solver failed for a reason other than infeasibility."""
+
+
+class OutOfPhysicalRange(CoreError):
+    """A forecast would leave the physical ranges (a compartment at or below 0 kg, or a body
+    mass above 400 kg) on ``day``: it stops there instead of reporting impossible bodies."""
+
+    def __init__(self, day: int, message: str) -> None:
+        super().__init__(f"day {day}: {message}")
+        self.day = day
+        self.message = message

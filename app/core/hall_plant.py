@@ -23,7 +23,7 @@ import numpy as np
 
 from app.core import anthropometry, hall
 from app.core.errors import ParameterError
-from app.core.model import Forecast, ScheduleEntry, State
+from app.core.model import Forecast, ScheduleEntry, State, check_physical
 
 
 @dataclass(frozen=True, slots=True)
@@ -127,6 +127,7 @@ def forecast(
             idx += 1
         x = plant.step_day(x, EI, delta)
         out[k + 1] = plant.compartments(x)
+        check_physical(out[k + 1], k + 1)
     return Forecast(
         day=np.arange(days + 1, dtype=np.float64), F=out[:, 0], L=out[:, 1], ECF=out[:, 2]
     )

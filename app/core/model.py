@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from app.core.errors import ParameterError, ShapeError
+from app.core.errors import OutOfPhysicalRange, ParameterError, ShapeError
 from app.core.parameters import Baseline, ModelParameters
 
 FloatArray = npt.NDArray[np.float64]
@@ -175,6 +175,23 @@ class Forecast:
         return self.F + self.L + self.ECF
 
 
+MAX_BODY_MASS_KG = 400.0
+"""The heaviest body a forecast may reach (the largest weight the service accepts)."""
+
+
+def check_physical(x: Sequence[float], day: int) -> None:
+    """Raise :class:`OutOfPhysicalRange` unless fat, lean and ECF are positive and the body
+    mass is at most :data:`MAX_BODY_MASS_KG` on the morning of ``day``."""
+    F, L, ECF = float(x[0]), float(x[1]), float(x[2])
+    for name, value in (("fat mass", F), ("lean mass", L), ("ECF", ECF)):
+        if not value > 0.0:  # also NaN
+            raise OutOfPhysicalRange(day, f"{name} would fall to {value:.2f} kg")
+    if F + L + ECF > MAX_BODY_MASS_KG:
+        raise OutOfPhysicalRange(
+            day, f"body mass would reach {F + L + ECF:.0f} kg (> {MAX_BODY_MASS_KG:.0f})"
+        )
+
+
 def forecast(
     plant: Plant,
     days: int,
@@ -206,6 +223,7 @@ def forecast(
             EI, delta = entries[idx].EI, entries[idx].delta
             idx += 1
         x = plant.step_day(x, EI, delta, substeps=substeps)
+        check_physical(x, k + 1)
         out[k + 1] = x
     return Forecast(
         day=np.arange(days + 1, dtype=np.float64), F=out[:, 0], L=out[:, 1], ECF=out[:, 2]

@@ -239,6 +239,8 @@ class Window:
     # shorter history)
     pending: list[dict[str, Any]] = field(default_factory=list)
     drop_from: tuple[uuid.UUID, date] | None = None
+    # (EI, delta) advised for the day before the advised one, if any (decision 0022)
+    previous_advice: tuple[float, float] | None = None
 
     @property
     def advised_day(self) -> int:
@@ -323,7 +325,17 @@ def replay(
     )
     last_weighed = _last_weighed(session, subject, estimates)
     drop = None if drop_from is None else (subject.id, drop_from)
-    return Window(plan, model, spec, estimates, memories, previous, last_weighed, rows, drop)
+    advice = advised_on(session, subject, advised - 1)
+    return Window(plan, model, spec, estimates, memories, previous, last_weighed, rows, drop,
+                  advice)  # fmt: skip
+
+
+def advised_on(session: Session, subject: models.Subject, day: int) -> tuple[float, float] | None:
+    """(EI, delta) of the newest recommendation issued for ``day``, None if none was."""
+    if day < 0:
+        return None
+    issued = repository.latest_recommendation(session, subject.id, date_of(subject, day))
+    return None if issued is None else (issued.energy_intake_kcal, issued.activity_delta)
 
 
 def _resume_point(
@@ -559,7 +571,9 @@ def _window_from_store(session: Session, subject: models.Subject) -> Window:
     memories = [float(by_day[d].controller_memory) for d in days]
     previous = applied_on(session, subject, advised - 1)
     last_weighed = _last_weighed(session, subject, estimates)
-    return Window(plan, model, spec, estimates, memories, previous, last_weighed)
+    advice = advised_on(session, subject, advised - 1)
+    return Window(plan, model, spec, estimates, memories, previous, last_weighed,
+                  previous_advice=advice)  # fmt: skip
 
 
 def plan_start_day(subject: models.Subject, plan: models.Plan, last: int) -> int:
@@ -699,6 +713,7 @@ def advise(subject: models.Subject, allocator: Allocator | None, window: Window)
         memory=window.memories[-2] if prior is not None else 0.0,
         last_weighed=window.last_weighed,
         previous_inputs=window.previous_inputs,
+        previous_advice=window.previous_advice,
     )
     fingerprint = _fingerprint(plan, spec, inputs)
     day = date_of(subject, advised)
@@ -728,6 +743,9 @@ def advise(subject: models.Subject, allocator: Allocator | None, window: Window)
                 "measured_weight_kg": last.measured_weight,
             },
             "previous_inputs": list(previous),
+            "previous_advice": None
+            if inputs.previous_advice is None
+            else list(inputs.previous_advice),
             "controller_memory": inputs.memory,
             "reference_slope_kg_per_day": spec.reference.slope(advised),
             "bounds": _bounds_dict(advice.limits),
@@ -772,6 +790,7 @@ def _fingerprint(plan: models.Plan, spec: advisor.PlanSpec, inputs: advisor.Advi
         str(plan.id), plan.version, MODEL_VERSION, ref.y0, ref.start_day,
         e.day, e.F, e.L, e.ECF, e.measured_weight,
         inputs.previous_output, inputs.memory, inputs.last_weighed, inputs.previous_inputs,
+        inputs.previous_advice,
     )  # fmt: skip
     return hashlib.sha256(repr(key).encode()).hexdigest()
 

@@ -40,7 +40,9 @@ def _full_history_advice(session: Session, sid: str) -> tuple[advisor.Advice, li
     applied = {advised - 1: estimation.applied_on(session, subject, advised - 1)}
     model = estimation.control_model(subject, plan)
     allocator = session.info.get("allocator")
-    advice = advisor.advise(model, spec, estimates, applied, allocator)
+    issued = estimation.advised_on(session, subject, advised - 1)
+    before = {} if issued is None else {advised - 1: issued}
+    advice = advisor.advise(model, spec, estimates, applied, allocator, before)
     return advice, advisor.memories(spec, estimates)
 
 

@@ -63,3 +63,23 @@ def test_hall_forecast_needs_a_person_and_derives_lean_mass(
         "/problems/validation-error",
     )
     assert ["body", "model"] in error_locs(problem)
+
+
+def test_a_forecast_that_leaves_the_physical_ranges_is_422(
+    client: TestClient, clinician_token: str
+) -> None:
+    starving = {
+        "baseline": {"weight_kg": 75, "fat_mass_kg": 5, "energy_intake_kcal": 2500},
+        "days": 3000,
+        "schedule": [{"from_day": 0, "energy_intake_kcal": 0, "activity_delta": 0}],
+    }
+    for model in ("paper", "hall"):
+        body = {**starving, "model": model}
+        if model == "hall":
+            body["person"] = PERSON
+        problem = assert_problem(
+            client.post("/v1/forecast", json=body, headers=bearer(clinician_token)),
+            422,
+            "/problems/out-of-physical-range",
+        )
+        assert "would fall to" in problem["detail"]
