@@ -549,8 +549,8 @@ def solve_closed_form(
     if inst.degenerate:
         return _degenerate_result(inst)
     if smoothing is not None:
-        z = _soft_closed_form(inst, smoothing.tracking)
-        result = _result(inst, inst.to_u(z), "ok", "closed_form")
+        z_soft = _soft_closed_form(inst, smoothing.tracking)
+        result = _result(inst, inst.to_u(z_soft), "ok", "closed_form")
         return replace(result, status=_smoothed_status(inst, result.active_bounds))
     z = _hard_closed_form(inst) if _reachable(inst) else None
     if z is not None:
