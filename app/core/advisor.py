@@ -418,7 +418,11 @@ def _held(
     plan: PlanSpec,
     status: Status,
 ) -> Advice:
+    """Yesterday's inputs held, inside the plan's bounds and above the clinical floor."""
     weight = est.measured_weight or est.weight
+    floor = max(plan.ei_min, plan.rails.clinical_floor)
+    ei = min(max(ei, floor), max(plan.ei_max, floor))
+    delta = min(max(delta, plan.delta_bounds.lower), plan.delta_bounds.upper)
     held = (ei, ei, delta, delta)
     return Advice(day, ei, delta, delta * weight, yd, y, plan.controller, status, (), 0.0, held)
 

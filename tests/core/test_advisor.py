@@ -228,3 +228,13 @@ def test_rails_and_change_penalty_start_from_yesterdays_advice_when_given() -> N
     a = advise_from(model, plan, inputs, Allocator())
     assert abs(a.energy_intake - 2000.0) <= 50.0
     assert abs(a.delta - 1.0) <= 0.5
+
+
+def test_held_inputs_stay_within_the_plan_bounds_and_the_clinical_floor() -> None:
+    model, plan, hist = _simple()  # bounds [3000, 3500]
+    stale = hist + [replace(hist[-1], day=d, measured_weight=None) for d in range(4, 13)]
+    low = advise(model, plan, stale, {11: (700.0, 3.0)}, None)
+    assert low.status == "insufficient_data"
+    assert low.energy_intake == 3000.0
+    clinic = replace(plan, ei_min=500.0)
+    assert advise(model, clinic, stale, {11: (700.0, 3.0)}, None).energy_intake == 1200.0
