@@ -1,7 +1,7 @@
 """Store the headers of an idempotent response, so a replay repeats them (decision 0020).
 
 Revision ID: 0010
-Revises: 0005
+Revises: 0006
 Create Date: 2026-12-23
 
 A replayed 201 lacked the first answer's ``Location`` and ``ETag``. Keys stored before this
@@ -14,7 +14,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision: str = "0010"
-down_revision: str | None = "0005"
+down_revision: str | None = "0006"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 

@@ -21,16 +21,16 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from app.core import hall
+from app.core import anthropometry, hall
 from app.core.errors import ParameterError
-from app.core.model import Forecast, ScheduleEntry, State
+from app.core.model import Forecast, ScheduleEntry, State, check_physical
 
 
 @dataclass(frozen=True, slots=True)
 class HallSubject:
     """Who the simulated person is, beyond the scenario's weight, fat and intake."""
 
-    sex: hall.Sex = "male"
+    sex: anthropometry.Sex = "male"
     age: float = 40.0  # years
     height_m: float = 1.80
 
@@ -54,7 +54,7 @@ class HallPlant:
         cls, subject: HallSubject, weight: float, fat: float, ei_bar: float, delta_bar: float = 0.0
     ) -> HallPlant:
         """The person of ``weight`` and ``fat`` kg in balance at ``ei_bar`` kcal/day."""
-        rmr = hall.rmr_mifflin(subject.sex, subject.age, subject.height_m, weight)
+        rmr = anthropometry.rmr_mifflin(subject.sex, subject.age, subject.height_m, weight)
         baseline = hall.HallBaseline.build(
             subject.sex, subject.age, subject.height_m, weight, PAL=ei_bar / rmr,
             fat_mass_kg=fat, energy_intake=ei_bar,
@@ -127,6 +127,7 @@ def forecast(
             idx += 1
         x = plant.step_day(x, EI, delta)
         out[k + 1] = plant.compartments(x)
+        check_physical(out[k + 1], k + 1)
     return Forecast(
         day=np.arange(days + 1, dtype=np.float64), F=out[:, 0], L=out[:, 1], ECF=out[:, 2]
     )

@@ -71,22 +71,50 @@ PLAN_EXAMPLE: dict[str, Any] = {
 }
 
 
+PhysicalActivityLevel = Annotated[
+    float,
+    Strict(),
+    Field(
+        ge=1.2,
+        le=2.5,
+        description=(
+            "Physical-activity level (total over resting expenditure, 1.2 bed rest to 2.5 very"
+            " active); the estimated habitual intake is this times the Mifflin-St Jeor resting"
+            " rate. Used only when energy_intake_kcal is left out."
+        ),
+        examples=[1.6],
+    ),
+]
+
+
 class BaselineIn(InputModel):
-    """The subject at steady state on day 0; missing lean/ECF are derived."""
+    """The subject at steady state on day 0. Missing lean/ECF are derived; missing fat mass is
+    estimated from sex, age (birth_date) and BMI (height_cm), missing intake from the resting
+    rate times the activity level (decision 0022); a DXA on the baseline date replaces an
+    estimated fat mass."""
 
     date: BaselineDate
     weight_kg: WeightKg
-    fat_mass_kg: MassKg
+    fat_mass_kg: MassKg | None = Field(
+        default=None,
+        description="Fat mass (kg), e.g. by DXA; left out: estimated (needs birth_date and "
+        "height_cm)",
+    )
     lean_mass_kg: MassKg | None = None
     ecf_kg: MassKg | None = None
-    energy_intake_kcal: Annotated[IntakeKcal, Field(gt=0)]
+    energy_intake_kcal: Annotated[IntakeKcal, Field(gt=0)] | None = Field(
+        default=None,
+        description="Habitual energy intake (kcal/day); left out: estimated (needs birth_date "
+        "and height_cm)",
+    )
+    physical_activity_level: PhysicalActivityLevel = 1.6
     activity_delta: ActivityDelta = 0.0
 
     @field_validator("fat_mass_kg")
     @classmethod
-    def _fat_below_weight(cls, value: float, info: ValidationInfo) -> float:
+    def _fat_below_weight(cls, value: float | None, info: ValidationInfo) -> float | None:
         weight = info.data.get("weight_kg")
-        if weight is not None and value >= weight:
+        if value is not None and weight is not None and value >= weight:
             raise ValueError(f"must be below weight_kg ({weight} kg)")
         return value
 
@@ -127,6 +155,41 @@ class PlanIn(InputModel):
     target_date: TargetDate
     initial_slope_kg_per_day: SlopeKgPerDay | None = None
     bounds: PlanBounds | None = None
+    ei_change_weight: Annotated[float, Strict()] | None = Field(
+        default=None,
+        ge=0,
+        le=1000,
+        description="Allocation controllers: weight of the day-to-day change of the intake, per "
+        "(kcal/day)^2 (default 200; 0 with delta_change_weight 0: the paper's QP, no change "
+        "penalty)",
+        examples=[200.0],
+    )
+    delta_change_weight: Annotated[float, Strict()] | None = Field(
+        default=None,
+        ge=0,
+        le=1e6,
+        description="Allocation controllers: weight of the day-to-day change of delta, per "
+        "(kcal/kg/day)^2 (default 2e6: a change of 0.5 costs as much as one of 50 kcal/day)",
+        examples=[2e6],
+    )
+    max_lean_fraction_of_loss: Annotated[float, Strict()] | None = Field(
+        default=None,
+        gt=0,
+        le=1,
+        description="Largest share of a loss that may be lean mass; when the model's share at "
+        "the current fat mass exceeds it, the allocation controllers ask for no further loss "
+        "and say so (active bound max_lean_fraction_of_loss)",
+        examples=[0.25],
+    )
+
+    @model_validator(mode="after")
+    def _both_change_weights_or_neither(self) -> Self:
+        given = (self.ei_change_weight is None, self.delta_change_weight is None)
+        if given[0] != given[1]:
+            raise ValueError("give both ei_change_weight and delta_change_weight, or neither")
+        if (self.ei_change_weight == 0) != (self.delta_change_weight == 0):
+            raise ValueError("change weights are both 0 (no penalty) or both > 0")
+        return self
 
 
 class SubjectCreate(InputModel):
@@ -175,6 +238,32 @@ class SubjectUpdate(InputModel):
         return self
 
 
+Source = Literal["measured", "estimated", "derived"]
+
+
+class FigureSource(ReadModel):
+    """Where one baseline figure comes from."""
+
+    source: Source = Field(
+        description="measured (given, or a DXA on the baseline date), estimated (a published "
+        "equation) or derived (the remainder of the weight)"
+    )
+    equation: str | None = Field(
+        default=None,
+        description="The equation, when not measured: jackson-2002-bmi-age (body fat from age "
+        "and BMI), mifflin-st-jeor-1990-x-pal (resting rate times activity level), "
+        "ecf-25/70-of-fat-free-mass, weight-minus-fat-and-ecf; publications in decision 0022",
+        examples=["jackson-2002-bmi-age"],
+    )
+
+
+class BaselineSources(ReadModel):
+    fat_mass_kg: FigureSource
+    lean_mass_kg: FigureSource
+    ecf_kg: FigureSource
+    energy_intake_kcal: FigureSource
+
+
 class BaselineRead(ReadModel):
     date: date
     weight_kg: float
@@ -184,7 +273,11 @@ class BaselineRead(ReadModel):
     lean_derived: bool
     ecf_derived: bool
     energy_intake_kcal: float
+    physical_activity_level: float | None = Field(
+        description="The activity level the intake was estimated with (None: intake measured)"
+    )
     activity_delta: float
+    sources: BaselineSources
 
 
 class Range(ReadModel):
@@ -205,6 +298,9 @@ class PlanRead(ReadModel):
     target_date: date
     initial_slope_kg_per_day: float
     bounds: BoundsRead
+    ei_change_weight: float = Field(description="Day-to-day change weight of the intake in use")
+    delta_change_weight: float = Field(description="Day-to-day change weight of delta in use")
+    max_lean_fraction_of_loss: float | None = None
     created_at: datetime
 
 
@@ -218,8 +314,29 @@ class SubjectRead(ReadModel):
                     "sex": "male",
                     "birth_date": "1980-03-14",
                     "height_cm": 180.0,
-                    "baseline": {**BASELINE_EXAMPLE, "lean_derived": False, "ecf_derived": False},
-                    "plan": {**PLAN_EXAMPLE, "version": 1, "created_at": "2026-01-01T08:00:00Z"},
+                    "baseline": {
+                        **BASELINE_EXAMPLE,
+                        "lean_derived": False,
+                        "ecf_derived": False,
+                        "physical_activity_level": None,
+                        "sources": {
+                            name: {"source": "measured", "equation": None}
+                            for name in (
+                                "fat_mass_kg",
+                                "lean_mass_kg",
+                                "ecf_kg",
+                                "energy_intake_kcal",
+                            )
+                        },
+                    },
+                    "plan": {
+                        **PLAN_EXAMPLE,
+                        "version": 1,
+                        "ei_change_weight": 200.0,
+                        "delta_change_weight": 2e6,
+                        "max_lean_fraction_of_loss": None,
+                        "created_at": "2026-01-01T08:00:00Z",
+                    },
                     "created_at": "2026-01-01T08:00:00Z",
                     "updated_at": "2026-01-01T08:00:00Z",
                 }
