@@ -17,6 +17,7 @@ from app.api.routes import (
     dashboard,
     days,
     estimates,
+    fhir,
     forecast,
     health,
     measurements,
@@ -112,7 +113,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.settings = settings
     install_error_handlers(app)
-    for module in (health, subjects, days, measurements, estimates, recommendations, forecast):
+    for module in (
+        health,
+        subjects,
+        days,
+        measurements,
+        estimates,
+        recommendations,
+        forecast,
+        fhir,
+    ):
         app.include_router(module.router)
     app.include_router(tokens.router)
     app.include_router(dashboard.router)

@@ -30,6 +30,7 @@ from app.schemas.day import (
     DayWriteResponse,
 )
 from app.schemas.estimate import EstimateRead, RecommendationRead
+from app.schemas.fhir import ObservationImport, ObservationImportResponse
 from app.schemas.measurement import MeasurementCreate, MeasurementRead
 from app.services import estimation, idempotency
 
@@ -309,6 +310,16 @@ def _store_measurement(
     plan: Plan | None,
     payload: MeasurementCreate,
 ) -> MeasurementRead:
+    row = _insert_measurement(session, principal, subject, payload, ["body"])
+    estimation.store(session, estimation.replay(session, subject, plan, payload.date))
+    return MeasurementRead.model_validate(row)
+
+
+def _insert_measurement(
+    session: Session, principal: Principal, subject: Subject, payload: MeasurementCreate, loc: Loc
+) -> Measurement:
+    """Check a DXA result against the stored ones and the body weight, store it with its audit
+    entry (no replay); ``loc`` is where the payload sits in the request."""
     if repository.get_measurement_on(session, subject.id, payload.date, payload.method):
         raise Conflict(f"A {payload.method} result for {payload.date.isoformat()} already exists.")
     weight = repository.latest_weight_on_or_before(session, subject.id, payload.date)
@@ -317,7 +328,7 @@ def _store_measurement(
     if measured >= weight:
         field = "fat_mass_kg" if payload.lean_mass_kg is None else "lean_mass_kg"
         raise ValidationProblem.single(
-            ["body", field], f"fat (+ lean) mass must be below the body weight ({weight:.1f} kg)"
+            [*loc, field], f"fat (+ lean) mass must be below the body weight ({weight:.1f} kg)"
         )
     row = Measurement(
         subject_id=subject.id,
@@ -332,11 +343,89 @@ def _store_measurement(
         session, principal.id, "measurement.create", subject.id,
         {"id": str(row.id), "date": payload.date.isoformat()},
     )  # fmt: skip
-    estimation.store(session, estimation.replay(session, subject, plan, payload.date))
-    return MeasurementRead.model_validate(row)
+    return row
 
 
 def list_measurements(session: Session, subject: Subject) -> Sequence[MeasurementRead]:
     return [
         MeasurementRead.model_validate(m) for m in repository.list_measurements(session, subject.id)
     ]
+
+
+def import_observations(
+    session: Session,
+    principal: Principal,
+    subject: Subject,
+    payload: ObservationImport,
+    allocator: Allocator | None,
+    key: str | None,
+) -> ObservationImportResponse | idempotency.Replay:
+    """Days and DXA results together (a FHIR Bundle's), all or nothing, in one write
+    transaction: each day merged like a PUT, each DXA result stored once (one already stored
+    with the same values is kept), one replay from the earliest date. Errors name
+    ``body.days.N`` and ``body.measurements.N``; a retry with the same ``key`` answers the
+    stored response."""
+    changed: dict[date, Loc] = {}
+    for i, item in enumerate(payload.days):
+        loc: Loc = ["body", "days", i]
+        check_date(subject, item.date, [*loc, "date"])
+        if item.date in changed:
+            raise ValidationProblem.single([*loc, "date"], "appears more than once in the batch")
+        changed[item.date] = loc
+    for j, dxa in enumerate(payload.measurements):
+        check_date(subject, dxa.date, ["body", "measurements", j, "date"])
+    if not changed and not payload.measurements:
+        raise ValidationProblem.single(["body"], "nothing to import")
+    with write_transaction(session, subject) as plan:
+        return idempotency.once(
+            session, principal.id, subject.id, key, "observations", payload, 200,
+            lambda: _store_import(session, principal, subject, plan, payload, changed, allocator),
+        )  # fmt: skip
+
+
+def _store_import(
+    session: Session,
+    principal: Principal,
+    subject: Subject,
+    plan: Plan | None,
+    payload: ObservationImport,
+    changed: dict[date, Loc],
+    allocator: Allocator | None,
+) -> ObservationImportResponse:
+    stored: list[DayLog] = []
+    if changed:
+        span = (min(changed) - timedelta(days=1), max(changed) + timedelta(days=1))
+        window = repository.day_window_rows(session, subject.id, *span)
+        rows = {row.date: repository.attached_day_log(session, subject.id, row) for row in window}
+        days = {d: _values(row) for d, row in rows.items()}
+        for item in payload.days:
+            days[item.date] = _merge(days.get(item.date, _values(None)), item)
+        _check_jumps(subject, days, changed)
+        stored = [_store(session, subject, rows, d, days[d]) for d in sorted(changed)]
+        session.flush()  # the DXA checks below read the weights just stored
+        repository.add_audit(
+            session, principal.id, "days.put", subject.id,
+            {"dates": [d.isoformat() for d in sorted(changed)]},
+        )  # fmt: skip
+    measurements: list[Measurement] = []
+    for j, dxa in enumerate(payload.measurements):
+        kept = repository.get_measurement_on(session, subject.id, dxa.date, dxa.method)
+        if kept is not None and (kept.fat_mass_kg, kept.lean_mass_kg) == (
+            dxa.fat_mass_kg,
+            dxa.lean_mass_kg,
+        ):
+            measurements.append(kept)
+            continue
+        loc: Loc = ["body", "measurements", j]
+        measurements.append(_insert_measurement(session, principal, subject, dxa, loc))
+    dates = [*changed, *(m.date for m in payload.measurements)]
+    replayed = estimation.replay(session, subject, plan, min(dates))
+    estimate, recommendation = _extras(session, subject, max(dates), allocator, replayed)
+    return ObservationImportResponse(
+        days=[DayRead.model_validate(row) for row in stored],
+        measurements=[
+            MeasurementRead.model_validate(m) for m in sorted(measurements, key=lambda m: m.date)
+        ],
+        estimate=estimate,
+        recommendation=recommendation,
+    )

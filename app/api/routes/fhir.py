@@ -1,0 +1,138 @@
+"""HL7 FHIR R4: a subject's data as a Bundle of Observations, and an import of one."""
+
+from __future__ import annotations
+
+import json
+from datetime import date
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Body, Depends, Query
+from fastapi.responses import Response
+
+from app.api import fhir
+from app.api.responses import model_response, replay_response
+from app.deps import (
+    AllocatorDep,
+    IdempotencyKey,
+    PrincipalDep,
+    SessionDep,
+    SubjectDep,
+    get_principal,
+)
+from app.errors import ValidationProblem
+from app.schemas.common import IsoDate
+from app.schemas.fhir import ObservationImportResponse
+from app.schemas.problem import AUTH, BODY, problems
+from app.services import logs, recommending
+from app.services.idempotency import Replay
+
+router = APIRouter(
+    prefix="/v1/subjects/{subject_id}/fhir",
+    tags=["fhir"],
+    dependencies=[Depends(get_principal)],
+)
+
+_BUNDLE_SCHEMA: dict[str, Any] = {
+    "type": "object",
+    "description": "A FHIR R4 Bundle (resourceType Bundle) or one Observation",
+    "required": ["resourceType"],
+    "properties": {"resourceType": {"type": "string", "enum": ["Bundle", "Observation"]}},
+}
+_IMPORT_EXAMPLE: dict[str, Any] = {
+    "resourceType": "Bundle",
+    "type": "collection",
+    "entry": [
+        {
+            "resource": {
+                "resourceType": "Observation",
+                "status": "final",
+                "code": {"coding": [{"system": fhir.LOINC, "code": "29463-7"}]},
+                "effectiveDateTime": "2026-01-02",
+                "valueQuantity": {"value": 99.4, "unit": "kg", "system": fhir.UCUM, "code": "kg"},
+            }
+        },
+        {
+            "resource": {
+                "resourceType": "Observation",
+                "status": "final",
+                "code": {"coding": [{"system": fhir.LOINC, "code": "73708-0"}]},
+                "effectiveDateTime": "2026-01-02",
+                "valueQuantity": {"value": 29.1, "unit": "kg", "system": fhir.UCUM, "code": "kg"},
+            }
+        },
+    ],
+}
+
+
+@router.get(
+    "",
+    summary="Export the subject as a FHIR R4 Bundle of Observations",
+    response_class=Response,
+    responses={
+        200: {
+            "description": "A FHIR R4 `collection` Bundle",
+            "content": {fhir.FHIR_JSON: {"schema": _BUNDLE_SCHEMA}},
+        },
+        **problems(*AUTH, 404, 422),
+    },
+)
+def export_fhir(
+    subject: SubjectDep,
+    session: SessionDep,
+    from_: Annotated[IsoDate | None, Query(alias="from", description="First date")] = None,
+    to: Annotated[IsoDate | None, Query(description="Last date")] = None,
+) -> Response:
+    """The Patient, the logged weights (LOINC 29463-7), intakes (9052-2) and activity, the DXA
+    results (body fat mass 73708-0, lean mass, body fat percentage 41982-0) and the observer's
+    daily estimates of fat, lean and ECF, marked derived (``method`` observer-estimate,
+    ``derivedFrom`` the day's weight); UCUM units, within [from, to] when given."""
+    days = logs.list_days(session, subject, from_, to)
+    measurements = [
+        m for m in logs.list_measurements(session, subject) if _within(m.date, from_, to)
+    ]
+    estimates = recommending.list_estimates(session, subject, from_, to)
+    bundle = fhir.export_bundle(subject, days, measurements, estimates)
+    return Response(json.dumps(bundle, separators=(",", ":")), media_type=fhir.FHIR_JSON)
+
+
+def _within(day: date, first: date | None, last: date | None) -> bool:
+    return (first is None or day >= first) and (last is None or day <= last)
+
+
+@router.post(
+    "",
+    summary="Import body weights and body-fat masses from a FHIR R4 Bundle or Observation",
+    response_model=ObservationImportResponse,
+    responses=problems(*AUTH, 404, 409, *BODY),
+)
+def import_fhir(
+    body: Annotated[
+        dict[str, Any],
+        Body(
+            media_type=fhir.FHIR_JSON,
+            description="A Bundle (collection, batch or transaction) or one Observation",
+            examples=[_IMPORT_EXAMPLE],
+        ),
+    ],
+    subject: SubjectDep,
+    principal: PrincipalDep,
+    session: SessionDep,
+    allocator: AllocatorDep,
+    idempotency_key: IdempotencyKey = None,
+) -> Response:
+    """Body weights (LOINC 29463-7 or 3141-9) and intakes (9052-2) become days, merged like a
+    PUT of the day; body fat masses (73708-0, with a lean mass of the same date) become DXA
+    results. Units in UCUM (kg, g, [lb_av]; kcal/d, kJ/d). All or nothing, one re-estimate;
+    errors point into the Bundle (``body.entry.N.resource...``). The Patient of this subject
+    and the derived Observations of an export are skipped."""
+    parsed = fhir.parse_import(body, subject.id)
+    try:
+        answer = logs.import_observations(
+            session, principal, subject, parsed.payload, allocator, idempotency_key
+        )
+    except ValidationProblem as exc:
+        errors = exc.extensions.get("errors", [])
+        raise ValidationProblem([(parsed.locate(e["loc"]), e["msg"]) for e in errors]) from exc
+    if isinstance(answer, Replay):
+        return replay_response(answer)
+    return model_response(answer)
