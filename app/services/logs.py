@@ -20,6 +20,7 @@ from app.db.base import utcnow
 from app.db.models import DayLog, Measurement, Plan, Principal, Subject
 from app.db.session import write_transaction
 from app.errors import Conflict, ValidationProblem
+from app.schemas.common import Page
 from app.schemas.day import (
     DAY_FIELDS,
     DayBatch,
@@ -279,10 +280,21 @@ def _store_days(
 
 
 def list_days(
-    session: Session, subject: Subject, from_date: date | None, to_date: date | None
-) -> list[DayRead]:
-    rows = repository.list_days(session, subject.id, from_date, to_date)
-    return [DayRead.model_validate(row) for row in rows]
+    session: Session,
+    subject: Subject,
+    from_date: date | None,
+    to_date: date | None,
+    limit: int | None = None,
+    offset: int = 0,
+) -> Page[DayRead]:
+    """One page of the logged days in date order (every one when ``limit`` is None)."""
+    rows, total = repository.page_days(session, subject.id, from_date, to_date, limit, offset)
+    items = [DayRead.model_validate(row) for row in rows]
+    return Page[DayRead](items=items, total=total, limit=_limit(limit, total), offset=offset)
+
+
+def _limit(limit: int | None, total: int) -> int:
+    return total if limit is None else limit
 
 
 def add_measurement(
@@ -346,10 +358,15 @@ def _insert_measurement(
     return row
 
 
-def list_measurements(session: Session, subject: Subject) -> Sequence[MeasurementRead]:
-    return [
-        MeasurementRead.model_validate(m) for m in repository.list_measurements(session, subject.id)
-    ]
+def list_measurements(
+    session: Session, subject: Subject, limit: int | None = None, offset: int = 0
+) -> Page[MeasurementRead]:
+    """One page of the DXA results in date order (every one when ``limit`` is None)."""
+    rows, total = repository.page_measurements(session, subject.id, None, None, limit, offset)
+    items = [MeasurementRead.model_validate(m) for m in rows]
+    return Page[MeasurementRead](
+        items=items, total=total, limit=_limit(limit, total), offset=offset
+    )
 
 
 def import_observations(

@@ -14,21 +14,44 @@ from app.db import repository
 from app.db.models import Subject
 from app.db.session import write_transaction
 from app.errors import NotFound, ValidationProblem
+from app.schemas.common import Page
 from app.schemas.estimate import EstimateRead, RecommendationRead, ReferencePoint
 from app.schemas.forecast import SubjectForecastRequest, SubjectForecastResponse
 from app.services import estimation
 
 
 def list_estimates(
-    session: Session, subject: Subject, from_date: date | None, to_date: date | None
-) -> Sequence[EstimateRead]:
-    rows = repository.list_estimates(session, subject.id, from_date, to_date)
-    return [EstimateRead.model_validate(estimation.estimate_dict(r)) for r in rows]
+    session: Session,
+    subject: Subject,
+    from_date: date | None,
+    to_date: date | None,
+    limit: int | None = None,
+    offset: int = 0,
+) -> Page[EstimateRead]:
+    """One page of the daily estimates in date order (every one when ``limit`` is None)."""
+    rows, total = repository.page_estimates(session, subject.id, from_date, to_date, limit, offset)
+    items = [EstimateRead.model_validate(estimation.estimate_dict(r)) for r in rows]
+    return Page[EstimateRead](
+        items=items, total=total, limit=total if limit is None else limit, offset=offset
+    )
 
 
-def list_recommendations(session: Session, subject: Subject) -> Sequence[RecommendationRead]:
-    rows = repository.list_recommendations(session, subject.id)
-    return [RecommendationRead.model_validate(estimation.recommendation_dict(r)) for r in rows]
+def list_recommendations(
+    session: Session,
+    subject: Subject,
+    from_date: date | None = None,
+    to_date: date | None = None,
+    limit: int | None = None,
+    offset: int = 0,
+) -> Page[RecommendationRead]:
+    """One page of the issued recommendations in date and version order."""
+    rows, total = repository.page_recommendations(
+        session, subject.id, from_date, to_date, limit, offset
+    )
+    items = [RecommendationRead.model_validate(estimation.recommendation_dict(r)) for r in rows]
+    return Page[RecommendationRead](
+        items=items, total=total, limit=total if limit is None else limit, offset=offset
+    )
 
 
 MAX_REFERENCE_DAYS = 3660

@@ -3,7 +3,7 @@
 Objects are relative to the first clinician: its subject ("own"), the second clinician's
 ("other") and an id that does not exist ("unknown"). Another owner's subject is always 404,
 never 403 and never data; a role's forbidden route is 403 whatever the object; no token or a
-revoked one is 401. 14 routes x 7 callers x 3 objects = 294 cells per engine.
+revoked one is 401. 16 routes x 7 callers x 3 objects = 336 cells per engine.
 """
 
 from __future__ import annotations
@@ -29,6 +29,18 @@ def _dxa(baseline: str) -> dict[str, Any]:
     return {"date": day, "method": "dxa", "fat_mass_kg": 29.5}
 
 
+def _fhir(baseline: str) -> dict[str, Any]:
+    day = (date.fromisoformat(baseline) + timedelta(days=3)).isoformat()
+    weight = {
+        "resourceType": "Observation",
+        "status": "final",
+        "code": {"coding": [{"system": "http://loinc.org", "code": "29463-7"}]},
+        "effectiveDateTime": day,
+        "valueQuantity": {"value": 99.2, "system": "http://unitsofmeasure.org", "code": "kg"},
+    }
+    return {"resourceType": "Bundle", "type": "collection", "entry": [{"resource": weight}]}
+
+
 # (name, method, path suffix, body factory(baseline date), success status, device may use)
 ROUTES: list[tuple[str, str, str, Any, int, bool]] = [
     ("read", "GET", "", None, 200, False),
@@ -45,6 +57,8 @@ ROUTES: list[tuple[str, str, str, Any, int, bool]] = [
     ("recommendations", "GET", "/recommendations", None, 200, True),
     ("reference", "GET", "/reference", None, 200, True),
     ("forecast", "POST", "/forecast", lambda b: {"days": 5}, 200, False),
+    ("fhir-export", "GET", "/fhir", None, 200, True),
+    ("fhir-import", "POST", "/fhir", _fhir, 200, True),
 ]
 CALLERS = ["admin", "clinician", "other_clinician", "device", "other_device", "none", "revoked"]
 OWNER = {"clinician": "own", "other_clinician": "other", "device": "own", "other_device": "other"}

@@ -324,7 +324,7 @@ def test_batch_key_with_another_body_is_422(
     client.post(url, json=_batch(subject, (1, {"weight_kg": 99.0})), headers=headers)
     other = client.post(url, json=_batch(subject, (1, {"weight_kg": 98.0})), headers=headers)
     assert_problem(other, 422, "/problems/idempotency-key-reused")
-    assert client.get(url, headers=bearer(clinician_token)).json()[0]["weight_kg"] == 99.0
+    assert client.get(url, headers=bearer(clinician_token)).json()["items"][0]["weight_kg"] == 99.0
 
 
 def test_list_days_in_a_range(
@@ -341,4 +341,4 @@ def test_list_days_in_a_range(
     listed = client.get(
         f"{url}?from={_day(subject, 2)}&to={_day(subject, 3)}", headers=bearer(clinician_token)
     )
-    assert [d["date"] for d in listed.json()] == [_day(subject, 2), _day(subject, 3)]
+    assert [d["date"] for d in listed.json()["items"]] == [_day(subject, 2), _day(subject, 3)]

@@ -76,9 +76,9 @@ def test_simulated_subject_through_http_matches_offline_core(
         for _ in range(2):  # retried with the same key: one measurement
             r = client.post(f"/v1/subjects/{sid}/measurements", json=body, headers=headers)
             assert r.status_code in (200, 201), r.text
-    assert len(client.get(f"/v1/subjects/{sid}/measurements", headers=auth).json()) == 2
+    assert client.get(f"/v1/subjects/{sid}/measurements", headers=auth).json()["total"] == 2
 
-    stored = client.get(f"/v1/subjects/{sid}/estimates", headers=auth).json()
+    stored = client.get(f"/v1/subjects/{sid}/estimates?limit=1000", headers=auth).json()["items"]
     assert [e["date"] for e in stored] == [date_of(k) for k in range(DAYS + 1)]
 
     # The same inputs through the core alone.

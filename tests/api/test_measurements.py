@@ -40,7 +40,7 @@ def test_post_stores_and_get_lists(
     created = client.post(_url(subject), json=_dxa(subject), headers=bearer(clinician_token))
     assert created.status_code == 201, created.text
     assert created.headers["location"].endswith(created.json()["id"])
-    listed = client.get(_url(subject), headers=bearer(clinician_token)).json()
+    listed = client.get(_url(subject), headers=bearer(clinician_token)).json()["items"]
     assert [m["id"] for m in listed] == [created.json()["id"]]
 
 

@@ -54,7 +54,7 @@ def test_a_changed_log_issues_a_new_version_and_keeps_the_old(
     assert v2["id"] != v1["id"]
     listed = client.get(
         f"/v1/subjects/{subject['id']}/recommendations", headers=bearer(clinician_token)
-    ).json()
+    ).json()["items"]
     assert [r["id"] for r in listed if r["date"] == v1["date"]] == [v1["id"], v2["id"]]
     row = db_session.scalars(
         select(Recommendation).where(Recommendation.id == uuid.UUID(v1["id"]))
@@ -72,9 +72,9 @@ def test_a_late_log_changes_estimates_from_its_date_only(
         if k != 4:
             _log(client, clinician_token, subject, k)
     url = f"/v1/subjects/{subject['id']}/estimates"
-    before = client.get(url, headers=bearer(clinician_token)).json()
+    before = client.get(url, headers=bearer(clinician_token)).json()["items"]
     _log(client, clinician_token, subject, 4, weight_kg=99.9)
-    after = client.get(url, headers=bearer(clinician_token)).json()
+    after = client.get(url, headers=bearer(clinician_token)).json()["items"]
     assert before[:4] == after[:4]
     assert before[4] != after[4]
     assert after[4]["measured_weight_kg"] == 99.9
@@ -98,7 +98,7 @@ def test_missing_inputs_are_assumed_from_the_recommendation(
     est = client.get(
         f"/v1/subjects/{subject['id']}/estimates?from={_day(subject, 3)}&to={_day(subject, 3)}",
         headers=bearer(clinician_token),
-    ).json()
+    ).json()["items"]
     assert rec["date"] == _day(subject, 2)
     assert est[0]["inputs_assumed"] is True
 
@@ -108,7 +108,7 @@ def test_estimates_filter_and_errors(
 ) -> None:
     _log(client, clinician_token, subject, 1)
     url = f"/v1/subjects/{subject['id']}/estimates"
-    assert len(client.get(url, headers=bearer(clinician_token)).json()) == 3  # days 0, 1, 2
+    assert client.get(url, headers=bearer(clinician_token)).json()["total"] == 3  # days 0, 1, 2
     body = assert_problem(
         client.get(url + "?from=12", headers=bearer(clinician_token)),
         422,
@@ -202,7 +202,8 @@ def test_reference_endpoint_matches_issued_recommendations(
         f"/v1/subjects/{subject['id']}/recommendation", headers=bearer(clinician_token)
     ).json()
     url = f"/v1/subjects/{subject['id']}/reference"
-    points = client.get(url, headers=bearer(clinician_token)).json()
+    points = client.get(url, params={"limit": 1000}, headers=bearer(clinician_token)).json()
+    points = points["items"]
     assert points[0]["date"] == subject["baseline"]["date"]
     assert points[0]["reference_kg"] == pytest.approx(100.0)
     assert points[-1]["date"] == subject["plan"]["target_date"]

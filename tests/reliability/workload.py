@@ -123,6 +123,19 @@ class Verdict:
 ESTIMATE_ATOL_KG = 1e-9
 
 
+def _every(client: httpx.Client, url: str, token: str) -> list[dict[str, Any]]:
+    """Every item of a paged list."""
+    items: list[dict[str, Any]] = []
+    while True:
+        params = {"limit": 1000, "offset": len(items)}
+        response = client.get(url, params=params, headers=_auth(token))
+        response.raise_for_status()
+        page = response.json()
+        items.extend(page["items"])
+        if not page["items"] or len(items) >= page["total"]:
+            return items
+
+
 def judge(
     client: httpx.Client,
     token: str,
@@ -134,9 +147,8 @@ def judge(
 ) -> Verdict:
     """Compare stored days and estimates of one subject with what the clients sent."""
     verdict = Verdict(subject_id, days_expected=len(sent))
-    days = client.get(f"/v1/subjects/{subject_id}/days", headers=_auth(token))
-    days.raise_for_status()
-    stored = {(date.fromisoformat(d["date"]) - baseline).days: d for d in days.json()}
+    days = _every(client, f"/v1/subjects/{subject_id}/days", token)
+    stored = {(date.fromisoformat(d["date"]) - baseline).days: d for d in days}
     verdict.days_stored = len(stored)
     for day, values in sorted(sent.items()):
         row = stored.get(day, {})
@@ -145,9 +157,7 @@ def judge(
                 verdict.lost_fields.append(
                     f"day {day} {name}: sent {value}, stored {row.get(name)}"
                 )
-    estimates = client.get(f"/v1/subjects/{subject_id}/estimates", headers=_auth(token))
-    estimates.raise_for_status()
-    got = estimates.json()
+    got = _every(client, f"/v1/subjects/{subject_id}/estimates", token)
     want = serial_replay(engine, subject_id, baseline, sent, measurements or [])
     verdict.estimates_stored = len(got)
     verdict.estimates_expected = len(want)

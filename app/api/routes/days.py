@@ -4,9 +4,18 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Path, Query
+from fastapi import APIRouter, Depends, Path, Query, Request
 from fastapi.responses import Response
 
+from app.api.listing import (
+    CSV_RESPONSE,
+    HISTORY_PAGE_DEFAULT,
+    Format,
+    Limit,
+    Offset,
+    csv_response,
+    wants_csv,
+)
 from app.api.responses import model_response, replay_response
 from app.deps import (
     AllocatorDep,
@@ -17,7 +26,7 @@ from app.deps import (
     SubjectDep,
     get_principal,
 )
-from app.schemas.common import IsoDate
+from app.schemas.common import IsoDate, Page
 from app.schemas.day import DayBatch, DayBatchResponse, DayPut, DayRead, DayWriteResponse
 from app.schemas.problem import AUTH, BODY, problems
 from app.services import logs
@@ -75,14 +84,21 @@ def put_days(
 @router.get(
     "",
     summary="List logged days",
-    response_model=list[DayRead],
-    responses=problems(*AUTH, 404, 422),
+    response_model=Page[DayRead],
+    responses={**CSV_RESPONSE, **problems(*AUTH, 404, 422)},
 )
 def list_days(
+    request: Request,
     subject: OwnedSubjectDep,
     session: SessionDep,
-    from_: Annotated[IsoDate | None, Query(alias="from")] = None,
-    to: Annotated[IsoDate | None, Query()] = None,
-) -> list[DayRead]:
-    """In date order, optionally within [from, to]."""
-    return logs.list_days(session, subject, from_, to)
+    from_: Annotated[IsoDate | None, Query(alias="from", description="First date")] = None,
+    to: Annotated[IsoDate | None, Query(description="Last date")] = None,
+    limit: Limit = HISTORY_PAGE_DEFAULT,
+    offset: Offset = 0,
+    format_: Format = None,
+) -> Page[DayRead] | Response:
+    """In date order, optionally within [from, to]; one page, or every day as CSV."""
+    if wants_csv(request, format_):
+        every = logs.list_days(session, subject, from_, to)
+        return csv_response(every.items, DayRead, "days.csv")
+    return logs.list_days(session, subject, from_, to, limit, offset)

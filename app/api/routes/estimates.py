@@ -2,13 +2,22 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Query
+from fastapi import APIRouter, Depends, Query, Request
+from fastapi.responses import Response
 
+from app.api.listing import (
+    CSV_RESPONSE,
+    HISTORY_PAGE_DEFAULT,
+    Format,
+    Limit,
+    Offset,
+    csv_response,
+    wants_csv,
+)
 from app.deps import SessionDep, SubjectDep, get_principal
-from app.schemas.common import IsoDate
+from app.schemas.common import IsoDate, Page
 from app.schemas.estimate import EstimateRead
 from app.schemas.problem import AUTH, problems
 from app.services import recommending
@@ -23,15 +32,23 @@ router = APIRouter(
 @router.get(
     "",
     summary="List the daily estimates of fat, lean and ECF",
-    response_model=list[EstimateRead],
-    responses=problems(*AUTH, 404, 422),
+    response_model=Page[EstimateRead],
+    responses={**CSV_RESPONSE, **problems(*AUTH, 404, 422)},
 )
 def list_estimates(
+    request: Request,
     subject: SubjectDep,
     session: SessionDep,
     from_: Annotated[IsoDate | None, Query(alias="from", description="First date")] = None,
     to: Annotated[IsoDate | None, Query(description="Last date")] = None,
-) -> Sequence[EstimateRead]:
+    limit: Limit = HISTORY_PAGE_DEFAULT,
+    offset: Offset = 0,
+    format_: Format = None,
+) -> Page[EstimateRead] | Response:
     """One estimate per morning from the baseline to the day after the latest log, in date
-    order; ``inputs_assumed`` marks mornings reached with inputs that were not logged."""
-    return recommending.list_estimates(session, subject, from_, to)
+    order; ``inputs_assumed`` marks mornings reached with inputs that were not logged. One
+    page, or every estimate in [from, to] as CSV."""
+    if wants_csv(request, format_):
+        every = recommending.list_estimates(session, subject, from_, to)
+        return csv_response(every.items, EstimateRead, "estimates.csv")
+    return recommending.list_estimates(session, subject, from_, to, limit, offset)

@@ -86,11 +86,11 @@ def export_fhir(
     results (body fat mass 73708-0, lean mass, body fat percentage 41982-0) and the observer's
     daily estimates of fat, lean and ECF, marked derived (``method`` observer-estimate,
     ``derivedFrom`` the day's weight); UCUM units, within [from, to] when given."""
-    days = logs.list_days(session, subject, from_, to)
+    days = logs.list_days(session, subject, from_, to).items
     measurements = [
-        m for m in logs.list_measurements(session, subject) if _within(m.date, from_, to)
+        m for m in logs.list_measurements(session, subject).items if _within(m.date, from_, to)
     ]
-    estimates = recommending.list_estimates(session, subject, from_, to)
+    estimates = recommending.list_estimates(session, subject, from_, to).items
     bundle = fhir.export_bundle(subject, days, measurements, estimates)
     return Response(json.dumps(bundle, separators=(",", ":")), media_type=fhir.FHIR_JSON)
 

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 from fastapi import APIRouter, Depends, Response, status
 from fastapi.responses import JSONResponse
 
+from app.api.listing import HISTORY_PAGE_DEFAULT, Limit, Offset
 from app.api.responses import replay_response
 from app.deps import (
     AllocatorDep,
@@ -17,6 +16,7 @@ from app.deps import (
     SubjectDep,
     get_principal,
 )
+from app.schemas.common import Page
 from app.schemas.measurement import MeasurementCreate, MeasurementRead
 from app.schemas.problem import AUTH, BODY, problems
 from app.services import logs
@@ -57,9 +57,14 @@ def create_measurement(
 @router.get(
     "",
     summary="List DXA results",
-    response_model=list[MeasurementRead],
+    response_model=Page[MeasurementRead],
     responses=problems(*AUTH, 404, 422),
 )
-def list_measurements(subject: OwnedSubjectDep, session: SessionDep) -> Sequence[MeasurementRead]:
-    """In date order."""
-    return logs.list_measurements(session, subject)
+def list_measurements(
+    subject: OwnedSubjectDep,
+    session: SessionDep,
+    limit: Limit = HISTORY_PAGE_DEFAULT,
+    offset: Offset = 0,
+) -> Page[MeasurementRead]:
+    """In date order, one page."""
+    return logs.list_measurements(session, subject, limit, offset)

@@ -2,13 +2,23 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Query
+from fastapi import APIRouter, Depends, Query, Request
+from fastapi.responses import Response
 
+from app.api.listing import (
+    CSV_RESPONSE,
+    HISTORY_PAGE_DEFAULT,
+    Format,
+    Limit,
+    Offset,
+    csv_response,
+    page_of,
+    wants_csv,
+)
 from app.deps import AllocatorDep, SessionDep, SubjectDep, get_principal
-from app.schemas.common import IsoDate
+from app.schemas.common import IsoDate, Page
 from app.schemas.estimate import RecommendationRead, ReferencePoint
 from app.schemas.problem import AUTH, problems
 from app.services import recommending
@@ -37,26 +47,46 @@ def get_recommendation(
 @router.get(
     "/recommendations",
     summary="Every issued recommendation, all versions",
-    response_model=list[RecommendationRead],
-    responses=problems(*AUTH, 404, 422),
+    response_model=Page[RecommendationRead],
+    responses={**CSV_RESPONSE, **problems(*AUTH, 404, 422)},
 )
-def list_recommendations(subject: SubjectDep, session: SessionDep) -> Sequence[RecommendationRead]:
-    """In date and version order."""
-    return recommending.list_recommendations(session, subject)
+def list_recommendations(
+    request: Request,
+    subject: SubjectDep,
+    session: SessionDep,
+    from_: Annotated[IsoDate | None, Query(alias="from", description="First date")] = None,
+    to: Annotated[IsoDate | None, Query(description="Last date")] = None,
+    limit: Limit = HISTORY_PAGE_DEFAULT,
+    offset: Offset = 0,
+    format_: Format = None,
+) -> Page[RecommendationRead] | Response:
+    """In date and version order; one page, or every record in [from, to] as CSV."""
+    if wants_csv(request, format_):
+        every = recommending.list_recommendations(session, subject, from_, to)
+        return csv_response(every.items, RecommendationRead, "recommendations.csv")
+    return recommending.list_recommendations(session, subject, from_, to, limit, offset)
 
 
 @router.get(
     "/reference",
     summary="The plan's reference trajectory per day",
-    response_model=list[ReferencePoint],
-    responses=problems(*AUTH, 404, 422),
+    response_model=Page[ReferencePoint],
+    responses={**CSV_RESPONSE, **problems(*AUTH, 404, 422)},
 )
 def list_reference(
+    request: Request,
     subject: SubjectDep,
     session: SessionDep,
     from_: Annotated[IsoDate | None, Query(alias="from", description="First date")] = None,
     to: Annotated[IsoDate | None, Query(description="Last date")] = None,
-) -> Sequence[ReferencePoint]:
+    limit: Limit = HISTORY_PAGE_DEFAULT,
+    offset: Offset = 0,
+    format_: Format = None,
+) -> Page[ReferencePoint] | Response:
     """The cubic reference of the current plan version (held at the target after its date),
-    by default from the plan's start to its target date; ``day`` counts from the baseline."""
-    return recommending.reference(session, subject, from_, to)
+    by default from the plan's start to its target date; ``day`` counts from the baseline.
+    One page, or every point as CSV."""
+    points = recommending.reference(session, subject, from_, to)
+    if wants_csv(request, format_):
+        return csv_response(points, ReferencePoint, "reference.csv")
+    return page_of(points, limit, offset)

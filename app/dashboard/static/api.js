@@ -54,6 +54,9 @@ export async function api(path, { method = "GET", body, headers = {}, token = ge
   return data;
 }
 
+/** The largest page of a subject's history the API serves (days, estimates, ...). */
+export const HISTORY_PAGE = 1000;
+
 /** Every item of a paginated list (``{items, total, limit, offset}``). */
 export async function listAll(path, pageSize = 100) {
   // the server may cap ``limit`` lower than asked: step by what each page holds

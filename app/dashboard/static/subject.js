@@ -1,5 +1,5 @@
 // One subject: cards, four charts, the day and DXA forms; the what-if panel is whatif.js.
-import { api, idempotencyKey } from "./api.js";
+import { HISTORY_PAGE, api, idempotencyKey, listAll } from "./api.js";
 import { COLORS, dots, draw, line, renderTable } from "./charts.js";
 import { announce, el, fillDefinitions, fromTemplate, slot, statusBadge } from "./dom.js";
 import { addDays, dayNumber, num, todayIso } from "./format.js";
@@ -18,19 +18,19 @@ async function load(state) {
   const base = `/v1/subjects/${state.id}`;
   const [subject, days, measurements, estimates, current] = await Promise.all([
     api(base),
-    api(`${base}/days`),
-    api(`${base}/measurements`),
-    api(`${base}/estimates`),
+    listAll(`${base}/days`, HISTORY_PAGE),
+    listAll(`${base}/measurements`, HISTORY_PAGE),
+    listAll(`${base}/estimates`, HISTORY_PAGE),
     api(`${base}/recommendation`).catch((error) => {
       if (error.status === 401 || error.status === 404) throw error;
       return { error };
     }),
   ]);
   // after the current one, so the list holds it
-  const recommendations = await api(`${base}/recommendations`);
+  const recommendations = await listAll(`${base}/recommendations`, HISTORY_PAGE);
   // the plan's reference up to the what-if panel's longest forecast (730 days) past the data
   const lastDate = estimates.length ? estimates[estimates.length - 1].date : subject.baseline.date;
-  const points = await api(`${base}/reference?to=${addDays(lastDate, 731)}`);
+  const points = await listAll(`${base}/reference?to=${addDays(lastDate, 731)}`, HISTORY_PAGE);
   Object.assign(state, { subject, days, measurements, estimates, recommendations });
   state.current = current.error ? null : current;
   state.currentError = current.error ?? null;

@@ -1,5 +1,5 @@
 // The subject list: one row per subject, filled in as each subject's summary arrives.
-import { api, eachLimited, listAll } from "./api.js";
+import { HISTORY_PAGE, api, eachLimited, listAll } from "./api.js";
 import { el, fromTemplate, slot, statusBadge } from "./dom.js";
 import { addDays, num, plural, signed, todayIso } from "./format.js";
 import { OUTPUT_LABEL, summarize } from "./plan.js";
@@ -11,11 +11,11 @@ async function loadSummary(subject, today) {
   const from = [addDays(today, -RECENT_DAYS), subject.baseline.date].sort()[1];
   const [recommendation, recent, measurements] = await Promise.all([
     api(`${base}/recommendation`),
-    api(`${base}/days?from=${from}`),
-    api(`${base}/measurements`),
+    listAll(`${base}/days?from=${from}`, HISTORY_PAGE),
+    listAll(`${base}/measurements`, HISTORY_PAGE),
   ]);
   // nothing logged lately: read the whole history to find the last log
-  const days = recent.length ? recent : await api(`${base}/days`);
+  const days = recent.length ? recent : await listAll(`${base}/days`, HISTORY_PAGE);
   return summarize({ subject, recommendation, days, measurements, today });
 }
 

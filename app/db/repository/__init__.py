@@ -14,6 +14,12 @@ from app.db.repository.derived import (
     list_recommendations,
     upsert_estimates,
 )
+from app.db.repository.history import (
+    page_days,
+    page_estimates,
+    page_measurements,
+    page_recommendations,
+)
 from app.db.repository.logs import (
     attached_day_log,
     day_input_rows,
@@ -83,6 +89,10 @@ __all__ = [
     "list_subjects",
     "lock_subject_with_plan",
     "measurement_rows",
+    "page_days",
+    "page_estimates",
+    "page_measurements",
+    "page_recommendations",
     "store_day_log",
     "subject_by_external_id",
     "token_by_hash",

@@ -1,0 +1,99 @@
+"""What every list route shares: the page parameters, and the CSV form of a list
+(``?format=csv`` or ``Accept: text/csv``)."""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Sequence
+from typing import Annotated, Any, Literal, TypeVar
+
+from fastapi import Query, Request
+from fastapi.responses import Response
+from pydantic import BaseModel
+
+from app.schemas.common import Page
+
+# the most items one page of a subject's history holds (days, DXA results, estimates,
+# recommendations, reference points); a CSV export is not paged
+HISTORY_PAGE_MAX = 1000
+HISTORY_PAGE_DEFAULT = 100
+CSV_MEDIA_TYPE = "text/csv"
+
+Limit = Annotated[
+    int,
+    Query(
+        ge=1,
+        le=HISTORY_PAGE_MAX,
+        description=f"Items per page (at most {HISTORY_PAGE_MAX})",
+    ),
+]
+Offset = Annotated[
+    int, Query(ge=0, le=10_000_000, description="Items to skip before the page's first")
+]
+Format = Annotated[
+    Literal["json", "csv"] | None,
+    Query(
+        alias="format",
+        description="`csv`: every item in [from, to] as CSV, not paged (as `Accept: text/csv`)",
+    ),
+]
+
+T = TypeVar("T", bound=BaseModel)
+
+
+def wants_csv(request: Request, format_: str | None) -> bool:
+    """``?format=csv``, or no ``format`` and an Accept header that names text/csv."""
+    if format_ is not None:
+        return format_ == "csv"
+    return CSV_MEDIA_TYPE in request.headers.get("accept", "")
+
+
+def page_of(items: Sequence[T], limit: int, offset: int) -> Page[T]:
+    """A page cut from a computed list."""
+    return Page[T](items=list(items[offset : offset + limit]), total=len(items), limit=limit,
+                   offset=offset)  # fmt: skip
+
+
+def _flat(prefix: str, value: Any, out: dict[str, Any]) -> None:
+    if isinstance(value, dict):
+        for key, inner in value.items():
+            _flat(f"{prefix}_{key}" if prefix else key, inner, out)
+    elif isinstance(value, list):
+        out[prefix] = ";".join(str(v) for v in value)
+    else:
+        out[prefix] = value
+
+
+def csv_response(items: Sequence[BaseModel], model: type[BaseModel], filename: str) -> Response:
+    """``items`` as CSV with a header row: nested fields flattened (``bounds_activity_delta_min``),
+    lists joined by ``;``, null as an empty cell; numbers as the JSON form writes them."""
+    rows = []
+    for item in items:
+        row: dict[str, Any] = {}
+        _flat("", item.model_dump(mode="json"), row)
+        rows.append(row)
+    columns = list(rows[0]) if rows else list(model.model_fields)
+    for row in rows[1:]:  # a nested object null in the first row: its columns come later
+        columns.extend(c for c in row if c not in columns)
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, columns, lineterminator="\n", restval="")
+    writer.writeheader()
+    writer.writerows(rows)
+    return Response(
+        buffer.getvalue(),
+        media_type=f"{CSV_MEDIA_TYPE}; charset=utf-8",
+        headers={"Content-Disposition": f'attachment; filename="{filename}"'},
+    )
+
+
+CSV_RESPONSE: dict[int | str, dict[str, Any]] = {
+    200: {
+        "content": {
+            CSV_MEDIA_TYPE: {
+                "schema": {"type": "string"},
+                "example": "date,weight_kg\n2026-01-02,99.4\n",
+            }
+        }
+    }
+}
