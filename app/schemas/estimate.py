@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import uuid
 from datetime import date, datetime
+from typing import Literal
 
 from pydantic import ConfigDict
 
@@ -54,6 +55,10 @@ class BoundsInForce(ReadModel):
     activity_delta: Interval
 
 
+RecommendationStatus = Literal["ok", "saturated", "insufficient_data"]
+ActiveBound = Literal["ei_min", "ei_max", "delta_min", "delta_max"]
+
+
 class RecommendationRead(ReadModel):
     """An issued recommendation for ``date`` (the day after the latest log)."""
 
@@ -92,9 +97,9 @@ class RecommendationRead(ReadModel):
     physical_activity_kcal: float
     reference_kg: float
     output_kg: float
-    controller: str
-    status: str
-    active_bounds: list[str]
+    controller: Literal["allocation_fl", "allocation_smc", "tdc", "switching"]
+    status: RecommendationStatus
+    active_bounds: list[ActiveBound]
     bounds: BoundsInForce | None = None
     residual_slope_kg_per_day: float | None = None
     issued_at: datetime

@@ -184,6 +184,6 @@ class SubjectForecastResponse(ForecastResponse):
     )
 
     date: list[str]
-    mode: str
+    mode: Literal["schedule", "plan"]
     energy_intake_kcal: list[float] | None = None
     activity_delta: list[float] | None = None
