@@ -236,11 +236,56 @@ async def app_error_handler(request: Request, exc: Exception) -> JSONResponse:
     )
 
 
+def clean_message(msg: str) -> str:
+    """A validation message without pydantic's "Value error, " (or "Assertion failed, ")."""
+    return msg.removeprefix("Value error, ").removeprefix("Assertion failed, ")
+
+
+def _is_json(content_type: str) -> bool:
+    media = content_type.split(";", 1)[0].strip().lower()
+    return media == "application/json" or (
+        media.startswith("application/") and media.endswith("+json")
+    )
+
+
+def _json_error(error: Mapping[str, Any], document: Any) -> dict[str, Any]:
+    """Malformed JSON, said in words: what the parser expected and where (line and column)."""
+    loc = error.get("loc", ())
+    pos = loc[1] if len(loc) > 1 and isinstance(loc[1], int) else None
+    what = str((error.get("ctx") or {}).get("error", "invalid JSON"))
+    if pos is None or not isinstance(document, str | bytes):
+        return {"loc": ["body"], "msg": f"the body is not valid JSON: {what}"}
+    text = document.decode("utf-8", "replace") if isinstance(document, bytes) else document
+    line = text.count("\n", 0, pos) + 1
+    column = pos - (text.rfind("\n", 0, pos) + 1) + 1
+    return {
+        "loc": ["body"],
+        "msg": f"the body is not valid JSON: {what} at line {line}, column {column}",
+    }
+
+
 async def validation_error_handler(request: Request, exc: Exception) -> JSONResponse:
-    """422 for invalid requests. Never echoes inputs: they may be NaN, huge, or health data."""
+    """422 for invalid requests. Never echoes inputs: they may be NaN, huge, or health data.
+    A body that is not JSON at all (a form, say) is 415."""
     assert isinstance(exc, RequestValidationError)
+    content_type = request.headers.get("content-type")
+    body_level = any(tuple(e.get("loc", ())) == ("body",) for e in exc.errors())
+    if body_level and content_type and not _is_json(content_type):
+        media = content_type.split(";", 1)[0].strip()
+        return problem_response(
+            request,
+            type_="/problems/unsupported-media-type",
+            title="Unsupported media type",
+            status=415,
+            detail=f"Send the body as application/json, not {media}.",
+        )
     items = [
-        {"loc": _safe_loc(error.get("loc", ())), "msg": str(error.get("msg", "invalid value"))}
+        _json_error(error, exc.body)
+        if error.get("type") == "json_invalid"
+        else {
+            "loc": _safe_loc(error.get("loc", ())),
+            "msg": clean_message(str(error.get("msg", "invalid value"))),
+        }
         for error in exc.errors()
     ]
     return problem_response(

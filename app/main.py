@@ -22,6 +22,7 @@ from app.api.routes import (
     forecast,
     health,
     measurements,
+    pages,
     recommendations,
     subjects,
     tokens,
@@ -128,6 +129,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.include_router(module.router)
     app.include_router(tokens.router)
     app.include_router(dashboard.router)
+    app.include_router(pages.router)
     # added innermost first: request context wraps CORS wraps the body limit
     app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
     app.add_middleware(

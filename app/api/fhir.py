@@ -19,7 +19,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from app.errors import ValidationProblem
+from app.errors import ValidationProblem, clean_message
 from app.schemas.day import DayBatchItem, DayRead
 from app.schemas.estimate import EstimateRead
 from app.schemas.fhir import ObservationImport
@@ -249,11 +249,6 @@ def library_problems(error: ValidationError, prefix: Loc) -> ValidationProblem:
 
 def error_loc(loc: Sequence[Any]) -> Loc:
     return [part if isinstance(part, int) else str(part) for part in loc]
-
-
-def clean_message(msg: str) -> str:
-    """pydantic's message without its "Value error, " prefix."""
-    return msg.removeprefix("Value error, ").removeprefix("Assertion failed, ")
 
 
 def parse_import(body: Any, subject_id: uuid.UUID) -> ParsedImport:

@@ -6,7 +6,15 @@ import re
 from datetime import date
 from typing import Annotated, Any, Generic, TypeVar
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, Strict
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    SerializerFunctionWrapHandler,
+    Strict,
+    model_serializer,
+)
 
 _ISO_DATE = re.compile(r"\d{4}-\d{2}-\d{2}")
 
@@ -27,7 +35,55 @@ class InputModel(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, str_strip_whitespace=True)
 
 
-class ReadModel(BaseModel):
+# Decimals a response keeps, by the field name's unit (decision 0024): the model's numbers
+# carry solver and integrator noise (3399.9999999987526 kcal, 7.99e-11 delta) far below what
+# a scale, a food log or a DXA scan resolves.
+DECIMALS_BY_SUFFIX = (
+    ("_kg_per_day", 4),
+    ("_kcal", 1),
+    ("_kg", 3),
+    ("activity_delta", 3),
+    ("_g", 1),
+    ("_cm", 1),
+    ("_m", 3),
+)
+
+
+def decimals_of(name: str) -> int | None:
+    """The decimals a field named ``name`` keeps, or None (left as is)."""
+    return next((d for suffix, d in DECIMALS_BY_SUFFIX if name.endswith(suffix)), None)
+
+
+def rounded(name: str, value: Any, decimals: int | None = None) -> Any:
+    """``value`` with its floats rounded for the field ``name`` (nested dicts and lists too: an
+    unnamed member such as ``min`` takes its parent's unit); never -0.0."""
+    own = decimals_of(name)
+    places = own if own is not None else decimals
+    if isinstance(value, float):
+        return value if places is None else round(value, places) + 0.0
+    if isinstance(value, list):
+        return [rounded(name, v, places) for v in value]
+    if isinstance(value, dict):
+        return {k: rounded(k, v, places) for k, v in value.items()}
+    return value
+
+
+class RoundedModel(BaseModel):
+    """A response whose numbers are rounded where they are serialised, once for every response
+    (JSON, CSV, stored idempotent replays): kcal to 0.1, kg to 0.001, delta to 0.001, slopes
+    to 0.0001 kg/day."""
+
+    # no return annotation: pydantic would take it for the serialised schema (an "any" in
+    # place of every response's fields in OpenAPI)
+    @model_serializer(mode="wrap")
+    def _rounded(self, handler: SerializerFunctionWrapHandler):  # type: ignore[no-untyped-def]
+        data = handler(self)
+        if not isinstance(data, dict):
+            return data
+        return {name: rounded(name, value) for name, value in data.items()}
+
+
+class ReadModel(RoundedModel):
     """Response bodies, built from ORM rows or dicts."""
 
     model_config = ConfigDict(from_attributes=True)

@@ -6,6 +6,8 @@ from typing import Annotated, Literal, Self
 
 from pydantic import BaseModel, ConfigDict, Field, Strict, model_validator
 
+from app.schemas.common import RoundedModel
+
 # Strict: JSON numbers only (an int is a number); never strings or booleans
 Kg = Annotated[float, Strict(), Field(gt=0, le=400)]
 Kcal = Annotated[float, Strict(), Field(ge=0, le=15000)]
@@ -96,7 +98,7 @@ class ForecastRequest(_Strict):
     )
 
 
-class ForecastResponse(BaseModel):
+class ForecastResponse(RoundedModel):
     """Daily trajectory, N + 1 entries each (day 0 is the baseline)."""
 
     model_config = ConfigDict(

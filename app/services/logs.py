@@ -192,7 +192,7 @@ def _day_write(
 ) -> _DayWrite:
     """Validate the day against the stored window around it, merge it, replay and advise:
     reads only."""
-    check_date(subject, day, ["path", "date"])
+    check_date(subject, day, ["path", "day"])
     first, last = day - timedelta(days=1), day + timedelta(days=1)
     window, start_rows = _day_window(session, subject, plan, first, last, day)
     rows = {row.date: row for row in window}

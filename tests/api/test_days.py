@@ -145,7 +145,7 @@ def test_date_before_baseline_is_422(
         _url(subject, -1), json={"weight_kg": 99.0}, headers=bearer(clinician_token)
     )
     body = assert_problem(response, 422, "/problems/validation-error")
-    assert ["path", "date"] in error_locs(body)
+    assert ["path", "day"] in error_locs(body)
     assert _stored(db_session) == 0
 
 

@@ -73,8 +73,8 @@ PUT_DAY: dict[str, tuple[Any, str]] = {
     "jump-from-baseline": ({"weight_kg": 94.5}, "body.weight_kg"),
 }
 DAY_PATHS: dict[str, tuple[str, str]] = {
-    "before-baseline": ("{before}", "path.date"),
-    "two-days-ahead": ("{ahead}", "path.date"),
+    "before-baseline": ("{before}", "path.day"),
+    "two-days-ahead": ("{ahead}", "path.day"),
     "date-number": ("20260101", "path.day"),
     "date-zero": ("0", "path.day"),
     "date-impossible": ("2026-02-30", "path.day"),
