@@ -22,6 +22,7 @@ from app.api.routes import (
     forecast,
     health,
     measurements,
+    metrics,
     pages,
     recommendations,
     subjects,
@@ -32,6 +33,7 @@ from app.core.allocation import Allocator
 from app.db import migrations
 from app.db.session import Timeouts, build_engine, build_sessionmaker
 from app.errors import install_error_handlers
+from app.metrics import MetricsMiddleware, build_metrics
 from app.middleware import BodyLimitMiddleware, RequestContextMiddleware
 from app.schemas.problem import Problem
 from app.settings import Settings, get_settings
@@ -130,6 +132,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(tokens.router)
     app.include_router(dashboard.router)
     app.include_router(pages.router)
+    app.include_router(metrics.router)
     # added innermost first: request context wraps CORS wraps the body limit
     app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
     app.add_middleware(
@@ -147,5 +150,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         max_age=600,
     )
     app.add_middleware(RequestContextMiddleware)
+    # outermost: times the whole request, reads the matched route after the app ran
+    app.state.metrics = build_metrics()
+    app.add_middleware(MetricsMiddleware, metrics=app.state.metrics)
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
     return app
