@@ -17,6 +17,7 @@ from app.api.routes import (
     forecast,
     health,
     measurements,
+    metrics,
     recommendations,
     subjects,
     tokens,
@@ -25,7 +26,8 @@ from app.main import create_app
 from app.settings import Settings
 
 ROUTE_MODULES = (
-    days, estimates, fhir, forecast, health, measurements, recommendations, subjects, tokens,
+    days, estimates, fhir, forecast, health, measurements, metrics, recommendations, subjects,
+    tokens,
 )  # fmt: skip
 
 
