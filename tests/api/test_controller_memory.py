@@ -58,11 +58,12 @@ def _check(session: Session, sid: str, rec: dict[str, Any]) -> None:
     advice, memories = _full_history_advice(session, sid)
     stored = _stored_memories(session, sid)
     assert stored == pytest.approx(memories, abs=1e-9, rel=0)
-    assert rec["energy_intake_kcal"] == pytest.approx(advice.energy_intake, abs=1e-6)
-    assert rec["activity_delta"] == pytest.approx(advice.delta, abs=1e-9)
+    # served as every response rounds them (kcal 0.1, delta and kg 0.001): equal once rounded
+    assert rec["energy_intake_kcal"] == pytest.approx(round(advice.energy_intake, 1), abs=1e-6)
+    assert rec["activity_delta"] == round(advice.delta, 3) + 0.0
     assert rec["status"] == advice.status
-    assert rec["output_kg"] == pytest.approx(advice.output, abs=1e-9)
-    assert rec["reference_kg"] == pytest.approx(advice.reference, abs=1e-9)
+    assert rec["output_kg"] == round(advice.output, 3)
+    assert rec["reference_kg"] == round(advice.reference, 3)
 
 
 @pytest.mark.parametrize("controller", ["allocation_fl", "allocation_smc", "switching", "tdc"])

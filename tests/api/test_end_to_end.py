@@ -95,8 +95,10 @@ def test_simulated_subject_through_http_matches_offline_core(
     meas = [Measurement(j, F=float(result.x[j, 0])) for j in DXA_DAYS]
     offline = replay(model, ObserverGains(), day_inputs, meas, last_day=DAYS)
     got = np.array([[e["fat_mass_kg"], e["lean_mass_kg"], e["ecf_kg"]] for e in stored])
-    want = np.array([e.x for e in offline])
-    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)  # same arithmetic, stored as doubles
+    # the same arithmetic: the served values are the offline doubles rounded as every response
+    # rounds kg (to 0.001), so equal to the last bit
+    want = np.array([[round(float(v), 3) for v in e.x] for e in offline])
+    np.testing.assert_array_equal(got, want)
 
     # The final estimate is within the observer's accuracy of the simulated truth.
     final_error = np.abs(got[-1] - result.x[DAYS])
@@ -139,4 +141,6 @@ def test_every_controller_issues_a_bounded_recommendation(
     assert 0.0 <= rec["activity_delta"] <= 20.0
     assert rec["activity_delta"] <= 5.0 + 1e-9  # the daily step rail from yesterday's 0
     # PA = delta * BM with the advised morning's (estimated) body mass, the controlled output
-    assert rec["physical_activity_kcal"] == pytest.approx(rec["activity_delta"] * rec["output_kg"])
+    # each served to its precision (kcal 0.1, delta and kg 0.001)
+    pa = rec["activity_delta"] * rec["output_kg"]
+    assert rec["physical_activity_kcal"] == pytest.approx(pa, abs=0.05 + 0.0005 * 400)

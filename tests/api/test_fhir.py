@@ -173,7 +173,7 @@ def test_import_stores_days_and_dxa_and_answers_the_estimate(
     assert response.status_code == 200, response.text
     answer = response.json()
     assert [d["date"] for d in answer["days"]] == [_day(subject, 1), _day(subject, 2)]
-    assert abs(answer["days"][1]["weight_kg"] - 219.5 * 0.45359237) < 1e-9
+    assert answer["days"][1]["weight_kg"] == round(219.5 * 0.45359237, 3)
     assert answer["days"][1]["energy_intake_kcal"] == 3100
     (dxa,) = answer["measurements"]
     assert (dxa["fat_mass_kg"], dxa["lean_mass_kg"]) == (29.4, 45.1)

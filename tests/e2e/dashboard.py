@@ -35,7 +35,7 @@ log = logging.getLogger("dashboard-e2e")
 WAIT_S = 30.0
 FORECAST_WAIT_S = 120.0
 # the reference the browser draws (from GET /reference) against every issued reference_kg
-REFERENCE_ATOL_KG = 1e-6
+REFERENCE_ATOL_KG = 1e-3  # both served to 0.001 kg (a half-way value may round either side)
 CHART_IDS = ("chart-weight", "chart-composition", "chart-intake", "chart-activity")
 
 CHART_STATE_JS = """
@@ -122,7 +122,19 @@ class Flow:
         return str(self.js("return (await import('./static/format.js')).todayIso();"))
 
     def api(self, path: str) -> Any:
-        return self.service.get(f"/v1/subjects/{self.service.subject_id}{path}")
+        """The answer at ``path``; a paged list as every item of it."""
+        url = f"/v1/subjects/{self.service.subject_id}{path}"
+        body = self.service.get(url)
+        if not (isinstance(body, dict) and set(body) == {"items", "total", "limit", "offset"}):
+            return body
+        items = list(body["items"])
+        sep = "&" if "?" in url else "?"
+        while len(items) < body["total"]:
+            page = self.service.get(f"{url}{sep}limit=1000&offset={len(items)}")
+            if not page["items"]:
+                break
+            items.extend(page["items"])
+        return items
 
     def screenshot(self, name: str, full_page: bool = True) -> Path:
         path = self.out / name

@@ -284,7 +284,7 @@ def dxa_phase(figures: Figures, server: harness.Deployment, clinician: str) -> N
     with httpx.Client(base_url=server.base_url, timeout=REQUEST_TIMEOUT_S) as reader:
         rows = reader.get(url, headers=harness.bearer(clinician))
         rows.raise_for_status()
-        figures.dxa_rows = len(rows.json())
+        figures.dxa_rows = rows.json()["total"]
     if len(ids) > 1:
         figures.failures.append(f"DXA: {len(ids)} different ids answered")
     if figures.dxa_statuses["201 created"] != 1:

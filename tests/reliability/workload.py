@@ -165,7 +165,9 @@ def judge(
         if g["date"] != (baseline + timedelta(days=w.day)).isoformat():
             verdict.max_estimate_diff_kg = math.inf
             break
-        diffs = (g["fat_mass_kg"] - w.F, g["lean_mass_kg"] - w.L, g["ecf_kg"] - w.ECF)
+        # served to 0.001 kg, as every response rounds kg: the serial replay's doubles alike
+        diffs = (g["fat_mass_kg"] - round(w.F, 3), g["lean_mass_kg"] - round(w.L, 3),
+                 g["ecf_kg"] - round(w.ECF, 3))  # fmt: skip
         verdict.max_estimate_diff_kg = max(verdict.max_estimate_diff_kg, *map(abs, diffs))
     return verdict
 
