@@ -180,6 +180,22 @@ SCHEMA_EXAMPLES: dict[str, Any] = {
 }
 
 
+TAGS: list[dict[str, str]] = [
+    {"name": "subjects", "description": "Subjects: baseline, plan (versioned), descriptive "
+     "fields; a clinician's own"},
+    {"name": "days", "description": "Daily logs: weight, intake, activity; one day or many"},
+    {"name": "measurements", "description": "DXA results"},
+    {"name": "estimates", "description": "The observer's daily fat, lean and ECF"},
+    {"name": "recommendations", "description": "The next day's intake and activity, every "
+     "issued version, the plan's reference"},
+    {"name": "forecast", "description": "Simulations ahead, stateless or from a subject"},
+    {"name": "fhir", "description": "HL7 FHIR R4: a subject's Observations out, weights and "
+     "body-fat masses in"},
+    {"name": "auth", "description": "Principals and bearer tokens"},
+    {"name": "health", "description": "Liveness, readiness and metrics"},
+]  # fmt: skip
+
+
 def operation_id(route: APIRoute) -> str:
     """The route function's name: ``put_day``, ``create_subject``."""
     return route.name

@@ -73,6 +73,17 @@ def test_every_property_has_a_description_and_every_schema_an_example(
     assert [name for name, schema in schemas.items() if not schema.get("examples")] == []
 
 
+def test_every_parameter_operation_and_tag_is_described(document: dict[str, Any]) -> None:
+    for _, _, operation in _operations(document):
+        assert operation.get("description"), operation["operationId"]
+        for parameter in operation.get("parameters", []):
+            text = parameter.get("description") or parameter["schema"].get("description")
+            assert text, (operation["operationId"], parameter["name"])
+    used = {t for _, _, op in _operations(document) for t in op.get("tags", [])}
+    described = {t["name"] for t in document["tags"] if t.get("description")}
+    assert used <= described
+
+
 def test_closed_sets_are_enums(document: dict[str, Any]) -> None:
     rec = document["components"]["schemas"]["RecommendationRead"]["properties"]
     assert rec["status"]["enum"] == ["ok", "saturated", "insufficient_data"]

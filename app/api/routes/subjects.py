@@ -68,8 +68,12 @@ def list_subjects(
     session: SessionDep,
     clinician: ClinicianDep,
     settings: SettingsDep,
-    limit: Annotated[int, Query(ge=1, le=PAGE_SIZE_LIMIT)] = 50,
-    offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
+    limit: Annotated[
+        int, Query(ge=1, le=PAGE_SIZE_LIMIT, description="Subjects per page (at most 100)")
+    ] = 50,
+    offset: Annotated[
+        int, Query(ge=0, le=10_000_000, description="Subjects to skip before the page's first")
+    ] = 0,
 ) -> Page[SubjectRead]:
     """Oldest first; ``limit`` is capped at 100."""
     return subjects.list_subjects(session, clinician, min(limit, settings.page_size_max), offset)
