@@ -71,16 +71,45 @@ def rounded(name: str, value: Any, decimals: int | None = None) -> Any:
 class RoundedModel(BaseModel):
     """A response whose numbers are rounded where they are serialised, once for every response
     (JSON, CSV, stored idempotent replays): kcal to 0.1, kg to 0.001, delta to 0.001, slopes
-    to 0.0001 kg/day."""
+    to 0.0001 kg/day. Nested models round their own fields; a member without a unit of its own
+    (``min`` of ``bounds.energy_intake_kcal``) takes its parent field's."""
 
     # no return annotation: pydantic would take it for the serialised schema (an "any" in
     # place of every response's fields in OpenAPI)
     @model_serializer(mode="wrap")
     def _rounded(self, handler: SerializerFunctionWrapHandler):  # type: ignore[no-untyped-def]
         data = handler(self)
-        if not isinstance(data, dict):
-            return data
-        return {name: rounded(name, value) for name, value in data.items()}
+        if isinstance(data, dict):
+            for name, places in _unit_fields(type(self)):
+                value = data.get(name)
+                if type(value) is float:  # the common case, inline
+                    data[name] = round(value, places) + 0.0 if places is not None else value
+                elif value is not None:
+                    data[name] = rounded(name, value)
+        return data
+
+
+_UNIT_FIELDS: dict[type[BaseModel], tuple[tuple[str, int | None], ...]] = {}
+
+
+def _unit_fields(model: type[BaseModel]) -> tuple[tuple[str, int | None], ...]:
+    """The fields of ``model`` whose values are rounded: those with a unit in their name, and
+    those holding a dict or list whose members may have one (computed once per model)."""
+    names = _UNIT_FIELDS.get(model)
+    if names is None:
+        names = tuple(
+            (name, decimals_of(name))
+            for name, info in model.model_fields.items()
+            if decimals_of(name) is not None or _may_nest_numbers(info.annotation)
+        )
+        _UNIT_FIELDS[model] = names
+    return names
+
+
+def _may_nest_numbers(annotation: Any) -> bool:
+    """A plain dict (not a model, which rounds itself) may carry unit-named members."""
+    text = str(annotation)
+    return "dict" in text and "BaseModel" not in text
 
 
 class ReadModel(RoundedModel):
