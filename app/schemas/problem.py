@@ -32,6 +32,7 @@ _DESCRIPTIONS = {
     409: "Conflict (already exists, or a request with this Idempotency-Key is in flight)",
     412: "If-Match does not match the current ETag",
     413: "Request body too large",
+    415: "The body is not JSON (send application/json)",
     422: "Invalid request (fields named in `errors`)",
     500: "Unexpected error (quote the request id)",
     503: "Not ready",
@@ -52,4 +53,4 @@ def problems(*statuses: int) -> dict[int | str, dict[str, Any]]:
 
 
 AUTH = (401, 403)
-BODY = (413, 422)
+BODY = (413, 415, 422)
