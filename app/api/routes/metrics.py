@@ -6,6 +6,8 @@ from fastapi import APIRouter, Request
 from fastapi.responses import Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
+from app.schemas.problem import problems
+
 router = APIRouter(tags=["health"])
 
 
@@ -13,7 +15,7 @@ router = APIRouter(tags=["health"])
     "/metrics",
     summary="Request counts and latencies by route, in the Prometheus text format",
     response_class=Response,
-    responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}}}},
+    responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}}}, **problems()},
 )
 def metrics(request: Request) -> Response:
     """``bodycomp_http_requests_total`` by method, route template and status class;
