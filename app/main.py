@@ -13,13 +13,17 @@ from fastapi.openapi.utils import get_openapi
 from fastapi_offline import FastAPIOffline
 
 from app import limits
+from app.api import openapi
 from app.api.routes import (
     dashboard,
     days,
     estimates,
+    fhir,
     forecast,
     health,
     measurements,
+    metrics,
+    pages,
     recommendations,
     subjects,
     tokens,
@@ -29,6 +33,7 @@ from app.core.allocation import Allocator
 from app.db import migrations
 from app.db.session import Timeouts, build_engine, build_sessionmaker
 from app.errors import install_error_handlers
+from app.metrics import MetricsMiddleware, build_metrics
 from app.middleware import (
     BodyLimitMiddleware,
     HeadAsGetMiddleware,
@@ -106,12 +111,13 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
             version=app.version,
             description=app.description,
             routes=app.routes,
+            tags=app.openapi_tags,
         )
         components = schema.setdefault("components", {}).setdefault("schemas", {})
         problem = Problem.model_json_schema(ref_template="#/components/schemas/{model}")
         components.update(problem.pop("$defs", {}))
         components["Problem"] = problem
-        app.openapi_schema = schema
+        app.openapi_schema = openapi.refine(schema)
     return app.openapi_schema
 
 
@@ -124,13 +130,26 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version="0.1.0",
         description=API_DESCRIPTION,
         lifespan=lifespan,
+        generate_unique_id_function=openapi.operation_id,
+        openapi_tags=openapi.TAGS,
     )
     app.state.settings = settings
     install_error_handlers(app)
-    for module in (health, subjects, days, measurements, estimates, recommendations, forecast):
+    for module in (
+        health,
+        subjects,
+        days,
+        measurements,
+        estimates,
+        recommendations,
+        forecast,
+        fhir,
+    ):
         app.include_router(module.router)
     app.include_router(tokens.router)
     app.include_router(dashboard.router)
+    app.include_router(pages.router)
+    app.include_router(metrics.router)
     # added innermost first: request context wraps CORS wraps the body limit wraps HEAD
     app.add_middleware(HeadAsGetMiddleware)
     app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
@@ -150,5 +169,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         max_age=600,
     )
     app.add_middleware(RequestContextMiddleware)
+    # outermost: times the whole request, reads the matched route after the app ran
+    app.state.metrics = build_metrics()
+    app.add_middleware(MetricsMiddleware, metrics=app.state.metrics)
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
     return app

@@ -7,7 +7,7 @@ from typing import Annotated, Literal, Self
 from pydantic import BaseModel, ConfigDict, Field, Strict, model_validator
 
 from app.limits import MAX_FORECAST_DAYS, MAX_SUBJECT_FORECAST_DAYS
-from app.schemas.common import WholeNumber
+from app.schemas.common import RoundedModel, WholeNumber
 
 # Strict: JSON numbers only (an int is a number); never strings or booleans
 Kg = Annotated[float, Strict(), Field(gt=0, le=400)]
@@ -113,7 +113,7 @@ class ForecastRequest(_Strict):
     )
 
 
-class ForecastResponse(BaseModel):
+class ForecastResponse(RoundedModel):
     """Daily trajectory, N + 1 entries each (day 0 is the baseline)."""
 
     model_config = ConfigDict(
@@ -213,6 +213,6 @@ class SubjectForecastResponse(ForecastResponse):
     )
 
     date: list[str]
-    mode: str
+    mode: Literal["schedule", "plan"]
     energy_intake_kcal: list[float] | None = None
     activity_delta: list[float] | None = None
