@@ -56,7 +56,16 @@ class BoundsInForce(ReadModel):
 
 
 RecommendationStatus = Literal["ok", "saturated", "insufficient_data"]
-ActiveBound = Literal["ei_min", "ei_max", "delta_min", "delta_max"]
+# the plan's four bounds, then the safety limits (decision 0022)
+ActiveBound = Literal[
+    "ei_min",
+    "ei_max",
+    "delta_min",
+    "delta_max",
+    "clinical_floor",
+    "max_weekly_loss",
+    "max_lean_fraction_of_loss",
+]
 
 
 class RecommendationRead(ReadModel):

@@ -277,7 +277,9 @@ class BaselineRead(ReadModel):
         description="The activity level the intake was estimated with (None: intake measured)"
     )
     activity_delta: float
-    sources: BaselineSources
+    sources: BaselineSources = Field(
+        description="Per baseline figure: measured, derived or estimated, and with which equation"
+    )
 
 
 class Range(ReadModel):
@@ -300,7 +302,11 @@ class PlanRead(ReadModel):
     bounds: BoundsRead
     ei_change_weight: float = Field(description="Day-to-day change weight of the intake in use")
     delta_change_weight: float = Field(description="Day-to-day change weight of delta in use")
-    max_lean_fraction_of_loss: float | None = None
+    max_lean_fraction_of_loss: float | None = Field(
+        default=None,
+        description="Largest share of a loss that may be lean mass (None: no goal); the "
+        "recommendation names max_lean_fraction_of_loss in active_bounds when it binds",
+    )
     created_at: datetime
 
 

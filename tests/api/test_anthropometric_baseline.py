@@ -34,10 +34,11 @@ def test_fat_and_intake_are_estimated_and_say_which_equation(
     assert response.status_code == 201, response.text
     baseline = response.json()["baseline"]
     age = _age(payload)
-    assert baseline["fat_mass_kg"] == pytest.approx(anthropometry.fat_mass("male", age, 1.8, 100.0))
+    # served rounded as every response is (kg to 0.001, kcal to 0.1; decision 0024)
+    assert baseline["fat_mass_kg"] == round(anthropometry.fat_mass("male", age, 1.8, 100.0), 3)
     # the default activity level 1.6 times the Mifflin-St Jeor resting rate
-    assert baseline["energy_intake_kcal"] == pytest.approx(
-        1.6 * anthropometry.rmr_mifflin("male", age, 1.8, 100.0)
+    assert baseline["energy_intake_kcal"] == round(
+        1.6 * anthropometry.rmr_mifflin("male", age, 1.8, 100.0), 1
     )
     assert baseline["physical_activity_level"] == 1.6
     sources = baseline["sources"]
@@ -58,8 +59,8 @@ def test_given_figures_are_measured_and_the_activity_level_scales_the_intake(
     baseline = body["baseline"]
     assert baseline["fat_mass_kg"] == 28.0
     assert baseline["sources"]["fat_mass_kg"] == {"source": "measured", "equation": None}
-    assert baseline["energy_intake_kcal"] == pytest.approx(
-        2.0 * anthropometry.rmr_mifflin("male", _age(payload), 1.8, 100.0)
+    assert baseline["energy_intake_kcal"] == round(
+        2.0 * anthropometry.rmr_mifflin("male", _age(payload), 1.8, 100.0), 1
     )
     # the plan's default intake bounds follow the estimated intake
     assert body["plan"]["bounds"]["energy_intake_kcal"]["max"] == pytest.approx(

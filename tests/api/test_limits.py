@@ -114,7 +114,7 @@ def test_a_day_after_the_history_cap_is_refused(
         json={"weight_kg": 99.0},
         headers=bearer(clinician_token),
     )
-    assert _locs(response) == ["path.date"]
+    assert _locs(response) == ["path.day"]
     assert str(limits.MAX_HISTORY_DAYS) in response.json()["errors"][0]["msg"]
     assert _count(db_session, models.DayLog) == 0
     assert _count(db_session, models.Estimate) == 0
@@ -175,7 +175,7 @@ def test_a_day_before_the_baseline_is_refused(
         json={"weight_kg": 99.0},
         headers=bearer(clinician_token),
     )
-    assert _locs(response) == ["path.date"]
+    assert _locs(response) == ["path.day"]
 
 
 # target dates: after the plan's start, within the history cap
@@ -375,7 +375,7 @@ def test_the_reference_span_is_capped(
         f"{url}&to={_after_baseline(subject, limits.MAX_REFERENCE_DAYS)}", headers=h
     )
     assert at_cap.status_code == 200, at_cap.text
-    assert len(at_cap.json()) == limits.MAX_REFERENCE_DAYS + 1
+    assert at_cap.json()["total"] == limits.MAX_REFERENCE_DAYS + 1
     over = client.get(
         f"{url}&to={_after_baseline(subject, limits.MAX_REFERENCE_DAYS + 1)}", headers=h
     )

@@ -89,6 +89,7 @@ def test_closed_sets_are_enums(document: dict[str, Any]) -> None:
     assert rec["status"]["enum"] == ["ok", "saturated", "insufficient_data"]
     assert set(rec["active_bounds"]["items"]["enum"]) == {
         "ei_min", "ei_max", "delta_min", "delta_max",
+        "clinical_floor", "max_weekly_loss", "max_lean_fraction_of_loss",
     }  # fmt: skip
     assert "enum" in rec["controller"]
     mode = document["components"]["schemas"]["SubjectForecastResponse"]["properties"]["mode"]

@@ -126,7 +126,7 @@ def test_a_note_keeps_tab_and_line_breaks(
     assert response.status_code == 200, response.text
     assert response.json()["day"]["note"] == note
     listed = client.get(f"/v1/subjects/{subject['id']}/days", headers=bearer(clinician_token))
-    assert listed.json()[0]["note"] == note
+    assert listed.json()["items"][0]["note"] == note
 
 
 def test_names_and_notes_keep_other_scripts_and_emoji(

@@ -43,6 +43,21 @@ PROBLEM_PAGES: dict[str, tuple[str, str]] = {
         "Internal server error",
         "Something unexpected failed; nothing was stored. Report the request id.",
     ),
+    "precondition-required": (
+        "Precondition required",
+        "A plan change needs If-Match with the subject's current ETag (read it with GET first), "
+        "so that no one's change is lost.",
+    ),
+    "cors-refused": (
+        "Cross-origin request refused",
+        "The browser's origin, method or headers are not among those the service allows "
+        "(APP_CORS_ORIGINS).",
+    ),
+    "out-of-physical-range": (
+        "Forecast out of physical range",
+        "The forecast would take a compartment to 0 kg or the body above 400 kg on the day "
+        "named; shorten the horizon or change the inputs.",
+    ),
     "not-found": (
         "Not found",
         "No such resource for this caller (another clinician's subject is not found too).",

@@ -13,6 +13,12 @@ const BOUND_TEXT = {
   delta_min: ["activity δ", "lower", "activity_delta", "min", 2, ""],
   delta_max: ["activity δ", "upper", "activity_delta", "max", 2, ""],
 };
+// limits that hold whatever the plan asks (decision 0022): the advice was held back by one
+const SAFETY_TEXT = {
+  clinical_floor: "the clinical intake floor raised the intake",
+  max_weekly_loss: "the cap on weekly loss slowed the plan",
+  max_lean_fraction_of_loss: "the plan's lean-share goal held the loss",
+};
 
 async function load(state) {
   const base = `/v1/subjects/${state.id}`;
@@ -97,6 +103,9 @@ function renderRecommendation(page, state) {
   // the bound in force may be tighter than the plan's: a day's change is capped as well
   const active = rec.active_bounds.length
     ? el("ul", { className: "plain" }, ...rec.active_bounds.map((name) => {
+      if (SAFETY_TEXT[name]) {
+        return el("li", { "data-bound": name }, el("span", { className: "badge badge-warn" }, "safety limit"), ` ${SAFETY_TEXT[name]}`);
+      }
       const [what, side, key, end, digits, unit] = BOUND_TEXT[name] ?? [name, ""];
       // the value in force that day (the plan's bound narrowed by the daily-step rails)
       const value = rec.bounds && key ? ` at ${num(rec.bounds[key][end], digits)} ${unit}`.trimEnd() : "";
