@@ -1,0 +1,162 @@
+"""The intake-bias filter: it finds an under-report, fills unlogged days, resumes exactly, and its
+intervals cover the truth."""
+
+import math
+
+import numpy as np
+import pytest
+
+from app.core import intake_bias, observer
+from app.core.errors import ParameterError
+from app.core.intake_bias import FilterNoise, FilterState
+from app.core.model import ControlModel, Plant
+from app.core.observer import DayInput, Measurement
+from app.core.parameters import Baseline, ModelParameters, ObserverGains
+
+P = ModelParameters()
+BASE = Baseline(F=30.0, L=45.0, ECF=25.0, EI=3000.0)
+MODEL = ControlModel.fitted(P, BASE, 15.0, 40.0)
+NOISE = FilterNoise()
+
+
+def _subject(
+    seed: int,
+    under: float,
+    days: int = 150,
+    missing: float = 0.25,
+    stretch: range = range(0),
+    start_sd: float = 0.0,
+) -> tuple[np.ndarray, list[DayInput], list[Measurement], float]:
+    """A paper-model person eating 2500 kcal/day (+/- 10%) who logs (1 - under) of it, on a
+    noisy scale, with a fat-only DXA every 60 days; returns the true states, the logs, the
+    measurements and the mean true bias. The person's fat and lean differ from the baseline's by
+    ``start_sd`` kg (standard deviation)."""
+    rng = np.random.default_rng(seed)
+    plant = Plant(P, BASE)
+    e = rng.normal(0.0, start_sd, 2) if start_sd else (0.0, 0.0)
+    x = (BASE.F + e[0], BASE.L + e[1], BASE.ECF)
+    states, logs, meas, bias = [x], [], [], []
+    for d in range(days):
+        w = x[0] + x[1] + x[2] + rng.normal(0.0, 0.5)
+        if d and d % 60 == 0:
+            meas.append(Measurement(d, F=x[0] + rng.normal(0.0, 0.7)))
+        eaten = 2500.0 * (1.0 + 0.1 * rng.normal())
+        logged: float | None = eaten * (1.0 - under)
+        bias.append(eaten - (logged or 0.0))
+        if rng.random() < missing or d in stretch:
+            logged = None
+        logs.append(DayInput(d, weight=w, EI=logged, delta=0.0))
+        x = plant.step_day(x, eaten, 0.0)
+        states.append(x)
+    return np.array(states), logs, meas, float(np.mean(bias))
+
+
+def test_a_twenty_percent_under_report_is_found_from_the_weight() -> None:
+    truth, logs, meas, bias = _subject(1, under=0.2)
+    f = intake_bias.run(MODEL, NOISE, logs, meas, last_day=150)
+    # 500 kcal/day under-reported: within 150 kcal/day by day 60, and at the end
+    assert abs(f.bias[60] - bias) < 150.0
+    assert abs(f.bias[-1] - bias) < 120.0
+    assert abs(f.z[-1, 0] - truth[-1, 0]) < 1.0
+
+
+def test_an_unlogged_day_is_filled_with_the_implied_intake_never_zero() -> None:
+    _, logs, meas, _ = _subject(2, under=0.2, stretch=range(40, 80))
+    f = intake_bias.run(MODEL, NOISE, logs, meas, last_day=150)
+    unlogged = [log.day for log in logs if log.EI is None]
+    assert len(unlogged) > 40
+    fills = f.intake[unlogged]
+    # the fill is the recent logged mean plus the bias: near the 2500 kcal/day actually eaten
+    assert fills.min() > 1800.0
+    assert abs(float(np.mean(fills[-20:])) - 2500.0) < 250.0
+
+
+def test_a_logged_day_is_fed_as_its_log_plus_the_bias() -> None:
+    _, logs, meas, _ = _subject(3, under=0.3)
+    f = intake_bias.run(MODEL, NOISE, logs, meas, last_day=100)
+    for log in logs[:100]:
+        if log.EI is not None:
+            assert f.intake[log.day] == pytest.approx(log.EI + f.bias[log.day], abs=1e-9)
+
+
+def test_resuming_from_any_stored_morning_equals_the_full_run() -> None:
+    _, logs, meas, _ = _subject(4, under=0.15)
+    full = intake_bias.run(MODEL, NOISE, logs, meas, last_day=150)
+    for resume in (1, 37, 60, 61, 149):
+        state = FilterState.from_list(full.state(resume).to_list())  # as stored and read back
+        part = intake_bias.run(MODEL, NOISE, logs, meas, last_day=150, start=state)
+        assert part.day[0] == resume
+        np.testing.assert_array_equal(part.z, full.z[resume:])
+        np.testing.assert_array_equal(part.P, full.P[resume:])
+        np.testing.assert_array_equal(part.intake, full.intake[resume:])
+        np.testing.assert_array_equal(part.adherence, full.adherence[resume:])
+
+
+def test_the_covariance_stays_symmetric_positive_definite() -> None:
+    _, logs, meas, _ = _subject(5, under=0.35)
+    f = intake_bias.run(MODEL, NOISE, logs, meas, last_day=150)
+    np.testing.assert_allclose(f.P, np.transpose(f.P, (0, 2, 1)), atol=0.0)
+    assert (np.linalg.eigvalsh(f.P) > 0).all()
+    # a DXA shrinks the fat variance; a stretch of days without one lets it grow again
+    assert f.P[60, 0, 0] < f.P[59, 0, 0]
+    assert f.P[119, 0, 0] > f.P[61, 0, 0]
+
+
+def test_the_intervals_cover_the_truth_about_nine_days_in_ten() -> None:
+    # the noise this test's person has: a 0.5 kg scale, logs off by under x 250 kcal/day, a
+    # baseline fat and lean off by 1 kg
+    matched = FilterNoise(
+        weight_sd=0.5, logged_intake_sd=80.0, bias_walk_sd=3.0,
+        compartment_walk_sd=(0.005, 0.005, 0.02), initial_sd=(1.0, 1.0, 0.3, 350.0),
+    )  # fmt: skip
+    hits, total = 0, 0
+    for seed in range(40):
+        truth, logs, meas, _ = _subject(100 + seed, under=0.05 * (seed % 7), start_sd=1.0)
+        f = intake_bias.run(MODEL, matched, logs, meas, last_day=150)
+        for d in range(61, 151):
+            iv = intake_bias.intervals(tuple(f.z[d, :3]), f.z[d], f.P[d])
+            hits += iv.F.low <= truth[d, 0] <= iv.F.high
+            total += 1
+    # 90% nominal; 40 subjects x 90 correlated days: a wide but failing-when-wrong band
+    assert 0.82 <= hits / total <= 0.97
+
+
+def test_adherence_is_the_logged_share_of_the_implied_intake() -> None:
+    _, logs, meas, _ = _subject(6, under=0.25, missing=0.0)
+    f = intake_bias.run(MODEL, NOISE, logs, meas, last_day=150)
+    # logs are 75% of what was eaten and the filter learns it: adherence near 0.75
+    assert abs(f.adherence[-1] - 0.75) < 0.06
+    assert math.isnan(f.adherence[0])
+
+
+def test_intervals_contain_the_estimate_and_widen_with_disagreement() -> None:
+    z = np.array([30.0, 45.0, 25.0, 100.0])
+    cov = np.diag([0.25, 0.25, 0.04, 400.0])
+    near = intake_bias.intervals((30.0, 45.0, 25.0), z, cov)
+    far = intake_bias.intervals((31.0, 45.0, 25.0), z, cov)
+    assert near.F.low < 30.0 < near.F.high
+    assert near.F.high - near.F.low == pytest.approx(2 * intake_bias.Z90 * 0.5)
+    assert far.F.high - far.F.low > near.F.high - near.F.low
+    assert near.bias.low == pytest.approx(100.0 - intake_bias.Z90 * 20.0)
+    assert near.weight.value == pytest.approx(100.0)
+
+
+def test_bad_histories_are_refused() -> None:
+    with pytest.raises(ParameterError, match="twice"):
+        intake_bias.run(MODEL, NOISE, [DayInput(1), DayInput(1)], [], 3)
+    with pytest.raises(ParameterError, match="two measurements"):
+        intake_bias.run(MODEL, NOISE, [], [Measurement(2, F=30.0), Measurement(2, F=31.0)], 3)
+    with pytest.raises(ParameterError, match="weight_sd"):
+        FilterNoise(weight_sd=0.0)
+
+
+def test_the_filters_fat_beats_the_observer_fed_the_logs_at_face_value() -> None:
+    errors: dict[str, list[float]] = {"observer": [], "filter": []}
+    for seed in range(6):
+        truth, logs, meas, _ = _subject(200 + seed, under=0.3, missing=0.25)
+        f = intake_bias.run(MODEL, NOISE, logs, meas, last_day=150)
+        est = observer.replay(MODEL, ObserverGains(), logs, meas, 150)
+        F = np.array([e.F for e in est])
+        for name, fat in (("observer", F), ("filter", f.z[:, 0])):
+            errors[name].append(float(np.sqrt(np.mean((fat[61:] - truth[61:, 0]) ** 2))))
+    assert np.mean(errors["filter"]) < 0.8 * np.mean(errors["observer"])
