@@ -209,6 +209,22 @@ class Filtered(NamedTuple):
             implied=tuple(mem[2 + w :].tolist()),
         )
 
+    def state_lists(self) -> list[list[float | None]]:
+        """:meth:`FilterState.to_list` of every morning, built from the arrays at once."""
+        m = len(self.day)
+        w = (self.memory.shape[1] - 2) // 2
+        table = np.hstack(
+            [
+                self.day[:, None].astype(np.float64),
+                self.z,
+                self.P[:, _UPPER[0], _UPPER[1]],
+                self.memory[:, :2],
+                np.full((m, 1), float(w)),
+                self.memory[:, 2:],
+            ]
+        )
+        return [[None if v != v else v for v in row] for row in table.tolist()]
+
     @property
     def bias(self) -> FloatArray:
         """b_hat per morning (kcal/day)."""

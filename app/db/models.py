@@ -240,6 +240,22 @@ class Estimate(Base):
     # the current plan controller's running integral through this morning (NULL: not known
     # yet, e.g. a row from before migration 0002; the next write replays from the baseline)
     controller_memory: Mapped[float | None] = mapped_column(Double)
+    # 90% intervals and the intake-bias filter (migration 0007, decision 0023); NULL on rows
+    # from before it: the next write to such a subject replays it from the baseline
+    fat_mass_low_kg: Mapped[float | None] = mapped_column(Double)
+    fat_mass_high_kg: Mapped[float | None] = mapped_column(Double)
+    lean_mass_low_kg: Mapped[float | None] = mapped_column(Double)
+    lean_mass_high_kg: Mapped[float | None] = mapped_column(Double)
+    ecf_low_kg: Mapped[float | None] = mapped_column(Double)
+    ecf_high_kg: Mapped[float | None] = mapped_column(Double)
+    weight_low_kg: Mapped[float | None] = mapped_column(Double)
+    weight_high_kg: Mapped[float | None] = mapped_column(Double)
+    intake_bias_kcal: Mapped[float | None] = mapped_column(Double)
+    intake_bias_low_kcal: Mapped[float | None] = mapped_column(Double)
+    intake_bias_high_kcal: Mapped[float | None] = mapped_column(Double)
+    adherence: Mapped[float | None] = mapped_column(Double)
+    # the filter's whole state on this morning (intake_bias.FilterState.to_list), to resume from
+    filter_state: Mapped[list[float | None] | None] = mapped_column(JSON)
 
 
 class Recommendation(Base):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import uuid
 from datetime import date, datetime
 
-from pydantic import ConfigDict
+from pydantic import ConfigDict, Field
 
 from app.schemas.common import ReadModel
 
@@ -26,6 +26,18 @@ class EstimateRead(ReadModel):
                     "measured_weight_kg": 96.4,
                     "days_since_dxa": 12,
                     "inputs_assumed": False,
+                    "fat_mass_low_kg": 27.02,
+                    "fat_mass_high_kg": 28.80,
+                    "lean_mass_low_kg": 42.55,
+                    "lean_mass_high_kg": 44.69,
+                    "ecf_low_kg": 24.31,
+                    "ecf_high_kg": 25.45,
+                    "weight_low_kg": 95.93,
+                    "weight_high_kg": 96.89,
+                    "intake_bias_kcal": 412.0,
+                    "intake_bias_low_kcal": 301.5,
+                    "intake_bias_high_kcal": 522.5,
+                    "adherence": 0.81,
                 }
             ]
         },
@@ -38,7 +50,53 @@ class EstimateRead(ReadModel):
     weight_kg: float
     measured_weight_kg: float | None
     days_since_dxa: int | None
-    inputs_assumed: bool
+    inputs_assumed: bool = Field(
+        description="The previous day's intake or activity was not logged: the intake-bias "
+        "filter's implied intake (recent logged mean plus the bias) or the latest logged "
+        "activity stood in for it, never 0 kcal and never the recommendation issued then."
+    )
+    fat_mass_low_kg: float | None = Field(
+        None, description="Lower end of the 90% interval of the fat mass (kg)."
+    )
+    fat_mass_high_kg: float | None = Field(
+        None, description="Upper end of the 90% interval of the fat mass (kg)."
+    )
+    lean_mass_low_kg: float | None = Field(
+        None, description="Lower end of the 90% interval of the lean mass (kg)."
+    )
+    lean_mass_high_kg: float | None = Field(
+        None, description="Upper end of the 90% interval of the lean mass (kg)."
+    )
+    ecf_low_kg: float | None = Field(
+        None, description="Lower end of the 90% interval of the extracellular fluid (kg)."
+    )
+    ecf_high_kg: float | None = Field(
+        None, description="Upper end of the 90% interval of the extracellular fluid (kg)."
+    )
+    weight_low_kg: float | None = Field(
+        None, description="Lower end of the 90% interval of the body mass (kg)."
+    )
+    weight_high_kg: float | None = Field(
+        None, description="Upper end of the 90% interval of the body mass (kg)."
+    )
+    intake_bias_kcal: float | None = Field(
+        None,
+        description="Estimated intake bias: what the body took in minus what was logged "
+        "(kcal/day; positive when intake is under-reported), from the weight and DXA "
+        "residuals. None on a row stored before the estimator existed.",
+    )
+    intake_bias_low_kcal: float | None = Field(
+        None, description="Lower end of the 90% interval of the intake bias (kcal/day)."
+    )
+    intake_bias_high_kcal: float | None = Field(
+        None, description="Upper end of the 90% interval of the intake bias (kcal/day)."
+    )
+    adherence: float | None = Field(
+        None,
+        description="Logged intake over the intake the weight implies, summed over the 14 "
+        "days before this morning (an unlogged day counts 0 logged): 1 is a complete and "
+        "unbiased log. None before the first day.",
+    )
 
 
 class Interval(ReadModel):
@@ -87,7 +145,20 @@ class RecommendationRead(ReadModel):
     id: uuid.UUID | None = None
     date: date
     version: int | None = None
-    energy_intake_kcal: float
+    energy_intake_kcal: float = Field(
+        description="The intake to eat, expressed in what the subject will log: the model's "
+        "intake (model_energy_intake_kcal) minus the estimated intake bias "
+        "(intake_bias_kcal), so a subject who under-logs by 400 kcal/day is told a number "
+        "400 below what the body needs. The plan's intake bounds are in these terms."
+    )
+    intake_bias_kcal: float | None = Field(
+        None,
+        description="The intake bias folded into energy_intake_kcal (kcal/day; None on a "
+        "record issued before the estimator existed).",
+    )
+    model_energy_intake_kcal: float | None = Field(
+        None, description="The intake the model asked for, before the bias is folded in."
+    )
     activity_delta: float
     physical_activity_kcal: float
     reference_kg: float

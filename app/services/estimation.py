@@ -9,14 +9,14 @@ from __future__ import annotations
 import hashlib
 import uuid
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import date, timedelta
 from functools import lru_cache
 from typing import Any, cast
 
 from sqlalchemy.orm import Session
 
-from app.core import advisor, observer
+from app.core import advisor, intake_bias, observer
 from app.core.allocation import Allocator
 from app.core.control import DeltaBounds
 from app.core.model import ControlModel
@@ -28,6 +28,8 @@ from app.db.base import utcnow
 MODEL_VERSION = "bodycomp-core/1"
 PARAMS = ModelParameters()
 GAINS = ObserverGains()
+# the intake-bias filter's noise model: its defaults are the sourced ones (decision 0023)
+NOISE = intake_bias.FilterNoise()
 # The a+bF fit covers the fat range a plan traverses: from 40% below the smaller of the
 # baseline fat and target to 20% above the larger (see docs/decisions).
 _FIT_MARGIN = (0.6, 1.2)
@@ -131,7 +133,12 @@ def _estimate(base_date: date, row: Any) -> observer.StateEstimate:
 
 
 def _to_row(
-    subject_id: uuid.UUID, d: date, est: observer.StateEstimate, memory: float | None
+    subject_id: uuid.UUID,
+    d: date,
+    est: observer.StateEstimate,
+    memory: float | None,
+    extra: dict[str, Any],
+    state: list[float | None] | None,
 ) -> dict[str, Any]:
     return {
         "subject_id": subject_id,
@@ -140,7 +147,46 @@ def _to_row(
         "q": est.q,
         "weight_residual_kg": est.weight_residual,
         "controller_memory": memory,
+        **extra,
+        "filter_state": state,
     }
+
+
+# the public fields the intake-bias filter adds to an estimate (stored columns of that name)
+UNCERTAINTY_FIELDS = (
+    "fat_mass_low_kg", "fat_mass_high_kg", "lean_mass_low_kg", "lean_mass_high_kg",
+    "ecf_low_kg", "ecf_high_kg", "weight_low_kg", "weight_high_kg",
+    "intake_bias_kcal", "intake_bias_low_kcal", "intake_bias_high_kcal", "adherence",
+)  # fmt: skip
+
+
+def uncertainty_fields(
+    estimates: Sequence[observer.StateEstimate], filtered: intake_bias.Filtered
+) -> list[dict[str, Any]]:
+    """The 90% intervals about each observer estimate from the filter's covariance on the same
+    morning (``intake_bias.intervals``), the bias with its interval and the adherence."""
+    out = []
+    for est, z, P, adherence in zip(
+        estimates, filtered.z, filtered.P, filtered.adherence.tolist(), strict=True
+    ):
+        iv = intake_bias.intervals(est.x, z, P)
+        out.append(
+            {
+                "fat_mass_low_kg": iv.F.low,
+                "fat_mass_high_kg": iv.F.high,
+                "lean_mass_low_kg": iv.L.low,
+                "lean_mass_high_kg": iv.L.high,
+                "ecf_low_kg": iv.ECF.low,
+                "ecf_high_kg": iv.ECF.high,
+                "weight_low_kg": iv.weight.low,
+                "weight_high_kg": iv.weight.high,
+                "intake_bias_kcal": iv.bias.value,
+                "intake_bias_low_kcal": iv.bias.low,
+                "intake_bias_high_kcal": iv.bias.high,
+                "adherence": None if adherence != adherence else adherence,
+            }
+        )
+    return out
 
 
 def _state_fields(est: observer.StateEstimate) -> dict[str, Any]:
@@ -162,7 +208,6 @@ class History:
 
     logs: list[observer.DayInput]
     measurements: list[observer.Measurement]
-    assumed: dict[int, tuple[float, float]]
     last_day: int  # the advised day: the morning after the latest log
 
 
@@ -182,23 +227,52 @@ def load_history(session: Session, subject: models.Subject, from_day: int = 0) -
         )
     logs = day_inputs(subject, repository.day_input_rows(session, subject.id, from_date), carry)
     meas = core_measurements(subject, repository.measurement_rows(session, subject.id))
-    base_date = subject.baseline_date
-    # versions come oldest first, so the newest issued for a day wins
-    assumed = {
-        (row.date - base_date).days: (row.energy_intake_kcal, row.activity_delta)
-        for row in repository.issued_input_rows(session, subject.id, from_date)
-    }
-    return History(logs, meas, assumed, last_day(session, subject))
+    return History(logs, meas, last_day(session, subject))
 
 
 def replay_all(
     subject: models.Subject, plan: models.Plan | None, history: History
 ) -> list[observer.StateEstimate]:
     """The observer over the whole history from the baseline (the reference for replays)."""
-    return observer.replay(
-        control_model(subject, plan), GAINS, history.logs, history.measurements,
-        history.last_day, history.assumed,
-    )  # fmt: skip
+    model = control_model(subject, plan)
+    return filtered_replay(model, history.logs, history.measurements, history.last_day)[0]
+
+
+def filtered_replay(
+    model: ControlModel,
+    logs: Sequence[observer.DayInput],
+    measurements: Sequence[observer.Measurement],
+    last_day: int,
+    start: observer.StateEstimate | None = None,
+    start_filter: intake_bias.FilterState | None = None,
+) -> tuple[list[observer.StateEstimate], intake_bias.Filtered]:
+    """The intake-bias filter, then the observer fed what it implies (decision 0023): a logged
+    intake plus the estimated bias, and for a day without an intake (or activity) log the
+    filter's fill, never the recommendation issued at the time. A function of the logs, the
+    measurements and the plan's model alone, so any order of the same writes gives the same
+    estimates. ``start`` and ``start_filter`` (both or neither): the stored morning to resume
+    from."""
+    filtered = intake_bias.run(model, NOISE, logs, measurements, last_day, start_filter)
+    first = int(filtered.day[0])
+    intake = filtered.intake.tolist()
+    fed_delta = filtered.delta.tolist()
+    fed = []
+    by_day = {}
+    for log in logs:
+        i = log.day - first
+        if 0 <= i < len(intake) - 1:
+            EI = None if log.EI is None or log.EI != log.EI else intake[i]
+            fed.append(observer.DayInput(log.day, log.weight, EI, log.delta, log.ci_ratio))
+            by_day[log.day] = fed[-1]
+        elif log.day == last_day:
+            fed.append(observer.DayInput(log.day, log.weight))  # its inputs lead nowhere
+    assumed = {
+        first + i: (intake[i], fed_delta[i])
+        for i in range(len(intake) - 1)
+        if _incomplete(by_day.get(first + i))
+    }
+    estimates = observer.replay(model, GAINS, fed, measurements, last_day, assumed, start)
+    return estimates, filtered
 
 
 def stored_estimates(
@@ -232,12 +306,16 @@ class Window:
     memories: list[float]
     previous_inputs: tuple[float, float]  # what drove the day before the advised one
     last_weighed: int | None  # the latest weighed morning on or before the advised one
+    # the intake-bias filter on the advised morning (None: a subject stored before it)
+    filter_state: intake_bias.FilterState | None
     # estimate rows the replay computed, not stored yet: the recommendation's insert stores
     # them (:func:`issue`), or :func:`store` does, after dropping the subject's stored
     # estimates from ``drop_from`` (subject id, date) on (a replay from the baseline, or a
     # shorter history)
     pending: list[dict[str, Any]] = field(default_factory=list)
     drop_from: tuple[uuid.UUID, date] | None = None
+    # the intervals, bias and adherence of each of ``estimates`` (empty: read from the store)
+    uncertainty: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def advised_day(self) -> int:
@@ -246,6 +324,15 @@ class Window:
     def estimate_on(self, day: int) -> observer.StateEstimate | None:
         i = day - self.estimates[0].day
         return self.estimates[i] if 0 <= i < len(self.estimates) else None
+
+    def uncertainty_on(self, day: int) -> dict[str, Any] | None:
+        i = day - self.estimates[0].day
+        return self.uncertainty[i] if 0 <= i < len(self.uncertainty) else None
+
+    @property
+    def bias(self) -> float:
+        """The estimated intake bias on the advised morning (kcal/day; 0 without the filter)."""
+        return 0.0 if self.filter_state is None else self.filter_state.z[3]
 
 
 StartRows = tuple[Sequence[Any], Any | None, Sequence[Any]]
@@ -275,6 +362,7 @@ class _Resume:
     first: date | None = None
     estimate: observer.StateEstimate | None = None
     memory: float | None = None
+    filter_state: intake_bias.FilterState | None = None
     plan_row: Any | None = None
     stored_last: date | None = None
     measurement_rows: Sequence[Any] | None = None
@@ -307,22 +395,32 @@ def replay(
     measurements = core_measurements(subject, measurement_rows)
     logs = _day_inputs_from(session, subject, resume, log_rows)
     advised = _advised_day(session, subject, resume, logs, measurements)
-    by_day = {log.day: log for log in logs}
-    assumed = _assumed_inputs(session, subject, resume, by_day, advised)
-    estimates = observer.replay(
-        model, GAINS, logs, measurements, advised, assumed, start=resume.estimate
+    estimates, filtered = filtered_replay(
+        model, logs, measurements, advised, resume.estimate, resume.filter_state
     )
     spec, memories = _plan_memories(subject, plan, resume, estimates, advised)
-    rows, drop_from = _replacing_rows(subject, resume, estimates, memories, advised)
-    fallback = assumed.get(advised - 1, (model.baseline.EI, model.baseline.delta))
-    today = by_day.get(advised - 1)
-    previous = (
-        today.EI if today is not None and today.EI is not None else fallback[0],
-        today.delta if today is not None and today.delta is not None else fallback[1],
+    uncertainty = uncertainty_fields(estimates, filtered)
+    rows, drop_from = _replacing_rows(
+        subject, resume, estimates, memories, advised, uncertainty, filtered.state_lists()
     )
+    state = filtered.state(len(filtered.day) - 1)
     last_weighed = _last_weighed(session, subject, estimates)
     drop = None if drop_from is None else (subject.id, drop_from)
-    return Window(plan, model, spec, estimates, memories, previous, last_weighed, rows, drop)
+    return Window(
+        plan, model, spec, estimates, memories, _previous_inputs(model, state), last_weighed,
+        state, rows, drop, uncertainty,
+    )  # fmt: skip
+
+
+def _previous_inputs(
+    model: ControlModel, state: intake_bias.FilterState | None
+) -> tuple[float, float]:
+    """The inputs that drove the day before ``state``'s morning as the observer was fed them
+    (the filter's implied intake and the activity), or the baseline's before day 1."""
+    base = model.baseline
+    if state is None or state.implied[-1] != state.implied[-1]:
+        return base.EI, base.delta
+    return state.implied[-1], state.delta
 
 
 def _resume_point(
@@ -343,13 +441,19 @@ def _resume_point(
     found, last_row, measurement_rows = start_rows
     rows = {row.date: row for row in found}
     row = rows.get(wanted[0])
-    if row is None or row.controller_memory is None or not set(wanted) <= set(rows):
+    if (
+        row is None
+        or row.controller_memory is None
+        or row.filter_state is None
+        or not set(wanted) <= set(rows)
+    ):
         return _Resume(0, measurement_rows=measurement_rows)
     return _Resume(
         day=day_index(subject, wanted[0]),
         first=wanted[0],
         estimate=_estimate(subject.baseline_date, row),
         memory=row.controller_memory,
+        filter_state=_filter_state(row.filter_state),
         plan_row=rows.get(wanted[-1]) if len(wanted) > 1 else None,
         stored_last=None if last_row is None else last_row.date,
         measurement_rows=measurement_rows,
@@ -408,20 +512,13 @@ def _advised_day(
     return (0 if latest is None else latest) + 1
 
 
-def _assumed_inputs(
-    session: Session,
-    subject: models.Subject,
-    resume: _Resume,
-    by_day: dict[int, observer.DayInput],
-    advised: int,
-) -> dict[int, tuple[float, float]]:
-    """The issued recommendations' inputs of the replayed days that lack a logged one."""
-    if not any(_incomplete(by_day.get(d)) for d in range(resume.day, advised)):
-        return {}
-    base_date = subject.baseline_date
-    # versions come oldest first, so the newest issued for a day wins
-    rows = repository.issued_input_rows(session, subject.id, resume.first)
-    return {(r.date - base_date).days: (r.energy_intake_kcal, r.activity_delta) for r in rows}
+def _filter_state(stored: Any) -> intake_bias.FilterState | None:
+    """A stored filter state (a JSON list), or None for a row from before the filter or one
+    whose window differs from the noise model's (then the subject replays from the baseline)."""
+    if stored is None:
+        return None
+    state = intake_bias.FilterState.from_list(stored)
+    return state if len(state.logged) == NOISE.window_days else None
 
 
 def _plan_memories(
@@ -456,13 +553,15 @@ def _replacing_rows(
     estimates: Sequence[observer.StateEstimate],
     memories: Sequence[float],
     advised: int,
+    uncertainty: Sequence[dict[str, Any]],
+    states: Sequence[list[float | None]],
 ) -> tuple[list[dict[str, Any]], date | None]:
     """The estimate rows that replace the stored ones, and the date from which the stored ones
     are dropped first: every row from the baseline on, or (resuming) the rows from the start
     morning on, with the stored ones after the advised day dropped."""
     rows = [
-        _to_row(subject.id, date_of(subject, e.day), e, m)
-        for e, m in zip(estimates, memories, strict=True)
+        _to_row(subject.id, date_of(subject, e.day), e, m, extra, state)
+        for e, m, extra, state in zip(estimates, memories, uncertainty, states, strict=True)
     ]
     if resume.estimate is None:
         return rows, subject.baseline_date
@@ -548,7 +647,9 @@ def _window_from_store(session: Session, subject: models.Subject) -> Window:
         session, subject.id, [date_of(subject, d) for d in wanted]
     )
     by_day = {day_index(subject, row.date): row for row in rows}
-    if len(by_day) != len(wanted) or any(r.controller_memory is None for r in rows):
+    if len(by_day) != len(wanted) or any(
+        r.controller_memory is None or r.filter_state is None for r in rows
+    ):
         return replay(session, subject, plan, subject.baseline_date)
     base_date = subject.baseline_date
     model = control_model(subject, plan)
@@ -556,9 +657,12 @@ def _window_from_store(session: Session, subject: models.Subject) -> Window:
     days = sorted({max(0, advised - 1), advised})
     estimates = [_estimate(base_date, by_day[d]) for d in days]
     memories = [float(by_day[d].controller_memory) for d in days]
-    previous = applied_on(session, subject, advised - 1)
+    state = _filter_state(by_day[advised].filter_state)
+    if state is None:
+        return replay(session, subject, plan, subject.baseline_date)
+    previous = _previous_inputs(model, state)
     last_weighed = _last_weighed(session, subject, estimates)
-    return Window(plan, model, spec, estimates, memories, previous, last_weighed)
+    return Window(plan, model, spec, estimates, memories, previous, last_weighed, state)
 
 
 def plan_start_day(subject: models.Subject, plan: models.Plan, last: int) -> int:
@@ -624,21 +728,25 @@ def plan_spec(
 
 
 def applied_on(session: Session, subject: models.Subject, day: int) -> tuple[float, float]:
-    """The inputs that drove ``day``: as logged, else the newest recommendation issued for it,
-    else the baseline intake and activity."""
+    """The inputs that drove ``day`` as the observer was fed them (the intake-bias filter's
+    implied intake and the activity), from the stored estimate of the next morning; the
+    baseline intake and activity before day 0 or when that morning is not stored."""
     base = baseline_of(subject)
-    d = date_of(subject, day)
-    ei, delta = base.EI, base.delta
-    issued = repository.latest_recommendation(session, subject.id, d) if day >= 0 else None
-    if issued is not None:
-        ei, delta = issued.energy_intake_kcal, issued.activity_delta
-    log = repository.get_day(session, subject.id, d)
-    if log is not None:
-        weight = log.weight_kg or repository.latest_weight_on_or_before(session, subject.id, d)
-        logged_delta = _delta_of(log, weight or base.weight)
-        ei = log.energy_intake_kcal if log.energy_intake_kcal is not None else ei
-        delta = logged_delta if logged_delta is not None else delta
-    return ei, delta
+    rows = [] if day < 0 else repository.estimate_memory_rows(
+        session, subject.id, [date_of(subject, day + 1)]
+    )  # fmt: skip
+    state = _filter_state(rows[0].filter_state) if rows else None
+    if state is None:
+        return base.EI, base.delta
+    return _previous_inputs(control_model(subject, None), state)
+
+
+def filter_state_on(
+    session: Session, subject: models.Subject, day: int
+) -> intake_bias.FilterState | None:
+    """The stored intake-bias filter state of morning ``day`` (None when not stored)."""
+    rows = repository.estimate_memory_rows(session, subject.id, [date_of(subject, day)])
+    return _filter_state(rows[0].filter_state) if rows else None
 
 
 def current_recommendation(
@@ -672,15 +780,20 @@ def advise(subject: models.Subject, allocator: Allocator | None, window: Window)
         last_weighed=window.last_weighed,
         previous_inputs=window.previous_inputs,
     )
-    fingerprint = _fingerprint(plan, spec, inputs)
+    bias = window.bias
+    fingerprint = _fingerprint(plan, spec, inputs, bias)
     day = date_of(subject, advised)
-    advice = advisor.advise_from(window.model, spec, inputs, allocator)
+    # the model works in what the body takes in, the subject in what it logs: the plan's
+    # intake bounds are in logged terms, so the advice is solved with them moved by the bias
+    # and the intake told to the subject is the model's minus the bias (decision 0023)
+    advice = advisor.advise_from(window.model, eaten_spec(spec, bias), inputs, allocator)
     previous = inputs.previous_inputs
+    lo, hi, dlo, dhi = advice.limits
     values: dict[str, Any] = {
         "id": uuid.uuid4(),
         "subject_id": subject.id,
         "date": day,
-        "energy_intake_kcal": advice.energy_intake,
+        "energy_intake_kcal": max(advice.energy_intake - bias, 0.0),
         "activity_delta": advice.delta,
         "physical_activity_kcal": advice.physical_activity,
         "reference_kg": advice.reference,
@@ -702,12 +815,20 @@ def advise(subject: models.Subject, allocator: Allocator | None, window: Window)
             "previous_inputs": list(previous),
             "controller_memory": inputs.memory,
             "reference_slope_kg_per_day": spec.reference.slope(advised),
-            "bounds": _bounds_dict(advice.limits),
+            "bounds": _bounds_dict((max(lo - bias, 0.0), max(hi - bias, 0.0), dlo, dhi)),
+            "intake_bias_kcal": bias,
+            "model_energy_intake_kcal": advice.energy_intake,
         },
         "model_version": MODEL_VERSION,
         "issued_at": utcnow(),
     }
     return values
+
+
+def eaten_spec(spec: advisor.PlanSpec, bias: float) -> advisor.PlanSpec:
+    """The plan with its intake bounds (in what the subject logs) moved into what the body
+    takes in: by the intake bias ``bias`` (kcal/day)."""
+    return replace(spec, ei_min=spec.ei_min + bias, ei_max=spec.ei_max + bias)
 
 
 def issue(
@@ -734,23 +855,26 @@ def _bounds_dict(limits: tuple[float, float, float, float]) -> dict[str, dict[st
     }
 
 
-def _fingerprint(plan: models.Plan, spec: advisor.PlanSpec, inputs: advisor.AdviceInputs) -> str:
+def _fingerprint(
+    plan: models.Plan, spec: advisor.PlanSpec, inputs: advisor.AdviceInputs, bias: float
+) -> str:
     """A hash of everything the advice depends on: the plan version and its reference, the
     model, and the advice inputs (the advised morning, the one before, the controller memory,
-    the latest weigh-in and the inputs applied the day before)."""
+    the latest weigh-in and the inputs applied the day before) and the intake bias."""
     e = inputs.estimate
     ref = spec.reference
     key = (
         str(plan.id), plan.version, MODEL_VERSION, ref.y0, ref.start_day,
         e.day, e.F, e.L, e.ECF, e.measured_weight,
-        inputs.previous_output, inputs.memory, inputs.last_weighed, inputs.previous_inputs,
+        inputs.previous_output, inputs.memory, inputs.last_weighed, inputs.previous_inputs, bias,
     )  # fmt: skip
     return hashlib.sha256(repr(key).encode()).hexdigest()
 
 
 def estimate_dict(row: models.Estimate) -> dict[str, Any]:
     """The public shape of a stored estimate."""
-    return estimate_view(row.date, _estimate(row.date, row))
+    extra = {name: getattr(row, name) for name in UNCERTAINTY_FIELDS}
+    return estimate_view(row.date, _estimate(row.date, row), extra)
 
 
 # the stored columns a recommendation's public shape is made of
@@ -782,6 +906,8 @@ def _recommendation_view(v: dict[str, Any]) -> dict[str, Any]:
         "status": v["status"],
         "active_bounds": list(v["active_bounds"]),
         "bounds": v["inputs"].get("bounds"),
+        "intake_bias_kcal": v["inputs"].get("intake_bias_kcal"),
+        "model_energy_intake_kcal": v["inputs"].get("model_energy_intake_kcal"),
         "residual_slope_kg_per_day": v["residual_slope_kg_per_day"],
         "model_version": v["model_version"],
         "issued_at": v["issued_at"].isoformat(),
@@ -828,11 +954,14 @@ def store_day_extras(
     else:
         store(session, window)
     est = window.estimate_on(day_index(subject, day))
-    if est is not None:
-        return estimate_view(day, est), recommendation
+    extra = window.uncertainty_on(day_index(subject, day))
+    if est is not None and extra is not None:
+        return estimate_view(day, est, extra), recommendation
     rows = repository.list_estimates(session, subject.id, day, day)
     return (estimate_dict(rows[0]) if rows else None), recommendation
 
 
-def estimate_view(day: date, est: observer.StateEstimate) -> dict[str, Any]:
-    return {"date": day.isoformat(), **_state_fields(est)}
+def estimate_view(
+    day: date, est: observer.StateEstimate, uncertainty: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    return {"date": day.isoformat(), **_state_fields(est), **(uncertainty or {})}

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import random
 import uuid
+from dataclasses import replace
 from datetime import timedelta
 from typing import Any
 
@@ -40,7 +41,12 @@ def _full_history_advice(session: Session, sid: str) -> tuple[advisor.Advice, li
     applied = {advised - 1: estimation.applied_on(session, subject, advised - 1)}
     model = estimation.control_model(subject, plan)
     allocator = session.info.get("allocator")
-    advice = advisor.advise(model, spec, estimates, applied, allocator)
+    state = estimation.filter_state_on(session, subject, advised)
+    assert state is not None
+    bias = state.z[3]
+    # solved in what the body takes in, told in what the subject logs (decision 0023)
+    advice = advisor.advise(model, estimation.eaten_spec(spec, bias), estimates, applied, allocator)
+    advice = replace(advice, energy_intake=advice.energy_intake - bias)
     return advice, advisor.memories(spec, estimates)
 
 

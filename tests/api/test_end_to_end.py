@@ -12,10 +12,11 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.core.model import ControlModel
-from app.core.observer import DayInput, Measurement, replay
-from app.core.parameters import Baseline, ModelParameters, ObserverGains
+from app.core.observer import DayInput, Measurement
+from app.core.parameters import Baseline, ModelParameters
 from app.core.scenarios import configure
 from app.core.simulation import run
+from app.services import estimation
 from tests.support import bearer, subject_payload, today
 
 DAYS = 200
@@ -93,10 +94,18 @@ def test_simulated_subject_through_http_matches_offline_core(
         for k, log in enumerate(logs)
     ]
     meas = [Measurement(j, F=float(result.x[j, 0])) for j in DXA_DAYS]
-    offline = replay(model, ObserverGains(), day_inputs, meas, last_day=DAYS)
+    # the observer fed the intake-bias filter's corrected intake (decision 0023)
+    offline, filtered = estimation.filtered_replay(model, day_inputs, meas, last_day=DAYS)
     got = np.array([[e["fat_mass_kg"], e["lean_mass_kg"], e["ecf_kg"]] for e in stored])
     want = np.array([e.x for e in offline])
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)  # same arithmetic, stored as doubles
+    bias = np.array([e["intake_bias_kcal"] for e in stored])
+    np.testing.assert_allclose(bias, filtered.bias, rtol=0, atol=1e-9)
+    for e in stored:
+        assert e["fat_mass_low_kg"] < e["fat_mass_kg"] < e["fat_mass_high_kg"]
+        assert e["weight_low_kg"] < e["weight_kg"] < e["weight_high_kg"]
+    # the logs are the intake eaten: the estimated bias stays small
+    assert abs(bias[-1]) < 150.0
 
     # The final estimate is within the observer's accuracy of the simulated truth.
     final_error = np.abs(got[-1] - result.x[DAYS])

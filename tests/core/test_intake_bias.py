@@ -160,3 +160,13 @@ def test_the_filters_fat_beats_the_observer_fed_the_logs_at_face_value() -> None
         for name, fat in (("observer", F), ("filter", f.z[:, 0])):
             errors[name].append(float(np.sqrt(np.mean((fat[61:] - truth[61:, 0]) ** 2))))
     assert np.mean(errors["filter"]) < 0.8 * np.mean(errors["observer"])
+
+
+def test_the_stored_lists_are_the_states_of_each_morning() -> None:
+    _, logs, meas, _ = _subject(7, under=0.1)
+    f = intake_bias.run(MODEL, NOISE, logs, meas, last_day=30)
+    lists = f.state_lists()
+    assert len(lists) == 31
+    for i in (0, 1, 15, 30):
+        assert lists[i] == f.state(i).to_list()
+    assert None in lists[0]  # the window before day 0 holds no intake

@@ -12,6 +12,7 @@ from sqlalchemy.orm import Session
 
 from app.db import repository
 from app.db.base import utcnow
+from app.services import estimation
 
 
 def _estimates(
@@ -31,6 +32,8 @@ def _estimates(
             "q": 0.5,
             "weight_residual_kg": None if d % 2 else 0.02,
             "controller_memory": memory + d,
+            **dict.fromkeys(estimation.UNCERTAINTY_FIELDS, 1.0),
+            "filter_state": [float(d), None, 2.5],
         }
         for d in range(rows)
     ]

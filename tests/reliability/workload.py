@@ -184,5 +184,5 @@ def serial_replay(
         for day, v in sorted(sent.items())
     ]
     last = max([*sent, *(m.day for m in measurements), 0])
-    history = estimation.History(logs, measurements, {}, last + 1)
+    history = estimation.History(logs, measurements, last + 1)
     return estimation.replay_all(subject, plan, history)

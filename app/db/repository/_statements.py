@@ -57,9 +57,9 @@ _STATE_COLUMNS = (
 )
 
 
-_ESTIMATE_COLUMNS = select(*_STATE_COLUMNS, Estimate.controller_memory).where(
-    Estimate.subject_id == _SID
-)
+_ESTIMATE_COLUMNS = select(
+    *_STATE_COLUMNS, Estimate.controller_memory, Estimate.filter_state
+).where(Estimate.subject_id == _SID)
 
 
 _ESTIMATES_ON = _ESTIMATE_COLUMNS.where(Estimate.date.in_(bindparam("days", expanding=True)))
@@ -100,7 +100,8 @@ _WINDOW_START_MEMBERS = (
         Measurement.date,
         Measurement.fat_mass_kg,
         Measurement.lean_mass_kg,
-        *(null() for _ in range(7)),  # a union's later members take the first one's types
+        # a union's later members take the first one's types
+        *(null() for _ in range(len(_ESTIMATE_COLUMNS.selected_columns) - 3)),
         literal(_MEASUREMENT_KIND).label(_KIND),
         Measurement.created_at,
     ).where(Measurement.subject_id == _SID),
