@@ -302,3 +302,28 @@ def run_filter(
         if has:
             j += 1
     return Zo, Po, Io, Do, Ao, Mo
+
+
+@_compile
+def propagate(
+    c: FloatArray, nz: FloatArray, z0: FloatArray, P0: FloatArray, EI: FloatArray, D: FloatArray
+) -> FloatArray:
+    """The filter's prediction alone over ``len(EI)`` days from ``z0``, ``P0``, under the
+    intakes ``EI`` (what the body takes in, the bias estimate included) and activities ``D``,
+    each day's intake scattered by the logged-intake noise. Returns the standard deviations of
+    F, L, ECF and body mass per morning, shape (len(EI) + 1, 4)."""
+    m = EI.shape[0]
+    out = np.empty((m + 1, 4))
+    z = z0.copy()
+    P = P0.copy()
+    for i in range(m + 1):
+        for q in range(3):
+            out[i, q] = math.sqrt(max(P[q, q], 0.0))
+        s = 0.0
+        for a in range(3):
+            for b in range(3):
+                s += P[a, b]
+        out[i, 3] = math.sqrt(max(s, 0.0))
+        if i < m:
+            _predict(c, nz, z, P, EI[i] - z[3], D[i], nz[Noise.logged])
+    return out

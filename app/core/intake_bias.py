@@ -360,6 +360,43 @@ def intervals(
     )
 
 
+def forecast_spread(
+    model: ControlModel,
+    noise: FilterNoise,
+    z0: Sequence[float],
+    P0: FloatArray,
+    EI: Sequence[float],
+    delta: Sequence[float],
+) -> FloatArray:
+    """How uncertain a forecast is, day by day: the filter's prediction without measurements
+    from the state ``z0`` (4,) and covariance ``P0`` (4, 4) under the daily intakes ``EI``
+    (kcal/day, what the body takes in) and activities ``delta``. The covariance grows with
+    the compartments' walk, each day's intake scatter about its plan and, through the bias's
+    own uncertainty, an intake that may be off for good, so the bands widen with the horizon.
+
+    Returns the standard deviation of F, L, ECF and body mass (kg) per morning, shape
+    (len(EI) + 1, 4); a 90% band is the forecast +/- ``Z90`` times it.
+    """
+    if len(EI) != len(delta):
+        raise ParameterError("delta", f"needs one value per day ({len(EI)}), got {len(delta)}")
+    P = np.asarray(P0, dtype=np.float64)
+    if P.shape != (4, 4):
+        raise ParameterError("P0", f"expected shape (4, 4), got {P.shape}")
+    return _filter_kernel.propagate(  # type: ignore[no-any-return]
+        coefficients(model), noise.vector(), np.asarray(z0, dtype=np.float64), P.copy(),
+        np.asarray(EI, dtype=np.float64), np.asarray(delta, dtype=np.float64),
+    )  # fmt: skip
+
+
+def baseline_covariance(noise: FilterNoise, bias_known: bool = False) -> FloatArray:
+    """The baseline's covariance (``noise.initial_sd``); with ``bias_known`` the bias's
+    variance is 0 (a stateless forecast takes its schedule as the intake eaten)."""
+    sd = np.asarray(noise.initial_sd, dtype=np.float64).copy()
+    if bias_known:
+        sd[3] = 0.0
+    return np.diag(sd * sd)
+
+
 _UPPER = np.triu_indices(4)
 
 

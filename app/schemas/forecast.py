@@ -96,6 +96,14 @@ class ForecastRequest(_Strict):
     )
 
 
+_BAND = (
+    "The {1} end of the 90% band of the {0} per day (kg). It widens with the horizon: the "
+    "starting estimate's uncertainty (a stored subject's intake-bias filter; a stateless "
+    "forecast's baseline, its schedule taken as eaten), the model's error and each day's "
+    "intake scatter about the schedule, grown by the model's own dynamics."
+)
+
+
 class ForecastResponse(BaseModel):
     """Daily trajectory, N + 1 entries each (day 0 is the baseline)."""
 
@@ -123,6 +131,20 @@ class ForecastResponse(BaseModel):
         description="The physiology that produced the trajectory (`paper` or `hall`); Hall's "
         "lean mass holds glycogen and its water, so the compartments still sum to the weight.",
     )
+    weight_low_kg: list[float] | None = Field(None, description=_BAND.format("body mass", "lower"))
+    weight_high_kg: list[float] | None = Field(None, description=_BAND.format("body mass", "upper"))
+    fat_mass_low_kg: list[float] | None = Field(None, description=_BAND.format("fat mass", "lower"))
+    fat_mass_high_kg: list[float] | None = Field(
+        None, description=_BAND.format("fat mass", "upper")
+    )
+    lean_mass_low_kg: list[float] | None = Field(
+        None, description=_BAND.format("lean mass", "lower")
+    )
+    lean_mass_high_kg: list[float] | None = Field(
+        None, description=_BAND.format("lean mass", "upper")
+    )
+    ecf_low_kg: list[float] | None = Field(None, description=_BAND.format("ECF", "lower"))
+    ecf_high_kg: list[float] | None = Field(None, description=_BAND.format("ECF", "upper"))
 
 
 class SubjectForecastRequest(_Strict):

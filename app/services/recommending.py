@@ -8,7 +8,7 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
-from app.core import advisor, hall_plant, model
+from app.core import advisor, hall_plant, intake_bias, model
 from app.core.allocation import Allocator
 from app.db import repository
 from app.db.models import Subject
@@ -16,7 +16,7 @@ from app.db.session import write_transaction
 from app.errors import NotFound, ValidationProblem
 from app.schemas.estimate import EstimateRead, RecommendationRead, ReferencePoint
 from app.schemas.forecast import SubjectForecastRequest, SubjectForecastResponse
-from app.services import estimation
+from app.services import estimation, forecasting
 
 
 def list_estimates(
@@ -99,6 +99,9 @@ def forecast(
             else hall_plant.forecast(person, request.days, schedule, x0=person.state_of(start.x))
         )
         days = [start.day + int(d) for d in traj.day]
+        first = schedule[0]
+        EI, delta = forecasting.daily_inputs(schedule, request.days, first.EI, first.delta)
+        spread = _spread(session, subject, plan, start, EI, delta)
         return SubjectForecastResponse(
             mode="schedule",
             day=days,
@@ -108,6 +111,7 @@ def forecast(
             lean_mass_kg=traj.L.tolist(),
             ecf_kg=traj.ECF.tolist(),
             model=request.model,
+            **forecasting.bands(traj.F, traj.L, traj.ECF, spread),
         )
     if plan is None:
         raise NotFound("The subject has no plan to forecast under.")
@@ -117,6 +121,10 @@ def forecast(
         estimation.control_model(subject, plan), body, spec, estimates,
         {start.day - 1: estimation.applied_on(session, subject, start.day - 1)},
         request.days, allocator,
+    )  # fmt: skip
+    spread = _spread(
+        session, subject, plan, start,
+        [a.energy_intake for a in advice], [a.delta for a in advice],
     )  # fmt: skip
     return SubjectForecastResponse(
         mode="plan",
@@ -129,7 +137,30 @@ def forecast(
         energy_intake_kcal=[a.energy_intake for a in advice],
         activity_delta=[a.delta for a in advice],
         model=request.model,
+        **forecasting.bands(
+            [s.F for s in states], [s.L for s in states], [s.ECF for s in states], spread
+        ),
     )
+
+
+def _spread(
+    session: Session,
+    subject: Subject,
+    plan: Any,
+    start: Any,
+    EI: Sequence[float],
+    delta: Sequence[float],
+) -> Any:
+    """The forecast's deviations per morning from the stored filter state of its first
+    morning (the baseline's uncertainty when none is stored)."""
+    control = estimation.control_model(subject, plan)
+    state = estimation.filter_state_on(session, subject, start.day)
+    if state is None:
+        z0: tuple[float, ...] = (*start.x, 0.0)
+        P0 = intake_bias.baseline_covariance(forecasting.NOISE)
+    else:
+        z0, P0 = state.z, state.covariance
+    return intake_bias.forecast_spread(control, forecasting.NOISE, z0, P0, EI, delta)
 
 
 _ADULT_AGE = 18

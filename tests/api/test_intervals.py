@@ -1,0 +1,115 @@
+"""Estimates carry 90% intervals, the intake bias and adherence; forecasts carry bands that widen
+with the horizon; the recommendation is told in what the subject logs (decision 0023)."""
+
+from __future__ import annotations
+
+from datetime import timedelta
+from typing import Any
+
+from fastapi.testclient import TestClient
+
+from tests.support import bearer, subject_payload, today
+
+DAYS = 40
+
+
+def _under_logging_subject(client: TestClient, token: str) -> tuple[str, list[dict[str, Any]]]:
+    """A subject at a steady 100 kg who eats its baseline 3500 kcal/day and logs 2500."""
+    base_date = today() - timedelta(days=DAYS)
+    payload = subject_payload()
+    payload["baseline"]["date"] = base_date.isoformat()
+    r = client.post("/v1/subjects", json=payload, headers=bearer(token))
+    assert r.status_code == 201, r.text
+    sid = r.json()["id"]
+    days = [
+        {
+            "date": (base_date + timedelta(days=k)).isoformat(),
+            "weight_kg": 100.0 + (0.2 if k % 2 else -0.2),
+            "energy_intake_kcal": 2500.0,
+            "activity_delta": 0.0,
+        }
+        for k in range(DAYS)
+    ]
+    r = client.post(f"/v1/subjects/{sid}/days", json={"days": days}, headers=bearer(token))
+    assert r.status_code == 200, r.text
+    return sid, days
+
+
+def test_estimates_carry_intervals_the_bias_and_adherence(
+    client: TestClient, clinician_token: str
+) -> None:
+    sid, _ = _under_logging_subject(client, clinician_token)
+    r = client.get(f"/v1/subjects/{sid}/estimates", headers=bearer(clinician_token))
+    assert r.status_code == 200, r.text
+    rows = r.json()
+    for e in rows:
+        for name in ("fat_mass", "lean_mass", "weight"):
+            assert e[f"{name}_low_kg"] < e[f"{name}_kg"] < e[f"{name}_high_kg"]
+        assert e["ecf_low_kg"] < e["ecf_kg"] < e["ecf_high_kg"]
+        assert e["intake_bias_low_kcal"] < e["intake_bias_kcal"] < e["intake_bias_high_kcal"]
+    last = rows[-1]
+    # a stable weight on 2500 kcal logged where 3500 is the balance: about 1000 under-logged
+    assert 700.0 < last["intake_bias_kcal"] < 1300.0
+    assert last["intake_bias_low_kcal"] < 1000.0 < last["intake_bias_high_kcal"]
+    assert 0.6 < last["adherence"] < 0.8
+    assert rows[0]["adherence"] is None
+    # the bias interval narrows as the weight accumulates
+    first_width = rows[1]["intake_bias_high_kcal"] - rows[1]["intake_bias_low_kcal"]
+    assert last["intake_bias_high_kcal"] - last["intake_bias_low_kcal"] < 0.7 * first_width
+
+
+def test_the_recommendation_is_told_in_what_the_subject_logs(
+    client: TestClient, clinician_token: str
+) -> None:
+    sid, _ = _under_logging_subject(client, clinician_token)
+    r = client.get(f"/v1/subjects/{sid}/recommendation", headers=bearer(clinician_token))
+    assert r.status_code == 200, r.text
+    rec = r.json()
+    bias = rec["intake_bias_kcal"]
+    assert bias > 500.0
+    assert rec["energy_intake_kcal"] == max(rec["model_energy_intake_kcal"] - bias, 0.0)
+    # the bounds in force are in logged terms too: the plan's maximum (3500) holds, and the
+    # daily rail is yesterday's logged 2500 + 300 (whether the plan's minimum beats that rail
+    # is the allocator's business, issue 18 item 4)
+    bounds = rec["bounds"]["energy_intake_kcal"]
+    assert bounds["min"] - 1e-6 <= rec["energy_intake_kcal"] <= bounds["max"] + 1e-6
+    assert bounds["max"] <= 2500.0 + 300.0 + 1e-6
+
+
+def test_a_stateless_forecast_has_bands_that_widen_with_the_horizon(
+    client: TestClient, clinician_token: str
+) -> None:
+    body = {
+        "baseline": {"weight_kg": 100, "fat_mass_kg": 30, "energy_intake_kcal": 3500},
+        "days": 180,
+        "schedule": [{"from_day": 0, "energy_intake_kcal": 3000, "activity_delta": 2}],
+    }
+    for extra in ({}, {"model": "hall", "person": {"sex": "male", "age_years": 40,
+                                                    "height_m": 1.8}}):  # fmt: skip
+        r = client.post("/v1/forecast", json={**body, **extra}, headers=bearer(clinician_token))
+        assert r.status_code == 200, r.text
+        f = r.json()
+        for name in ("fat_mass", "lean_mass", "weight", "ecf"):
+            low, high = f[f"{name}_low_kg"], f[f"{name}_high_kg"]
+            mid = f[f"{name}_kg"]
+            assert len(low) == len(high) == len(mid) == 181
+            assert all(lo <= m <= hi for lo, m, hi in zip(low, mid, high, strict=True))
+        width = [
+            hi - lo for lo, hi in zip(f["fat_mass_low_kg"], f["fat_mass_high_kg"], strict=True)
+        ]
+        assert width[180] > width[90] > width[10]
+
+
+def test_a_subject_forecast_has_bands_that_widen_with_the_horizon(
+    client: TestClient, clinician_token: str
+) -> None:
+    sid, _ = _under_logging_subject(client, clinician_token)
+    auth = bearer(clinician_token)
+    for body in ({"days": 90}, {"days": 90, "schedule": [
+            {"from_day": 0, "energy_intake_kcal": 3200, "activity_delta": 2}]}):  # fmt: skip
+        r = client.post(f"/v1/subjects/{sid}/forecast", json=body, headers=auth)
+        assert r.status_code == 200, r.text
+        f = r.json()
+        width = [hi - lo for lo, hi in zip(f["weight_low_kg"], f["weight_high_kg"], strict=True)]
+        assert len(width) == 91
+        assert width[90] > width[30] > width[0] > 0
