@@ -10,6 +10,7 @@ import sys
 from collections.abc import Callable, Iterator, Sequence
 from datetime import timedelta
 from importlib import metadata
+from pathlib import Path
 from typing import Any, NoReturn
 
 from pydantic import ValidationError
@@ -291,6 +292,42 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _validate(args: argparse.Namespace) -> int:
+    import json
+    import time
+
+    from app.core import population
+    from app.services import population as service_population
+
+    plants: list[population.PlantName] = ["paper", "hall"] if args.plant == "both" else [args.plant]
+    patients = population.draw(args.population, args.seed)
+    out = args.out or Path("runs") / "population"
+    out.mkdir(parents=True, exist_ok=True)
+    runs: dict[str, Any] = {}
+    summaries: dict[str, dict[str, Any]] = {}
+    for plant in plants:
+        started = time.perf_counter()
+
+        def progress(done: int, total: int, plant: str = plant) -> None:
+            print(f"\r{plant} plant: patient {done}/{total}", end="", file=sys.stderr, flush=True)
+
+        runs[plant] = service_population.run(patients, plant, args.days, progress)
+        summaries[plant] = service_population.summary(runs[plant])
+        summaries[plant]["seconds"] = round(time.perf_counter() - started, 1)
+        print(file=sys.stderr)
+    (out / "metrics.json").write_text(json.dumps(summaries, indent=2) + "\n")
+    if not args.no_plots:
+        try:
+            from app.plots import write_population_figures
+        except ModuleNotFoundError as exc:
+            print(f"figures skipped: {exc.name} is not installed (pip install 'bodycomp[plots]')",
+                  file=sys.stderr)  # fmt: skip
+        else:
+            write_population_figures(runs, summaries, out)
+    print(service_population.summary_text(summaries, out))
+    return 0
+
+
 def _add_core_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Register the core's verbs (simulate, forecast, scenarios) and ``demo``."""
     from app.commands import add_core_commands
@@ -306,6 +343,22 @@ def _add_core_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
         help=f"simulated days, 1 to {DEMO_DAYS_MAX}",
     )
     demo.set_defaults(func=_demo)
+
+    validate = sub.add_parser(
+        "validate",
+        help="live a synthetic population through the service's use cases (a temporary "
+        "SQLite database) and report the estimator's and the advice's figures",
+    )
+    validate.add_argument("--population", type=bounded_int(1, 1000), required=True,
+                          metavar="N", help="patients to draw")  # fmt: skip
+    validate.add_argument("--plant", choices=("paper", "hall", "both"), default="both",
+                          help="the simulated people's physiology")  # fmt: skip
+    validate.add_argument("--days", type=bounded_int(91, 720), default=180, help="days lived")
+    validate.add_argument("--seed", type=int, default=0, help="the population's seed")
+    validate.add_argument("--out", type=Path, default=None,
+                          help="output folder (default runs/population)")  # fmt: skip
+    validate.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    validate.set_defaults(func=_validate)
 
 
 def _version() -> str:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -79,3 +80,86 @@ def _save(fig: Figure, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def write_population_figures(
+    runs_by_plant: dict[str, Sequence[Any]], summaries: dict[str, dict[str, Any]], out_dir: Path
+) -> list[Path]:
+    """The population's figures (``app.services.population``): one per acceptance figure."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    plants = list(runs_by_plant)
+    paths = []
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    names = ("plain", "service", "filter")
+    labels = (
+        "observer, logs as logged",
+        "observer + bias state (served)",
+        "bias filter's own mean",
+    )
+    for j, plant in enumerate(plants):
+        rms = summaries[plant]["fat_rms_days_91_180_kg"]
+        ax.bar(np.arange(3) + 0.35 * j, [rms[n] for n in names], 0.35, label=plant)
+    ax.axhline(1.0, color="k", ls="--", lw=1, label="target 1.0 kg")
+    ax.set_xticks(np.arange(3) + 0.175 * (len(plants) - 1), labels, fontsize=8)
+    ax.set_ylabel("fat RMS, days 91-180 (kg)")
+    ax.set_title("Fat mass against truth, pooled")
+    ax.legend(fontsize=8)
+    paths.append(_save(fig, out_dir / "fat-rms.png"))
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for plant in plants:
+        err = [r.bias[60] - r.true_bias[60] for r in runs_by_plant[plant]]
+        ax.hist(err, bins=20, alpha=0.5, label=plant)
+    for x in (-150.0, 150.0):
+        ax.axvline(x, color="k", ls="--", lw=1)
+    ax.set_xlabel("bias estimate - truth on day 60 (kcal/day)")
+    ax.set_ylabel("patients")
+    ax.set_title("Intake-bias estimate by day 60 (target: 80% within 150 kcal/day)")
+    ax.legend()
+    paths.append(_save(fig, out_dir / "bias-error.png"))
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    keys = ("fat", "lean", "ecf", "weight", "pooled")
+    for j, plant in enumerate(plants):
+        cov = summaries[plant]["coverage_90_after_first_dxa"]
+        ax.bar(np.arange(5) + 0.35 * j, [cov[k] for k in keys], 0.35, label=plant)
+    ax.axhspan(0.85, 0.95, color="tab:green", alpha=0.15, label="target 85-95%")
+    ax.set_xticks(np.arange(5) + 0.175 * (len(plants) - 1), keys)
+    ax.set_ylim(0.5, 1.0)
+    ax.set_ylabel("truth inside the 90% interval")
+    ax.set_title("Interval coverage after the first DXA (patient-days)")
+    ax.legend(fontsize=8)
+    paths.append(_save(fig, out_dir / "coverage.png"))
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for plant in plants:
+        err = [r.truth[-1].sum() - r.target_kg for r in runs_by_plant[plant]]
+        ax.hist(err, bins=20, alpha=0.5, label=plant)
+    for x in (-1.5, 1.5):
+        ax.axvline(x, color="k", ls="--", lw=1)
+    ax.set_xlabel("true weight - target at the plan's date (kg)")
+    ax.set_ylabel("patients")
+    ax.set_title("Tracking error at the plan's date")
+    ax.legend()
+    paths.append(_save(fig, out_dir / "tracking.png"))
+
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    r = runs_by_plant[plants[0]][0]
+    days = np.arange(len(r.truth))
+    for ax, j, name in ((ax1, 0, "fat"), (ax2, 3, "body mass")):
+        truth = r.truth[:, j] if j < 3 else r.truth.sum(axis=1)
+        ax.fill_between(days, r.low[:, j], r.high[:, j], color="tab:blue", alpha=0.2,
+                        label="90% interval")  # fmt: skip
+        ax.plot(days, r.estimate[:, j], color="tab:blue", label="estimate")
+        ax.plot(days, truth, color="k", lw=1, label="truth")
+        if j == 0:
+            ax.plot(days, r.plain_fat, color="tab:red", lw=0.8, ls="--",
+                    label="observer, logs as logged")  # fmt: skip
+        ax.set_ylabel(f"{name} (kg)")
+        ax.legend(fontsize=8)
+    ax2.set_xlabel("day")
+    p = r.patient
+    ax1.set_title(f"Patient {p.index} ({plants[0]}): under-reports {p.under_report:.0%}")
+    paths.append(_save(fig, out_dir / "patient.png"))
+    return paths

@@ -70,6 +70,11 @@ class FilterNoise:
         Model error of F, L and ECF (kg per day^0.5).
     initial_sd : tuple of 4 floats
         The baseline's uncertainty in F, L, ECF (kg) and b (kcal/day).
+    ffm_split_sd : float
+        How far the split of the fat-free mass between lean and ECF may differ from the
+        baseline's (kg): the ECF share of fat-free mass differs between people, and neither
+        the weight nor a fat DXA tells it. It widens the lean and ECF intervals (with opposite
+        signs, so not the body mass's); the filter itself carries the split as known.
     window_days : int
         Days of the intake reference and of the adherence figure.
     """
@@ -80,7 +85,8 @@ class FilterNoise:
     logged_intake_sd: float = 250.0
     missing_intake_sd: float = 450.0
     bias_walk_sd: float = 12.0
-    compartment_walk_sd: tuple[float, float, float] = (0.02, 0.02, 0.1)
+    compartment_walk_sd: tuple[float, float, float] = (0.03, 0.04, 0.3)
+    ffm_split_sd: float = 1.5
     initial_sd: tuple[float, float, float, float] = (1.5, 1.5, 1.0, 350.0)
     window_days: int = 14
 
@@ -89,7 +95,7 @@ class FilterNoise:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ParameterError(name, f"must be > 0, got {v!r}")
-        for name in ("logged_intake_sd", "missing_intake_sd", "bias_walk_sd"):
+        for name in ("logged_intake_sd", "missing_intake_sd", "bias_walk_sd", "ffm_split_sd"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ParameterError(name, f"must be >= 0, got {v!r}")
@@ -335,18 +341,23 @@ class Intervals:
 
 
 def intervals(
-    x: tuple[float, float, float], z: FloatArray, P: FloatArray, z_value: float = Z90
+    x: tuple[float, float, float],
+    z: FloatArray,
+    P: FloatArray,
+    z_value: float = Z90,
+    split_sd: float = 0.0,
 ) -> Intervals:
     """90% intervals about the observer's estimate ``x`` = (F, L, ECF) from the filter's
     ``z`` (4,) and ``P`` (4, 4).
 
     The half-width of a compartment is z90 sqrt(P_ii + (x_i - z_i)^2): the filter's variance
     and, added to it, the observer's distance from the filter's mean (the two estimators'
-    disagreement is part of the uncertainty); body mass the same with the sums.
+    disagreement is part of the uncertainty); body mass the same with the sums. ``split_sd``
+    (kg, ``FilterNoise.ffm_split_sd``) adds the unknown lean/ECF split to those two.
     """
     out = []
     for i in range(3):
-        var = float(P[i, i]) + (x[i] - float(z[i])) ** 2
+        var = float(P[i, i]) + (x[i] - float(z[i])) ** 2 + (split_sd**2 if i else 0.0)
         h = z_value * math.sqrt(max(var, 0.0))
         out.append(Interval(x[i], max(x[i] - h, 0.0), x[i] + h))
     S = x[0] + x[1] + x[2]

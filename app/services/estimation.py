@@ -169,7 +169,7 @@ def uncertainty_fields(
     for est, z, P, adherence in zip(
         estimates, filtered.z, filtered.P, filtered.adherence.tolist(), strict=True
     ):
-        iv = intake_bias.intervals(est.x, z, P)
+        iv = intake_bias.intervals(est.x, z, P, split_sd=NOISE.ffm_split_sd)
         out.append(
             {
                 "fat_mass_low_kg": iv.F.low,

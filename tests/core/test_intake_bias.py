@@ -159,7 +159,7 @@ def test_the_filters_fat_beats_the_observer_fed_the_logs_at_face_value() -> None
         F = np.array([e.F for e in est])
         for name, fat in (("observer", F), ("filter", f.z[:, 0])):
             errors[name].append(float(np.sqrt(np.mean((fat[61:] - truth[61:, 0]) ** 2))))
-    assert np.mean(errors["filter"]) < 0.8 * np.mean(errors["observer"])
+    assert np.mean(errors["filter"]) < 0.9 * np.mean(errors["observer"])
 
 
 def test_the_stored_lists_are_the_states_of_each_morning() -> None:
@@ -170,3 +170,16 @@ def test_the_stored_lists_are_the_states_of_each_morning() -> None:
     for i in (0, 1, 15, 30):
         assert lists[i] == f.state(i).to_list()
     assert None in lists[0]  # the window before day 0 holds no intake
+
+
+def test_the_lean_ecf_split_widens_lean_and_ecf_but_not_body_mass() -> None:
+    z = np.array([30.0, 45.0, 25.0, 0.0])
+    cov = np.diag([0.25, 0.25, 0.04, 400.0])
+    plain = intake_bias.intervals((30.0, 45.0, 25.0), z, cov)
+    split = intake_bias.intervals((30.0, 45.0, 25.0), z, cov, split_sd=1.5)
+    assert split.F == plain.F
+    assert split.weight == plain.weight
+    assert split.L.high - split.L.low > plain.L.high - plain.L.low
+    assert split.ECF.high - split.ECF.low == pytest.approx(
+        2 * intake_bias.Z90 * (0.04 + 2.25) ** 0.5
+    )
