@@ -371,6 +371,28 @@ def intervals(
     )
 
 
+def interval_columns(
+    x: FloatArray, z: FloatArray, P: FloatArray, split_sd: float = 0.0, z_value: float = Z90
+) -> tuple[FloatArray, ...]:
+    """:func:`intervals` for many mornings at once: ``x`` (m, 3), ``z`` (m, 4), ``P`` (m, 4, 4).
+
+    Returns the columns F low, F high, L low, L high, ECF low, ECF high, body mass low, body
+    mass high, b, b low, b high (each shape (m,)).
+    """
+    var = np.stack([P[:, i, i] for i in range(3)], axis=1) + (x - z[:, :3]) ** 2
+    var[:, 1:] += split_sd * split_sd
+    h = z_value * np.sqrt(np.maximum(var, 0.0))
+    S = x.sum(axis=1)
+    var_S = P[:, :3, :3].sum(axis=(1, 2)) + (S - z[:, :3].sum(axis=1)) ** 2
+    hS = z_value * np.sqrt(np.maximum(var_S, 0.0))
+    b = z[:, 3]
+    hb = z_value * np.sqrt(np.maximum(P[:, 3, 3], 0.0))
+    out: list[FloatArray] = []
+    for i in range(3):
+        out += [np.maximum(x[:, i] - h[:, i], 0.0), x[:, i] + h[:, i]]
+    return (*out, np.maximum(S - hS, 0.0), S + hS, b, b - hb, b + hb)
+
+
 def forecast_spread(
     model: ControlModel,
     noise: FilterNoise,

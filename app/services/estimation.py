@@ -14,6 +14,7 @@ from datetime import date, timedelta
 from functools import lru_cache
 from typing import Any, cast
 
+import numpy as np
 from sqlalchemy.orm import Session
 
 from app.core import advisor, intake_bias, observer
@@ -164,29 +165,16 @@ def uncertainty_fields(
     estimates: Sequence[observer.StateEstimate], filtered: intake_bias.Filtered
 ) -> list[dict[str, Any]]:
     """The 90% intervals about each observer estimate from the filter's covariance on the same
-    morning (``intake_bias.intervals``), the bias with its interval and the adherence."""
-    out = []
-    for est, z, P, adherence in zip(
-        estimates, filtered.z, filtered.P, filtered.adherence.tolist(), strict=True
-    ):
-        iv = intake_bias.intervals(est.x, z, P, split_sd=NOISE.ffm_split_sd)
-        out.append(
-            {
-                "fat_mass_low_kg": iv.F.low,
-                "fat_mass_high_kg": iv.F.high,
-                "lean_mass_low_kg": iv.L.low,
-                "lean_mass_high_kg": iv.L.high,
-                "ecf_low_kg": iv.ECF.low,
-                "ecf_high_kg": iv.ECF.high,
-                "weight_low_kg": iv.weight.low,
-                "weight_high_kg": iv.weight.high,
-                "intake_bias_kcal": iv.bias.value,
-                "intake_bias_low_kcal": iv.bias.low,
-                "intake_bias_high_kcal": iv.bias.high,
-                "adherence": None if adherence != adherence else adherence,
-            }
-        )
-    return out
+    morning (``intake_bias.intervals``, computed for every morning at once), the bias with its
+    interval and the adherence."""
+    x = np.array([e.x for e in estimates], dtype=np.float64).reshape(-1, 3)
+    iv = intake_bias.interval_columns(x, filtered.z, filtered.P, NOISE.ffm_split_sd)
+    adherence = [None if a != a else a for a in filtered.adherence.tolist()]
+    columns = [c.tolist() for c in iv]
+    return [
+        dict(zip(UNCERTAINTY_FIELDS, values, strict=True))
+        for values in zip(*columns, adherence, strict=True)
+    ]
 
 
 def _state_fields(est: observer.StateEstimate) -> dict[str, Any]:

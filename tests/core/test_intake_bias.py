@@ -183,3 +183,17 @@ def test_the_lean_ecf_split_widens_lean_and_ecf_but_not_body_mass() -> None:
     assert split.ECF.high - split.ECF.low == pytest.approx(
         2 * intake_bias.Z90 * (0.04 + 2.25) ** 0.5
     )
+
+
+def test_the_interval_columns_equal_the_intervals_of_each_morning() -> None:
+    _, logs, meas, _ = _subject(8, under=0.2)
+    f = intake_bias.run(MODEL, NOISE, logs, meas, last_day=40)
+    x = f.z[:, :3] + 0.3  # an observer estimate a little off the filter's mean
+    cols = intake_bias.interval_columns(x, f.z, f.P, split_sd=1.5)
+    for i in (0, 17, 40):
+        iv = intake_bias.intervals(tuple(x[i]), f.z[i], f.P[i], split_sd=1.5)
+        want = (
+            iv.F.low, iv.F.high, iv.L.low, iv.L.high, iv.ECF.low, iv.ECF.high,
+            iv.weight.low, iv.weight.high, iv.bias.value, iv.bias.low, iv.bias.high,
+        )  # fmt: skip
+        np.testing.assert_allclose([c[i] for c in cols], want, rtol=1e-12)
