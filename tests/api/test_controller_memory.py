@@ -166,3 +166,35 @@ def test_an_unchanged_retry_returns_the_same_record(
                          headers=auth).json()  # fmt: skip
     assert changed["recommendation"]["id"] != first["recommendation"]["id"]
     assert changed["recommendation"]["version"] == first["recommendation"]["version"] + 1
+
+
+def test_rows_from_before_the_filter_are_rebuilt_by_the_next_write(
+    client: TestClient, clinician_token: str, db_session: Session, request: pytest.FixtureRequest
+) -> None:
+    db_session.info["allocator"] = request.getfixturevalue("app").state.allocator
+    auth = bearer(clinician_token)
+    sid = client.post("/v1/subjects", json=subject_payload(), headers=auth).json()["id"]
+    base = today() - timedelta(days=HISTORY)
+    for k in range(6):
+        body = {"weight_kg": 100.0 - 0.1 * k, "energy_intake_kcal": 3300.0, "activity_delta": 2.0}
+        r = client.put(f"/v1/subjects/{sid}/days/{(base + timedelta(days=k)).isoformat()}",
+                       json=body, headers=auth)  # fmt: skip
+        assert r.status_code == 200, r.text
+    # rows as migration 0007 leaves them: no filter state, no intervals
+    db_session.execute(
+        update(models.Estimate).values(
+            filter_state=None, **dict.fromkeys(estimation.UNCERTAINTY_FIELDS, None)
+        )
+    )
+    db_session.commit()
+    read = client.get(f"/v1/subjects/{sid}/estimates", headers=auth).json()
+    assert {e["intake_bias_kcal"] for e in read} == {None}  # shown as not estimated
+    body = {"weight_kg": 99.3, "energy_intake_kcal": 3300.0, "activity_delta": 2.0}
+    r = client.put(f"/v1/subjects/{sid}/days/{(base + timedelta(days=6)).isoformat()}",
+                   json=body, headers=auth)  # fmt: skip
+    assert r.status_code == 200, r.text
+    read = client.get(f"/v1/subjects/{sid}/estimates", headers=auth).json()
+    assert len(read) == 8
+    assert None not in [e["intake_bias_kcal"] for e in read]
+    assert None not in [e["fat_mass_low_kg"] for e in read]
+    _check(db_session, sid, r.json()["recommendation"])

@@ -237,8 +237,15 @@ class Flow:
             check(x in by_day, f"no reference point on {rec['date']}")
             gap = abs(by_day[x] - rec["reference_kg"])
             check(gap < REFERENCE_ATOL_KG, f"reference on {rec['date']} off by {gap:g} kg")
-        for card in ("#rec-intake", "#rec-activity", "#rec-status", "#rec-bounds", "#est-weight"):
+        for card in ("#rec-intake", "#rec-activity", "#rec-status", "#rec-bounds", "#est-weight",
+                     "#est-bias", "#est-adherence"):  # fmt: skip
             check(self.text(card) != "", f"{card} is empty")
+        check("90%" in self.text("#est-fat"), "the fat estimate shows no interval")
+        # bands around the estimated compartments and weight (decision 0023)
+        for chart, label in (("chart-composition", "Fat"), ("chart-weight", "Weight")):
+            labels = [d["label"] for d in self.chart(chart)["datasets"]]
+            for edge in ("low", "high"):
+                check(f"{label} 90% interval, {edge}" in labels, f"{chart} has no {label} band")
 
     def logging_a_day_updates_the_estimate(self) -> None:
         before = self.text("#est-date")

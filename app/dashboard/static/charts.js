@@ -44,6 +44,15 @@ export function line(label, points, color, extra = {}) {
   };
 }
 
+/** A 90% band: its lower and upper edges as two thin lines, the area between them shaded. */
+export function band(label, low, high, color) {
+  const edge = { borderWidth: 0.5, borderColor: color, pointRadius: 0, pointHoverRadius: 0 };
+  return [
+    line(`${label} 90% interval, low`, low, color, { ...edge, backgroundColor: "rgba(0,0,0,0)", bandEdge: true }),
+    line(`${label} 90% interval, high`, high, color, { ...edge, fill: "-1", backgroundColor: `${color}22` }),
+  ];
+}
+
 /** Points only (measurements, issued recommendations). */
 export function dots(label, points, color, extra = {}) {
   return line(label, points, color, { showLine: false, pointRadius: 3, borderWidth: 1, ...extra });
@@ -70,7 +79,11 @@ function options(yTitle, yOptions) {
       y: { grace: "4%", title: { display: true, text: yTitle }, ...yOptions },
     },
     plugins: {
-      legend: { position: "bottom", labels: { usePointStyle: true, boxHeight: 8 } },
+      legend: {
+        position: "bottom",
+        // a band's lower edge is not listed: its upper edge stands for the shaded band
+        labels: { usePointStyle: true, boxHeight: 8, filter: (item, data) => !data.datasets[item.datasetIndex].bandEdge },
+      },
       tooltip: {
         callbacks: {
           title: (items) => (items.length ? isoOf(items[0].parsed.x) : ""),

@@ -1,6 +1,6 @@
 // One subject: cards, four charts, the day and DXA forms; the what-if panel is whatif.js.
 import { api, idempotencyKey } from "./api.js";
-import { COLORS, dots, draw, line, renderTable } from "./charts.js";
+import { band, COLORS, dots, draw, line, renderTable } from "./charts.js";
 import { announce, el, fillDefinitions, fromTemplate, slot, statusBadge } from "./dom.js";
 import { addDays, dayNumber, num, todayIso } from "./format.js";
 import { busy, clearErrors, readFields, setFieldError, showProblem } from "./forms.js";
@@ -100,7 +100,8 @@ function renderRecommendation(page, state) {
     `δ ${num(bounds.activity_delta.min, 1)}–${num(bounds.activity_delta.max, 1)}`;
   fillDefinitions(dl, [
     ["For", rec.date, "rec-date"],
-    ["Energy intake", `${num(rec.energy_intake_kcal, 0)} kcal/day`, "rec-intake"],
+    ["Energy intake", `${num(rec.energy_intake_kcal, 0)} kcal/day` + (rec.intake_bias_kcal === null || rec.intake_bias_kcal === undefined ? ""
+      : ` as the subject will log it (the body needs ${num(rec.model_energy_intake_kcal, 0)}; estimated bias ${num(rec.intake_bias_kcal, 0)} kcal/day folded in)`), "rec-intake"],
     ["Activity δ", `${num(rec.activity_delta, 2)} kcal/kg/day (${num(rec.physical_activity_kcal, 0)} kcal/day)`, "rec-activity"],
     [`Plan output (${OUTPUT_LABEL[state.subject.plan.output]})`, `${num(rec.output_kg, 2)} kg, reference ${num(rec.reference_kg, 2)} kg`],
     ["Status", statusBadge(rec.status), "rec-status"],
@@ -108,6 +109,12 @@ function renderRecommendation(page, state) {
     ["Plan bounds", planBounds],
     ["Issued", `${rec.issued_at.replace("T", " ").slice(0, 16)} UTC, version ${rec.version ?? 1} (${rec.controller})`],
   ]);
+}
+
+/** " (90%: low–high unit)", or nothing for a row stored before intervals existed. */
+function interval(low, high, digits = 2, unit = "kg") {
+  if (low === null || low === undefined || high === null || high === undefined) return "";
+  return ` (90%: ${num(low, digits)}–${num(high, digits)} ${unit})`;
 }
 
 function renderEstimate(page, state) {
@@ -120,9 +127,13 @@ function renderEstimate(page, state) {
   fillDefinitions(dl, [
     ["Morning of", last.date, "est-date"],
     ["Weight", `${num(last.weight_kg, 2)} kg` + (last.measured_weight_kg === null ? "" : ` (measured ${num(last.measured_weight_kg, 2)} kg)`), "est-weight"],
-    ["Fat mass", `${num(last.fat_mass_kg, 2)} kg`, "est-fat"],
-    ["Lean mass", `${num(last.lean_mass_kg, 2)} kg`, "est-lean"],
-    ["Extracellular fluid", `${num(last.ecf_kg, 2)} kg`, "est-ecf"],
+    ["Fat mass", `${num(last.fat_mass_kg, 2)} kg` + interval(last.fat_mass_low_kg, last.fat_mass_high_kg), "est-fat"],
+    ["Lean mass", `${num(last.lean_mass_kg, 2)} kg` + interval(last.lean_mass_low_kg, last.lean_mass_high_kg), "est-lean"],
+    ["Extracellular fluid", `${num(last.ecf_kg, 2)} kg` + interval(last.ecf_low_kg, last.ecf_high_kg), "est-ecf"],
+    ["Intake bias", last.intake_bias_kcal === null || last.intake_bias_kcal === undefined ? "not estimated yet"
+      : `${num(last.intake_bias_kcal, 0)} kcal/day eaten beyond the log` + interval(last.intake_bias_low_kcal, last.intake_bias_high_kcal, 0, "kcal/day"), "est-bias"],
+    ["Adherence (14 days)", last.adherence === null || last.adherence === undefined ? "no days yet"
+      : `${num(100 * last.adherence, 0)}% of the intake the weight implies was logged`, "est-adherence"],
     ["Days since DXA", last.days_since_dxa === null ? "no DXA yet" : String(last.days_since_dxa)],
     ["Inputs assumed", last.inputs_assumed ? "yes: some days' inputs were not logged" : "no"],
   ]);
@@ -139,6 +150,13 @@ function chartOf(page, name, datasets, { yTitle, yOptions = {}, summary }) {
   return chart;
 }
 
+/** The band of an estimate field pair over the mornings that have it. */
+function bandOf(label, estimates, lowKey, highKey, color) {
+  const rows = estimates.filter((e) => e[lowKey] !== null && e[lowKey] !== undefined);
+  if (!rows.length) return [];
+  return band(label, rows.map((e) => point(e.date, e[lowKey])), rows.map((e) => point(e.date, e[highKey])), color);
+}
+
 function renderCharts(page, state) {
   const { subject, estimates, days, measurements } = state;
   const output = subject.plan.output;
@@ -150,6 +168,7 @@ function renderCharts(page, state) {
   const weighed = days.filter((d) => d.weight_kg !== null);
   const weightSets = [
     line("Estimated weight", estimates.map((e) => point(e.date, e.weight_kg)), COLORS.estimated, { borderWidth: 2.5 }),
+    ...bandOf("Weight", estimates, "weight_low_kg", "weight_high_kg", COLORS.estimated),
     dots("Measured weight", weighed.map((d) => point(d.date, d.weight_kg)), COLORS.measured, { pointRadius: 2.5, backgroundColor: "rgba(0,0,0,0)" }),
   ];
   // the reference first, so it is drawn on top: its dashes stay visible on the estimate
@@ -167,6 +186,9 @@ function renderCharts(page, state) {
     line("Fat mass (estimated)", estimates.map((e) => point(e.date, e.fat_mass_kg)), COLORS.fat),
     line("Lean mass (estimated)", estimates.map((e) => point(e.date, e.lean_mass_kg)), COLORS.lean, { borderDash: [8, 3] }),
     line("ECF (estimated)", estimates.map((e) => point(e.date, e.ecf_kg)), COLORS.ecf, { borderDash: [2, 2] }),
+    ...bandOf("Fat", estimates, "fat_mass_low_kg", "fat_mass_high_kg", COLORS.fat),
+    ...bandOf("Lean", estimates, "lean_mass_low_kg", "lean_mass_high_kg", COLORS.lean),
+    ...bandOf("ECF", estimates, "ecf_low_kg", "ecf_high_kg", COLORS.ecf),
     dots("DXA fat mass", measurements.map((m) => point(m.date, m.fat_mass_kg)), COLORS.fat, { pointStyle: "rectRot", pointRadius: 7, borderColor: "#111827", borderWidth: 2 }),
   ];
   if (withLean.length) {
