@@ -207,5 +207,10 @@ class SubjectForecastResponse(ForecastResponse):
 
     date: list[str]
     mode: str
-    energy_intake_kcal: list[float] | None = None
+    energy_intake_kcal: list[float] | None = Field(
+        None,
+        description="Under the plan: the intake the body takes in each day (the plan's "
+        "bounds, which are in logged terms, moved by the estimated intake bias); the subject "
+        "would log it minus that bias, as the recommendation says.",
+    )
     activity_delta: list[float] | None = None

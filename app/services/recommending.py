@@ -115,7 +115,10 @@ def forecast(
         )
     if plan is None:
         raise NotFound("The subject has no plan to forecast under.")
-    spec = estimation.plan_spec(subject, plan, estimates)
+    # the plan's intake bounds are in what the subject logs; the body takes in the bias more
+    state = estimation.filter_state_on(session, subject, start.day)
+    bias = 0.0 if state is None else state.z[3]
+    spec = estimation.eaten_spec(estimation.plan_spec(subject, plan, estimates), bias)
     body: advisor.DayPlant[Any] = plant if person is None else person
     states, advice = advisor.project(
         estimation.control_model(subject, plan), body, spec, estimates,

@@ -113,3 +113,6 @@ def test_a_subject_forecast_has_bands_that_widen_with_the_horizon(
         width = [hi - lo for lo, hi in zip(f["weight_low_kg"], f["weight_high_kg"], strict=True)]
         assert len(width) == 91
         assert width[90] > width[30] > width[0] > 0
+    # under the plan the body takes in the bias more than the plan's (logged) maximum of 3500
+    plan = client.post(f"/v1/subjects/{sid}/forecast", json={"days": 30}, headers=auth).json()
+    assert max(plan["energy_intake_kcal"]) > 3500.0
