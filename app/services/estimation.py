@@ -729,6 +729,13 @@ def applied_on(session: Session, subject: models.Subject, day: int) -> tuple[flo
     return _previous_inputs(control_model(subject, None), state)
 
 
+def inputs_before(
+    subject: models.Subject, state: intake_bias.FilterState | None
+) -> tuple[float, float]:
+    """:func:`applied_on` for the day before ``state``'s morning, from that state (no read)."""
+    return _previous_inputs(control_model(subject, None), state)
+
+
 def filter_state_on(
     session: Session, subject: models.Subject, day: int
 ) -> intake_bias.FilterState | None:

@@ -78,6 +78,8 @@ def forecast(
     plan = repository.current_plan(session, subject.id)
     estimates = estimation.stored_estimates(session, subject, plan)
     start = estimates[-1]
+    # every read before the computing starts (a forecast may compute for a while)
+    state = estimation.filter_state_on(session, subject, start.day)
     plant = model.Plant(estimation.PARAMS, estimation.baseline_of(subject))
     person = (
         _hall_person(subject, estimation.date_of(subject, start.day))
@@ -91,7 +93,7 @@ def forecast(
         ]
         if not schedule or schedule[0].from_day > 0:
             # until the schedule's first entry, the inputs of the latest day hold
-            last = estimation.applied_on(session, subject, start.day - 1)
+            last = estimation.inputs_before(subject, state)
             schedule.insert(0, model.ScheduleEntry(0, *last))
         traj = (
             model.forecast(plant, request.days, schedule, x0=start.x)
@@ -101,7 +103,7 @@ def forecast(
         days = [start.day + int(d) for d in traj.day]
         first = schedule[0]
         EI, delta = forecasting.daily_inputs(schedule, request.days, first.EI, first.delta)
-        spread = _spread(session, subject, plan, start, EI, delta)
+        spread = _spread(subject, plan, start, state, EI, delta)
         return SubjectForecastResponse(
             mode="schedule",
             day=days,
@@ -116,17 +118,16 @@ def forecast(
     if plan is None:
         raise NotFound("The subject has no plan to forecast under.")
     # the plan's intake bounds are in what the subject logs; the body takes in the bias more
-    state = estimation.filter_state_on(session, subject, start.day)
     bias = 0.0 if state is None else state.z[3]
     spec = estimation.eaten_spec(estimation.plan_spec(subject, plan, estimates), bias)
     body: advisor.DayPlant[Any] = plant if person is None else person
     states, advice = advisor.project(
         estimation.control_model(subject, plan), body, spec, estimates,
-        {start.day - 1: estimation.applied_on(session, subject, start.day - 1)},
+        {start.day - 1: estimation.inputs_before(subject, state)},
         request.days, allocator,
     )  # fmt: skip
     spread = _spread(
-        session, subject, plan, start,
+        subject, plan, start, state,
         [a.energy_intake for a in advice], [a.delta for a in advice],
     )  # fmt: skip
     return SubjectForecastResponse(
@@ -147,17 +148,16 @@ def forecast(
 
 
 def _spread(
-    session: Session,
     subject: Subject,
     plan: Any,
     start: Any,
+    state: intake_bias.FilterState | None,
     EI: Sequence[float],
     delta: Sequence[float],
 ) -> Any:
-    """The forecast's deviations per morning from the stored filter state of its first
-    morning (the baseline's uncertainty when none is stored)."""
+    """The forecast's deviations per morning from the stored filter state ``state`` of its
+    first morning (the baseline's uncertainty when none is stored)."""
     control = estimation.control_model(subject, plan)
-    state = estimation.filter_state_on(session, subject, start.day)
     if state is None:
         z0: tuple[float, ...] = (*start.x, 0.0)
         P0 = intake_bias.baseline_covariance(forecasting.NOISE)

@@ -75,7 +75,10 @@ def test_forecast_reads_the_contract_from_stdin(
     monkeypatch.setattr("sys.stdin", io.StringIO(json.dumps(req)))
     assert _run(["forecast", "-"]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert set(doc) == {"day", "weight_kg", "fat_mass_kg", "lean_mass_kg", "ecf_kg", "model"}
+    bands = {f"{n}_{end}_kg" for n in ("weight", "fat_mass", "lean_mass", "ecf")
+             for end in ("low", "high")}  # fmt: skip
+    assert set(doc) == {"day", "weight_kg", "fat_mass_kg", "lean_mass_kg", "ecf_kg", "model",
+                        *bands}  # fmt: skip
     assert doc["model"] == "paper"
     assert len(doc["day"]) == 31
     assert doc["weight_kg"][0] == pytest.approx(100.0)
