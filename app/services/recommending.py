@@ -9,7 +9,7 @@ from typing import Any
 from sqlalchemy.orm import Session
 
 from app import limits
-from app.core import advisor, hall_plant, model
+from app.core import advisor, hall_plant, intake_bias, model
 from app.core.allocation import Allocator
 from app.db import repository
 from app.db.models import Subject
@@ -18,7 +18,7 @@ from app.errors import NotFound, ValidationProblem
 from app.schemas.common import Page
 from app.schemas.estimate import EstimateRead, RecommendationRead, ReferencePoint
 from app.schemas.forecast import SubjectForecastRequest, SubjectForecastResponse
-from app.services import estimation
+from app.services import estimation, forecasting
 
 
 def list_estimates(
@@ -100,6 +100,8 @@ def forecast(
     estimates = estimation.stored_estimates(session, subject, plan)
     start = estimates[-1]
     _check_calendar(subject, start.day + request.days)
+    # every read before the computing starts (a forecast may compute for a while)
+    state = estimation.filter_state_on(session, subject, start.day)
     plant = model.Plant(estimation.PARAMS, estimation.baseline_of(subject))
     person = (
         _hall_person(subject, estimation.date_of(subject, start.day))
@@ -113,7 +115,7 @@ def forecast(
         ]
         if not schedule or schedule[0].from_day > 0:
             # until the schedule's first entry, the inputs of the latest day hold
-            last = estimation.applied_on(session, subject, start.day - 1)
+            last = estimation.inputs_before(subject, state)
             schedule.insert(0, model.ScheduleEntry(0, *last))
         traj = (
             model.forecast(plant, request.days, schedule, x0=start.x)
@@ -121,6 +123,9 @@ def forecast(
             else hall_plant.forecast(person, request.days, schedule, x0=person.state_of(start.x))
         )
         days = [start.day + int(d) for d in traj.day]
+        first = schedule[0]
+        EI, delta = forecasting.daily_inputs(schedule, request.days, first.EI, first.delta)
+        spread = _spread(subject, plan, start, state, EI, delta)
         return SubjectForecastResponse(
             mode="schedule",
             day=days,
@@ -130,15 +135,22 @@ def forecast(
             lean_mass_kg=traj.L.tolist(),
             ecf_kg=traj.ECF.tolist(),
             model=request.model,
+            **forecasting.bands(traj.F, traj.L, traj.ECF, spread),
         )
     if plan is None:
         raise NotFound("The subject has no plan to forecast under.")
-    spec = estimation.plan_spec(subject, plan, estimates)
+    # the plan's intake bounds are in what the subject logs; the body takes in the bias more
+    bias = 0.0 if state is None else state.z[3]
+    spec = estimation.eaten_spec(estimation.plan_spec(subject, plan, estimates), bias)
     body: advisor.DayPlant[Any] = plant if person is None else person
     states, advice = advisor.project(
         estimation.control_model(subject, plan), body, spec, estimates,
-        {start.day - 1: estimation.applied_on(session, subject, start.day - 1)},
+        {start.day - 1: estimation.inputs_before(subject, state)},
         request.days, allocator,
+    )  # fmt: skip
+    spread = _spread(
+        subject, plan, start, state,
+        [a.energy_intake for a in advice], [a.delta for a in advice],
     )  # fmt: skip
     return SubjectForecastResponse(
         mode="plan",
@@ -151,6 +163,9 @@ def forecast(
         energy_intake_kcal=[a.energy_intake for a in advice],
         activity_delta=[a.delta for a in advice],
         model=request.model,
+        **forecasting.bands(
+            [s.F for s in states], [s.L for s in states], [s.ECF for s in states], spread
+        ),
     )
 
 
@@ -162,6 +177,25 @@ def _check_calendar(subject: Subject, last_day: int) -> None:
             ["body", "days"],
             f"the forecast would end after {date.max.isoformat()}, the calendar's last day",
         )
+
+
+def _spread(
+    subject: Subject,
+    plan: Any,
+    start: Any,
+    state: intake_bias.FilterState | None,
+    EI: Sequence[float],
+    delta: Sequence[float],
+) -> Any:
+    """The forecast's deviations per morning from the stored filter state ``state`` of its
+    first morning (the baseline's uncertainty when none is stored)."""
+    control = estimation.control_model(subject, plan)
+    if state is None:
+        z0: tuple[float, ...] = (*start.x, 0.0)
+        P0 = intake_bias.baseline_covariance(forecasting.NOISE)
+    else:
+        z0, P0 = state.z, state.covariance
+    return intake_bias.forecast_spread(control, forecasting.NOISE, z0, P0, EI, delta)
 
 
 _ADULT_AGE = 18

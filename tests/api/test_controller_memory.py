@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import random
 import uuid
+from dataclasses import replace
 from datetime import timedelta
 from typing import Any
 
@@ -42,7 +43,17 @@ def _full_history_advice(session: Session, sid: str) -> tuple[advisor.Advice, li
     allocator = session.info.get("allocator")
     issued = estimation.advised_on(session, subject, advised - 1)
     before = {} if issued is None else {advised - 1: issued}
-    advice = advisor.advise(model, spec, estimates, applied, allocator, before)
+    state = estimation.filter_state_on(session, subject, advised)
+    assert state is not None
+    bias = state.z[3]
+    # solved in what the body takes in, told in what the subject logs (decision 0023); the
+    # advice issued the day before is in logged terms too
+    if issued is not None:
+        before = {advised - 1: (issued[0] + bias, issued[1])}
+    advice = advisor.advise(
+        model, estimation.eaten_spec(spec, bias), estimates, applied, allocator, before
+    )
+    advice = replace(advice, energy_intake=advice.energy_intake - bias)
     return advice, advisor.memories(spec, estimates)
 
 
@@ -163,3 +174,35 @@ def test_an_unchanged_retry_returns_the_same_record(
                          headers=auth).json()  # fmt: skip
     assert changed["recommendation"]["id"] != first["recommendation"]["id"]
     assert changed["recommendation"]["version"] == first["recommendation"]["version"] + 1
+
+
+def test_rows_from_before_the_filter_are_rebuilt_by_the_next_write(
+    client: TestClient, clinician_token: str, db_session: Session, request: pytest.FixtureRequest
+) -> None:
+    db_session.info["allocator"] = request.getfixturevalue("app").state.allocator
+    auth = bearer(clinician_token)
+    sid = client.post("/v1/subjects", json=subject_payload(), headers=auth).json()["id"]
+    base = today() - timedelta(days=HISTORY)
+    for k in range(6):
+        body = {"weight_kg": 100.0 - 0.1 * k, "energy_intake_kcal": 3300.0, "activity_delta": 2.0}
+        r = client.put(f"/v1/subjects/{sid}/days/{(base + timedelta(days=k)).isoformat()}",
+                       json=body, headers=auth)  # fmt: skip
+        assert r.status_code == 200, r.text
+    # rows as migration 0007 leaves them: no filter state, no intervals
+    db_session.execute(
+        update(models.Estimate).values(
+            filter_state=None, **dict.fromkeys(estimation.UNCERTAINTY_FIELDS, None)
+        )
+    )
+    db_session.commit()
+    read = client.get(f"/v1/subjects/{sid}/estimates", headers=auth).json()
+    assert {e["intake_bias_kcal"] for e in read} == {None}  # shown as not estimated
+    body = {"weight_kg": 99.3, "energy_intake_kcal": 3300.0, "activity_delta": 2.0}
+    r = client.put(f"/v1/subjects/{sid}/days/{(base + timedelta(days=6)).isoformat()}",
+                   json=body, headers=auth)  # fmt: skip
+    assert r.status_code == 200, r.text
+    read = client.get(f"/v1/subjects/{sid}/estimates", headers=auth).json()
+    assert len(read) == 8
+    assert None not in [e["intake_bias_kcal"] for e in read]
+    assert None not in [e["fat_mass_low_kg"] for e in read]
+    _check(db_session, sid, r.json()["recommendation"])
