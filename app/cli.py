@@ -173,13 +173,20 @@ def _serve(args: argparse.Namespace) -> int:
         "level": log_level,
         "propagate": False,
     }
+    # The server's limits and its bounded stop are app.server's (decision 0021); the
+    # application writes the one access line per request (uvicorn's, which records query
+    # strings, is off).
     uvicorn.run(
-        "app.main:create_app",
+        "app.server:create_served_app",
         factory=True,
         host=args.host,
         port=args.port,
         workers=args.workers,
+        http="app.server:GuardedProtocol",
+        limit_concurrency=settings.max_connections,
         limit_connection_max_age=connection_max_age(args.workers, args.connection_max_age),
+        timeout_graceful_shutdown=settings.shutdown_grace_s,
+        access_log=False,
         log_level=log_level.lower(),
         log_config=log_config,
     )

@@ -101,6 +101,30 @@ class PayloadTooLarge(AppError):
     status = 413
 
 
+class BadRequest(AppError):
+    """Malformed HTTP, answered by the server before the application sees a request."""
+
+    type = "/problems/bad-request"
+    title = "Malformed HTTP request"
+    status = 400
+
+
+class RequestTimeout(AppError):
+    """The request head or body did not arrive in time (decision 0021)."""
+
+    type = "/problems/request-timeout"
+    title = "Request timeout"
+    status = 408
+
+
+class HeaderTooLarge(AppError):
+    """The request line and headers exceed the server's limit (decision 0021)."""
+
+    type = "/problems/header-too-large"
+    title = "Request header fields too large"
+    status = 431
+
+
 class ValidationProblem(AppError):
     """422 with ``errors: [{loc, msg}]``; ``loc`` follows FastAPI's ("body", field, ...)."""
 

@@ -1,7 +1,9 @@
-"""Pure ASGI middleware: request id + access log + security headers, and the body-size limit."""
+"""Pure ASGI middleware: request id + access log + security headers, and the body's size and
+time limits."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 import logging
 import re
@@ -12,7 +14,7 @@ from typing import Any
 from starlette.datastructures import MutableHeaders
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from app.errors import PROBLEM_MEDIA_TYPE, PayloadTooLarge, problem_body
+from app.errors import PROBLEM_MEDIA_TYPE, PayloadTooLarge, RequestTimeout, problem_body
 
 access_log = logging.getLogger("bodycomp.access")
 _REQUEST_ID = re.compile(r"^[A-Za-z0-9._\-]{1,128}$")
@@ -37,7 +39,8 @@ def _header(scope: Scope, name: bytes) -> str | None:
 class RequestContextMiddleware:
     """Assigns the request id (``X-Request-ID`` in or a new one), sets security headers and
     writes one JSON access-log line per request: method, path, status, duration, request id,
-    principal id. Never bodies, queries or health values."""
+    principal id. Never bodies, queries or health values. ``status`` is null for a request
+    whose client left before sending all of it."""
 
     def __init__(self, app: ASGIApp) -> None:
         self.app = app
@@ -51,13 +54,15 @@ class RequestContextMiddleware:
         state: dict[str, Any] = scope.setdefault("state", {})
         state["request_id"] = request_id
         started = time.perf_counter()
-        status = 500
+        status: int | None = 500
+        answered = False
         path: str = scope.get("path", "")
 
         async def send_with_headers(message: Message) -> None:
-            nonlocal status
+            nonlocal status, answered
             if message["type"] == "http.response.start":
                 status = message["status"]
+                answered = True
                 headers = MutableHeaders(scope=message)
                 headers["X-Request-ID"] = request_id
                 for name, value in SECURITY_HEADERS.items():
@@ -70,6 +75,8 @@ class RequestContextMiddleware:
         try:
             await self.app(scope, receive, send_with_headers)
         finally:
+            if state.get("client_gone") and not answered:
+                status = None  # the client left before its request was complete
             access_log.info(
                 json.dumps(
                     {
@@ -86,15 +93,21 @@ class RequestContextMiddleware:
 
 
 class BodyLimitMiddleware:
-    """Answers 413 (problem+json) when a request body exceeds ``max_body_bytes``.
+    """Answers 413 (problem+json) when a request body exceeds ``max_body_bytes``, and 408 when
+    it has not arrived ``body_timeout_s`` after the application started reading it (a client
+    sending slowly holds a connection and a buffer: decision 0021).
 
     The declared Content-Length is checked first; otherwise the body is read (at most the
-    limit plus one chunk) and replayed to the app, so chunked uploads are limited too.
+    limit plus one chunk) and replayed to the app, so chunked uploads are limited too. A
+    client that disconnects while its body is read gets nothing.
     """
 
-    def __init__(self, app: ASGIApp, max_body_bytes: int) -> None:
+    def __init__(
+        self, app: ASGIApp, max_body_bytes: int, body_timeout_s: float | None = None
+    ) -> None:
         self.app = app
         self.max_body_bytes = max_body_bytes
+        self.body_timeout_s = body_timeout_s
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -102,24 +115,44 @@ class BodyLimitMiddleware:
             return
         declared = _header(scope, b"content-length")
         if declared is not None and declared.isdigit() and int(declared) > self.max_body_bytes:
-            await self._too_large(scope, send)
+            await self._refuse(
+                scope,
+                send,
+                PayloadTooLarge,
+                f"The request body exceeds {self.max_body_bytes} bytes.",
+            )
             return
         chunks: list[bytes] = []
         size = 0
-        pending: Message | None = None  # a non-body message (disconnect) seen while reading
-        while True:
-            message = await receive()
-            if message["type"] != "http.request":
-                pending = message
-                break
-            body = message.get("body", b"")
-            size += len(body)
-            if size > self.max_body_bytes:
-                await self._too_large(scope, send)
-                return
-            chunks.append(body)
-            if not message.get("more_body", False):
-                break
+        try:
+            async with asyncio.timeout(self.body_timeout_s):
+                while True:
+                    message = await receive()
+                    if message["type"] != "http.request":
+                        # the client went away before its body was complete: nothing to answer
+                        scope.setdefault("state", {})["client_gone"] = True
+                        return
+                    body = message.get("body", b"")
+                    size += len(body)
+                    if size > self.max_body_bytes:
+                        await self._refuse(
+                            scope,
+                            send,
+                            PayloadTooLarge,
+                            f"The request body exceeds {self.max_body_bytes} bytes.",
+                        )
+                        return
+                    chunks.append(body)
+                    if not message.get("more_body", False):
+                        break
+        except TimeoutError:
+            await self._refuse(
+                scope,
+                send,
+                RequestTimeout,
+                f"The request body was not complete within {self.body_timeout_s:g} s.",
+            )
+            return
         replayed = False
 
         async def replay() -> Message:
@@ -127,19 +160,23 @@ class BodyLimitMiddleware:
             if replayed:
                 return await receive()
             replayed = True
-            if pending is not None:
-                return pending
             return {"type": "http.request", "body": b"".join(chunks), "more_body": False}
 
         await self.app(scope, replay, send)
 
-    async def _too_large(self, scope: Scope, send: Send) -> None:
+    async def _refuse(
+        self,
+        scope: Scope,
+        send: Send,
+        problem: type[PayloadTooLarge] | type[RequestTimeout],
+        detail: str,
+    ) -> None:
         body = problem_body(
             None,
-            type_=PayloadTooLarge.type,
-            title=PayloadTooLarge.title,
-            status=413,
-            detail=f"The request body exceeds {self.max_body_bytes} bytes.",
+            type_=problem.type,
+            title=problem.title,
+            status=problem.status,
+            detail=detail,
             path=scope.get("path", ""),
             request_id=scope.get("state", {}).get("request_id"),
         )
@@ -147,7 +184,7 @@ class BodyLimitMiddleware:
         await send(
             {
                 "type": "http.response.start",
-                "status": 413,
+                "status": problem.status,
                 "headers": [
                     (b"content-type", PROBLEM_MEDIA_TYPE.encode()),
                     (b"content-length", str(len(payload)).encode()),

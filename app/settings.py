@@ -25,6 +25,16 @@ class Settings(BaseSettings):
     database_lock_timeout_ms: int = Field(default=10_000, ge=1)
     database_tcp_timeout_ms: int = Field(default=4_000, ge=1)
     max_body_bytes: int = Field(default=1024 * 1024, ge=1)
+    # The HTTP server's limits (bodycomp serve; decision 0021): the request line and headers
+    # together, the time to send them (from the connection's opening or the previous
+    # response), the time to send the body once the headers are in, the connections one worker
+    # serves at once (a request beyond them is answered 503), and how long SIGTERM waits for
+    # in-flight requests before it cuts them (the process has gone 5 s later at the latest).
+    max_header_bytes: int = Field(default=16 * 1024, ge=1024, le=1024 * 1024)
+    header_timeout_s: float = Field(default=10.0, gt=0, le=600)
+    body_timeout_s: float = Field(default=30.0, gt=0, le=3600)
+    max_connections: int = Field(default=128, ge=1)
+    shutdown_grace_s: int = Field(default=20, ge=0, le=3600)
     cors_origins: list[str] = Field(default_factory=list)
     page_size_max: int = Field(default=100, ge=1)
     token_lifetime_days: int | None = Field(default=365, ge=1)
