@@ -27,6 +27,9 @@ SECURITY_HEADERS = {
     "Strict-Transport-Security": "max-age=31536000; includeSubDomains",
 }
 API_CSP = "default-src 'none'; frame-ancestors 'none'"
+# scope["state"] key: the server (app.server) answered this request itself and wrote its
+# access line; the application's answer, if any, is dropped
+ANSWERED_BY_SERVER = "answered_by_server"
 
 
 def _header(scope: Scope, name: bytes) -> str | None:
@@ -77,19 +80,20 @@ class RequestContextMiddleware:
         finally:
             if state.get("client_gone") and not answered:
                 status = None  # the client left before its request was complete
-            access_log.info(
-                json.dumps(
-                    {
-                        "event": "request",
-                        "method": scope.get("method"),
-                        "path": path,
-                        "status": status,
-                        "duration_ms": round((time.perf_counter() - started) * 1000, 3),
-                        "request_id": request_id,
-                        "principal_id": state.get("principal_id"),
-                    }
+            if ANSWERED_BY_SERVER not in state:
+                access_log.info(
+                    json.dumps(
+                        {
+                            "event": "request",
+                            "method": scope.get("method"),
+                            "path": path,
+                            "status": status,
+                            "duration_ms": round((time.perf_counter() - started) * 1000, 3),
+                            "request_id": request_id,
+                            "principal_id": state.get("principal_id"),
+                        }
+                    )
                 )
-            )
 
 
 class BodyLimitMiddleware:

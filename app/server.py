@@ -36,13 +36,14 @@ from uvicorn.server import ServerState
 
 from app.errors import (
     PROBLEM_MEDIA_TYPE,
+    AppError,
     BadRequest,
     HeaderTooLarge,
     NotReady,
     RequestTimeout,
     problem_body,
 )
-from app.middleware import API_CSP, SECURITY_HEADERS, access_log
+from app.middleware import ANSWERED_BY_SERVER, API_CSP, SECURITY_HEADERS, access_log
 from app.settings import Settings, get_settings
 
 logger = logging.getLogger("bodycomp.server")
@@ -71,10 +72,11 @@ def refusal(
     detail: str,
     *,
     path: str | None = None,
+    request_id: str | None = None,
     extra_headers: list[tuple[bytes, bytes]] | None = None,
 ) -> tuple[str, list[tuple[bytes, bytes]], bytes]:
     """(request id, headers, body) of a problem the server answers without the application."""
-    request_id = uuid.uuid4().hex
+    request_id = request_id or uuid.uuid4().hex
     body = problem_body(
         None,
         type_=type_,
@@ -145,6 +147,7 @@ class GuardedProtocol(HttpToolsProtocol):
         settings = get_settings()
         self.max_head_bytes = settings.max_header_bytes
         self.header_timeout_s = settings.header_timeout_s
+        self.shutdown_grace_s = settings.shutdown_grace_s
         # the cap is checked here (uvicorn's own check answers in plain text)
         self.connection_cap = self.limit_concurrency
         self.limit_concurrency = None
@@ -177,8 +180,7 @@ class GuardedProtocol(HttpToolsProtocol):
             return
         self._refuse(
             408,
-            RequestTimeout.type,
-            RequestTimeout.title,
+            RequestTimeout,
             f"The request head was not complete within {self.header_timeout_s:g} s.",
         )
 
@@ -219,8 +221,7 @@ class GuardedProtocol(HttpToolsProtocol):
         if self.heads == heads and self.awaiting_head:
             self._refuse(
                 431,
-                HeaderTooLarge.type,
-                HeaderTooLarge.title,
+                HeaderTooLarge,
                 f"The request line and headers exceed {self.max_head_bytes} bytes.",
             )
             return
@@ -234,7 +235,7 @@ class GuardedProtocol(HttpToolsProtocol):
         ):
             self.transport.close()  # too late for an answer
             return
-        self._refuse(400, BadRequest.type, BadRequest.title, "The request is not valid HTTP/1.1.")
+        self._refuse(400, BadRequest, "The request is not valid HTTP/1.1.")
 
     # parser callbacks
 
@@ -265,23 +266,48 @@ class GuardedProtocol(HttpToolsProtocol):
 
     # refusals
 
-    def _refuse(self, status: int, type_: str, title: str, detail: str) -> None:
-        """Answer ``status`` as a problem document, then close after a bounded linger."""
+    def _refuse(
+        self,
+        status: int,
+        problem: type[AppError],
+        detail: str,
+        *,
+        linger: bool = True,
+        extra_headers: list[tuple[bytes, bytes]] | None = None,
+    ) -> None:
+        """Answer ``status`` as a problem document, then close (after a bounded linger)."""
+        method = path = request_id = None
         cycle = self.cycle
         if cycle is not None and not cycle.response_complete:
-            # the application is reading this request: it gets a disconnect and sends nothing
+            # the application has this request: it reads a disconnect, sends nothing and
+            # leaves the access line to this answer, under the request's own id
+            state = cycle.scope.setdefault("state", {})
+            state[ANSWERED_BY_SERVER] = status
+            request_id = state.get("request_id")
+            method, path = cycle.scope.get("method"), cycle.scope.get("path")
             cycle.disconnected = True
             cycle.message_event.set()
-        request_id, headers, payload = refusal(status, type_, title, detail)
+        request_id, headers, payload = refusal(
+            status,
+            problem.type,
+            problem.title,
+            detail,
+            path=path,
+            request_id=request_id,
+            extra_headers=extra_headers,
+        )
         head = [STATUS_LINE[status]]
         for name, value in [*self.server_state.default_headers, *headers]:
             head += [name, b": ", value, b"\r\n"]
         head.append(b"\r\n")
         self.transport.write(b"".join(head) + payload)
-        log_refusal(None, None, status, request_id, self.head_started)
+        log_refusal(method, path, status, request_id, self.head_started)
         self.discarding = True
         self._cancel_head_timer()
         self._unset_keepalive_if_required()
+        if not linger:
+            self.transport.close()
+            return
         try:
             self.transport.write_eof()
             self.transport.resume_reading()
@@ -289,6 +315,30 @@ class GuardedProtocol(HttpToolsProtocol):
             self.transport.close()
             return
         self.loop.call_later(LINGER_S, self.transport.close)
+
+    # stopping
+
+    def shutdown(self) -> None:
+        """The server stops (SIGTERM): an idle connection closes now; a request in progress
+        has the grace period, then is answered 503 if it is still unanswered."""
+        super().shutdown()
+        if not self.transport.is_closing():
+            self.loop.call_later(self.shutdown_grace_s, self._grace_over)
+
+    def _grace_over(self) -> None:
+        if self.transport.is_closing():
+            return
+        cycle = self.cycle
+        if cycle is None or cycle.response_complete or cycle.response_started:
+            self.transport.close()  # nothing in progress, or too late for an answer
+            return
+        self._refuse(
+            503,
+            NotReady,
+            "The server is stopping; retry the request.",
+            linger=False,
+            extra_headers=[(b"retry-after", b"1")],
+        )
 
 
 # the application the workers serve, and how they stop

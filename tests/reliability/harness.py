@@ -116,10 +116,18 @@ class Server:
     """``bodycomp serve --workers N`` in its own process group; ``kill()`` is SIGKILL to the
     whole group (the uvicorn supervisor and its workers), ``stop()`` a clean SIGTERM."""
 
-    def __init__(self, database_url: str, workdir: Path, *, workers: int = 1) -> None:
+    def __init__(
+        self,
+        database_url: str,
+        workdir: Path,
+        *,
+        workers: int = 1,
+        settings: dict[str, str] | None = None,
+    ) -> None:
         self.database_url = database_url
         self.workdir = workdir
         self.workers = workers
+        self.settings = settings or {}  # APP_* variables for the server (none are inherited)
         self.port = free_port()
         self.log_path = workdir / f"server-{self.port}.log"
         self.process: subprocess.Popen[bytes] | None = None
@@ -136,7 +144,7 @@ class Server:
             self.process = subprocess.Popen(
                 command,
                 cwd=self.workdir,
-                env=_env(self.database_url),
+                env={**_env(self.database_url), **self.settings},
                 stdout=log,
                 stderr=subprocess.STDOUT,
                 start_new_session=True,

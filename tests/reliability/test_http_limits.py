@@ -1,0 +1,269 @@
+"""The HTTP server's limits (issue 21, item 2; decision 0021), over real sockets against a
+real ``bodycomp serve``: the request head's size (431 above 16 KiB) and time (408), the body's
+time (408), the per-worker connection cap (503), malformed HTTP (400), each a problem
+document; and one access line per request, the application's, with no query string
+(issue 20)."""
+
+from __future__ import annotations
+
+import json
+import socket
+import threading
+import time
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from tests.reliability import rawhttp
+from tests.reliability.harness import Server
+from tests.support import PROBLEM_JSON
+
+HEADER_TIMEOUT_S = 1.5
+BODY_TIMEOUT_S = 1.5
+# how late a timeout may fire on a loaded machine (two cores shared with other work)
+SLACK_S = 3.0
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    workdir = tmp_path_factory.mktemp("limits")
+    settings = {
+        "APP_HEADER_TIMEOUT_S": str(HEADER_TIMEOUT_S),
+        "APP_BODY_TIMEOUT_S": str(BODY_TIMEOUT_S),
+    }
+    with Server(f"sqlite:///{workdir / 'bodycomp.db'}", workdir, settings=settings) as served:
+        yield served
+
+
+def _assert_problem(reply: rawhttp.Reply, status: int, type_: str) -> dict[str, object]:
+    assert reply.status == status, reply
+    assert reply.headers["content-type"].startswith(PROBLEM_JSON), reply.headers
+    assert reply.headers["connection"] == "close"
+    body = reply.json()
+    assert (body["type"], body["status"]) == (type_, status)
+    assert body["title"]
+    assert body["detail"]
+    assert body["request_id"] == reply.headers["x-request-id"]
+    assert reply.headers["x-content-type-options"] == "nosniff"
+    return dict(body)
+
+
+def _rss_kib(pid: int) -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1])
+    raise AssertionError("no VmRSS")
+
+
+# the request head's size
+
+
+def test_an_8_kib_header_is_served_and_the_connection_kept(server: Server) -> None:
+    big = "X-Padding: " + "a" * 8192
+    with rawhttp.connect(server.port) as sock:
+        sock.sendall(rawhttp.head("GET", "/healthz", big))
+        first = rawhttp.read_reply(sock)
+        time.sleep(0.5)  # idle, well inside the keep-alive and head timeouts
+        sock.sendall(rawhttp.head("GET", "/healthz", big))
+        second = rawhttp.read_reply(sock)
+    assert (first.status, second.status) == (200, 200)
+    assert first.json() == {"status": "ok"}
+
+
+def test_a_20_kib_header_is_a_431_problem(server: Server) -> None:
+    reply = rawhttp.exchange(server.port, rawhttp.head("GET", "/healthz", "X-A: " + "a" * 20480))
+    body = _assert_problem(reply, 431, "/problems/header-too-large")
+    assert "16384 bytes" in str(body["detail"])
+
+
+def test_many_headers_adding_up_past_the_limit_are_a_431(server: Server) -> None:
+    headers = [f"X-H{i}: {'b' * 100}" for i in range(200)]  # 200 x about 108 bytes
+    reply = rawhttp.exchange(server.port, rawhttp.head("GET", "/healthz", *headers))
+    _assert_problem(reply, 431, "/problems/header-too-large")
+
+
+def test_huge_headers_on_many_connections_do_not_grow_the_server(server: Server) -> None:
+    # the attack of issue 21: 20 connections each sending a 50 MiB header grew the workers by
+    # more than 500 MB; the server now stops reading a head at 16 KiB
+    assert server.process is not None
+    before = _rss_kib(server.process.pid)
+    payload = rawhttp.head("GET", "/healthz", "X-A: " + "a" * (8 * 1024 * 1024))
+    replies: list[rawhttp.Reply] = []
+
+    def attack() -> None:
+        replies.append(rawhttp.exchange(server.port, payload, timeout_s=30))
+
+    threads = [threading.Thread(target=attack) for _ in range(20)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=60)
+    after = _rss_kib(server.process.pid)
+    assert [r.status for r in replies].count(431) >= 18, [r.status for r in replies]
+    assert {r.status for r in replies} <= {431, 0}  # 0: reset while still sending
+    assert after - before < 40 * 1024, (before, after)
+
+
+# the request head's time
+
+
+def test_a_head_sent_slowly_is_a_408_within_the_timeout(server: Server) -> None:
+    with rawhttp.connect(server.port) as sock:
+        started = time.monotonic()
+        sock.sendall(b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\n")
+        sent = 0
+        sock.settimeout(0.25)
+        data = b""
+        while time.monotonic() - started < HEADER_TIMEOUT_S + SLACK_S:
+            try:
+                sock.sendall(f"X-Slow-{sent}: a\r\n".encode())  # never the blank line
+                sent += 1
+            except (BrokenPipeError, ConnectionResetError):
+                break
+            try:
+                data += sock.recv(65536)
+                if b"\r\n\r\n" in data:
+                    break
+            except TimeoutError:
+                pass
+        elapsed = time.monotonic() - started
+    assert data.startswith(b"HTTP/1.1 408 "), data[:200]
+    assert b"/problems/request-timeout" in data
+    assert HEADER_TIMEOUT_S - 0.1 <= elapsed <= HEADER_TIMEOUT_S + SLACK_S, elapsed
+    assert sent >= 3  # the head kept arriving, slowly: the clock is not an idle timeout
+
+
+def test_the_next_head_on_a_kept_connection_has_the_same_clock(server: Server) -> None:
+    with rawhttp.connect(server.port) as sock:
+        sock.sendall(rawhttp.head("GET", "/healthz"))
+        assert rawhttp.read_reply(sock).status == 200
+        started = time.monotonic()
+        sock.sendall(b"GET /healthz HTTP/1.1\r\n")  # and never the rest
+        reply = rawhttp.read_reply(sock, started, timeout_s=HEADER_TIMEOUT_S + SLACK_S)
+    _assert_problem(reply, 408, "/problems/request-timeout")
+    assert reply.elapsed_s <= HEADER_TIMEOUT_S + SLACK_S
+
+
+def test_a_connection_that_sends_nothing_is_closed_within_the_timeout(server: Server) -> None:
+    with rawhttp.connect(server.port) as sock:
+        closed_after = rawhttp.wait_closed(sock, HEADER_TIMEOUT_S + SLACK_S)
+    assert closed_after is not None, "the idle connection was still open"
+    assert HEADER_TIMEOUT_S - 0.1 <= closed_after <= HEADER_TIMEOUT_S + SLACK_S
+
+
+# the body's time
+
+
+def test_a_body_sent_slowly_is_a_408_within_the_timeout(server: Server) -> None:
+    request = rawhttp.head(
+        "POST", "/v1/forecast", "Content-Type: application/json", "Content-Length: 400"
+    )
+    with rawhttp.connect(server.port) as sock:
+        started = time.monotonic()
+        sock.sendall(request + b"{")
+        sock.settimeout(0.25)
+        data = b""
+        while time.monotonic() - started < BODY_TIMEOUT_S + SLACK_S:
+            try:
+                sock.sendall(b" ")  # one byte every quarter second: never 400 in time
+            except (BrokenPipeError, ConnectionResetError):
+                break
+            try:
+                data += sock.recv(65536)
+                if b"}" in data:
+                    break
+            except TimeoutError:
+                pass
+        elapsed = time.monotonic() - started
+    assert data.startswith(b"HTTP/1.1 408 "), data[:200]
+    body = json.loads(data.partition(b"\r\n\r\n")[2])
+    assert (body["type"], body["instance"]) == ("/problems/request-timeout", "/v1/forecast")
+    assert BODY_TIMEOUT_S - 0.1 <= elapsed <= BODY_TIMEOUT_S + SLACK_S, elapsed
+
+
+# malformed HTTP
+
+
+@pytest.mark.parametrize(
+    "request_bytes",
+    [
+        b"GARBAGE\r\n\r\n",
+        b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nNo colon here\r\n\r\n",
+        b"POST /v1/forecast HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: x\r\n\r\n",
+        b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Nul: a\x00b\r\n\r\n",
+    ],
+    ids=["no-request-line", "header-without-colon", "bad-content-length", "nul-in-header"],
+)
+def test_malformed_http_is_a_400_problem(server: Server, request_bytes: bytes) -> None:
+    _assert_problem(rawhttp.exchange(server.port, request_bytes), 400, "/problems/bad-request")
+
+
+# the access log
+
+
+def test_one_access_line_per_request_and_no_query_string(server: Server) -> None:
+    marker = f"q{uuid.uuid4().hex}"
+    sent = {
+        f"{marker}-ok": ("GET", f"/healthz?token={marker}", 200),
+        f"{marker}-401": ("GET", f"/v1/subjects?external_id={marker}", 401),
+        f"{marker}-404": ("GET", f"/v1/nothing?note={marker}", 404),
+    }
+    for request_id, (method, path, status) in sent.items():
+        reply = rawhttp.exchange(
+            server.port, rawhttp.head(method, path, f"X-Request-ID: {request_id}")
+        )
+        assert reply.status == status
+    refused = rawhttp.exchange(
+        server.port, rawhttp.head("GET", f"/?q={marker}", "X-A: " + "a" * 20000)
+    )
+    assert refused.status == 431
+    time.sleep(0.3)  # the log lines are written after the responses
+    lines = server.log_text().splitlines()
+    assert not [line for line in lines if marker in line and not line.startswith("{")], (
+        "a line that is not the application's JSON line names the requests"
+    )
+    for request_id, (method, path, status) in sent.items():
+        mine = [json.loads(line) for line in lines if request_id in line]
+        assert len(mine) == 1, mine
+        assert (mine[0]["method"], mine[0]["status"]) == (method, status)
+        assert mine[0]["path"] == path.partition("?")[0]
+    assert not [line for line in lines if f"={marker}" in line], "a query string was logged"
+    refusal = [json.loads(line) for line in lines if refused.headers["x-request-id"] in line]
+    assert [(r["event"], r["status"]) for r in refusal] == [("request", 431)]
+    assert not [line for line in lines if '" 200' in line or 'HTTP/1.1" ' in line]
+
+
+# the per-worker connection cap
+
+
+def test_requests_beyond_the_connection_cap_get_503_until_connections_close(
+    tmp_path: Path,
+) -> None:
+    cap = 4
+    settings = {"APP_MAX_CONNECTIONS": str(cap), "APP_HEADER_TIMEOUT_S": "20"}
+    with Server(f"sqlite:///{tmp_path / 'bodycomp.db'}", tmp_path, settings=settings) as server:
+        time.sleep(0.5)  # the readiness probe's connection is gone
+        held: list[socket.socket] = []
+        try:
+            for _ in range(cap - 1):  # connections whose heads have not arrived yet
+                sock = rawhttp.connect(server.port)
+                sock.sendall(b"GET /healthz HTTP/1.1\r\n")
+                held.append(sock)
+            last = rawhttp.connect(server.port)  # the cap-th connection is served
+            held.append(last)
+            last.sendall(rawhttp.head("GET", "/healthz"))
+            assert rawhttp.read_reply(last).status == 200
+            beyond = rawhttp.exchange(server.port, rawhttp.head("GET", "/healthz"))
+            _assert_problem(beyond, 503, "/problems/not-ready")
+            assert beyond.headers["retry-after"] == "1"
+        finally:
+            for sock in held:
+                sock.close()
+        deadline = time.monotonic() + 10
+        status = 0
+        while time.monotonic() < deadline and status != 200:
+            time.sleep(0.2)
+            status = rawhttp.exchange(server.port, rawhttp.head("GET", "/healthz")).status
+        assert status == 200
