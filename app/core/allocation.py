@@ -768,12 +768,23 @@ class Allocator:
             If ``A`` or ``u_bar`` has the wrong shape.
         ParameterError
             If an input is not finite.
-        SolverFailure
-            If Clarabel fails for any reason other than infeasibility.
+
+        Notes
+        -----
+        If Clarabel fails for any reason other than infeasibility (a ``NumericalError`` on a box
+        that is almost a point: an activity range of zero width and an intake range of a few
+        thousandths of a kcal), the exact closed form answers instead, with ``solver_status``
+        ``"closed_form"``.
         """
         inst = _prepare(A, b, u_bar, limits, self._sqrt_w)
         if inst.degenerate:
             return _degenerate_result(inst)
+        try:
+            return self._solve_prepared(inst)
+        except SolverFailure:
+            return solve_closed_form(A, b, u_bar, limits, self.weights, penalty=self.penalty)
+
+    def _solve_prepared(self, inst: _Instance) -> AllocationResult:
         with self._lock:
             self._assign(inst)
             if _reachable(inst):

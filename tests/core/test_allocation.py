@@ -408,3 +408,17 @@ def test_bad_shapes_and_values_are_rejected(allocator: Allocator) -> None:
     with pytest.raises(ParameterError) as err:
         solve_closed_form([np.inf, 0.0], 0.0, U_BAR, LIMITS)
     assert err.value.field == "A"
+
+
+def test_a_box_that_is_almost_a_point_is_answered_by_the_closed_form(allocator: Allocator) -> None:
+    # Found by tests/property/test_allocation.py: activity fixed (zero width) and an intake range
+    # of 0.002 kcal; Clarabel ends with NumericalError on the hard form, which was a 500.
+    a = np.array([8.935657985697486e-05, -7.8125e-03])
+    b = 0.34822241717806096
+    u_bar = np.array([3897.0, 0.0])
+    limits = AllocationLimits(3896.998046875, 3897.0, 0.0, 0.0)
+    result = allocator.solve(a, b, u_bar, limits)
+    exact = solve_closed_form(a, b, u_bar, limits)
+    assert result == exact
+    assert result.status == "ok"
+    assert abs(result.residual) < SLOPE_ATOL
