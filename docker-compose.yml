@@ -48,6 +48,10 @@ services:
   api:
     <<: *app
     restart: unless-stopped
+    # SIGTERM, then SIGKILL after this: longer than the grace period in-flight requests get
+    # (APP_SHUTDOWN_GRACE_S, 20 s) plus the 5 s within which bodycomp serve has then exited
+    stop_signal: SIGTERM
+    stop_grace_period: 30s
     depends_on:
       db:
         condition: service_healthy

@@ -81,9 +81,27 @@ def test_serve_migrates_then_runs_the_factory(
     assert cli.main(["serve", "--port", "8123"]) == 0
     assert "subjects" in _tables(database_file)
     (args, kwargs) = calls[0]
-    assert args == ("app.main:create_app",)
+    assert args == ("app.server:create_served_app",)
     assert kwargs["factory"] is True
     assert (kwargs["host"], kwargs["port"]) == ("127.0.0.1", 8123)
+
+
+def test_serve_runs_the_guarded_protocol_with_the_settings_limits(
+    database_file: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # decision 0021: the server's limits and stop come from the settings; uvicorn's own access
+    # line (which records query strings) is off, the application's JSON line is the only one
+    monkeypatch.setenv("APP_MAX_CONNECTIONS", "77")
+    monkeypatch.setenv("APP_SHUTDOWN_GRACE_S", "9")
+    get_settings.cache_clear()
+    calls: list[dict[str, Any]] = []
+    monkeypatch.setattr("uvicorn.run", lambda *a, **k: calls.append(k))
+    assert cli.main(["serve", "--no-migrate"]) == 0
+    kwargs = calls[0]
+    assert kwargs["http"] == "app.server:GuardedProtocol"
+    assert kwargs["access_log"] is False
+    assert kwargs["limit_concurrency"] == 77
+    assert kwargs["timeout_graceful_shutdown"] == 9
 
 
 def test_serve_refuses_several_workers_on_sqlite(
