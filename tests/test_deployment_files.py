@@ -17,7 +17,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _seconds(text: str) -> float:
     match = re.fullmatch(r"(?:(\d+)m)?(?:(\d+(?:\.\d+)?)s)?", text)
-    assert match and text, text
+    assert text
+    assert match, text
     return int(match[1] or 0) * 60 + float(match[2] or 0)
 
 
