@@ -28,6 +28,8 @@ from tests.reliability import rawhttp
 from tests.reliability.harness import Server, create_token, fresh_database
 from tests.support import bearer, subject_payload
 
+pytestmark = pytest.mark.slow
+
 # (engine, workers): SQLite serves one process, PostgreSQL two workers under a supervisor
 DEPLOYMENTS = [
     pytest.param("sqlite", 1, id="sqlite-1-worker"),
