@@ -432,3 +432,17 @@ def test_smoothing_agrees_with_its_closed_form_and_moves_a_share_of_the_way() ->
     b_on = float(np.dot(A, prev))
     stay = allocator.solve(A, b_on, u_bar, limits, smooth)
     assert stay.energy_intake == pytest.approx(prev[0], abs=2.0)
+
+
+def test_a_box_that_is_almost_a_point_is_answered_by_the_closed_form(allocator: Allocator) -> None:
+    # Found by tests/property/test_allocation.py: activity fixed (zero width) and an intake range
+    # of 0.002 kcal; Clarabel ends with NumericalError on the hard form, which was a 500.
+    a = np.array([8.935657985697486e-05, -7.8125e-03])
+    b = 0.34822241717806096
+    u_bar = np.array([3897.0, 0.0])
+    limits = AllocationLimits(3896.998046875, 3897.0, 0.0, 0.0)
+    result = allocator.solve(a, b, u_bar, limits)
+    exact = solve_closed_form(a, b, u_bar, limits)
+    assert result == exact
+    assert result.status == "ok"
+    assert abs(result.residual) < SLOPE_ATOL
