@@ -35,8 +35,9 @@ def test_the_readme_tour_runs_as_written(tmp_path: Path) -> None:
     assert result.returncode == 0, result.stderr + result.stdout
     out = result.stdout
     assert '"method":"dxa"' in out.replace(" ", "")
-    assert '"status":' in out and '"active_bounds":' in out
-    assert '"mode":"plan"' in out.replace(" ", "")
+    assert '"status":' in out
+    assert '"active_bounds":' in out
+    assert '"weight_kg":[' in out  # the forecast's daily trajectory
     assert "weight_low_kg" in out  # the CSV's header: estimates with their intervals
     assert '"resourceType":"Bundle"' in out.replace(" ", "")
     assert out.rstrip().splitlines()[-1].count(",") > 5  # the CSV's last row
