@@ -831,7 +831,7 @@ def advise(subject: models.Subject, allocator: Allocator | None, window: Window)
         "id": uuid.uuid4(),
         "subject_id": subject.id,
         "date": day,
-        "energy_intake_kcal": max(advice.energy_intake - bias, 0.0),
+        "energy_intake_kcal": told_intake(spec, advice.energy_intake, bias),
         "activity_delta": advice.delta,
         "physical_activity_kcal": advice.physical_activity,
         "reference_kg": advice.reference,
@@ -856,7 +856,8 @@ def advise(subject: models.Subject, allocator: Allocator | None, window: Window)
             else list(inputs.previous_advice),
             "controller_memory": inputs.memory,
             "reference_slope_kg_per_day": spec.reference.slope(advised),
-            "bounds": _bounds_dict((max(lo - bias, 0.0), max(hi - bias, 0.0), dlo, dhi)),
+            "bounds": _bounds_dict((told_intake(spec, lo, bias), told_intake(spec, hi, bias),
+                                    dlo, dhi)),  # fmt: skip
             "intake_bias_kcal": bias,
             "model_energy_intake_kcal": advice.energy_intake,
         },
@@ -866,11 +867,20 @@ def advise(subject: models.Subject, allocator: Allocator | None, window: Window)
     return values
 
 
+def told_intake(spec: advisor.PlanSpec, eaten_kcal: float, bias: float) -> float:
+    """The intake told to the subject (in what it logs): the model's minus the bias, inside the
+    plan's bounds and above the clinical floor whatever the bias (a bias so negative that no
+    intake the body can take in meets the plan's maximum: the plan's bounds still win)."""
+    floor = spec.rails.clinical_floor
+    low, high = max(spec.ei_min, floor), max(spec.ei_max, floor)
+    return min(max(eaten_kcal - bias, low), high)
+
+
 def eaten_spec(spec: advisor.PlanSpec, bias: float) -> advisor.PlanSpec:
     """The plan with its intake bounds and the clinical floor (in what the subject logs) moved
     into what the body takes in: by the intake bias ``bias`` (kcal/day). The advice told, the
     model's intake minus the bias, then keeps both in the subject's own terms."""
-    rails = replace(spec.rails, clinical_floor=spec.rails.clinical_floor + bias)
+    rails = replace(spec.rails, clinical_floor=max(spec.rails.clinical_floor + bias, 0.0))
     return replace(spec, ei_min=spec.ei_min + bias, ei_max=spec.ei_max + bias, rails=rails)
 
 

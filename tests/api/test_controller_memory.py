@@ -195,13 +195,13 @@ def test_rows_from_before_the_filter_are_rebuilt_by_the_next_write(
         )
     )
     db_session.commit()
-    read = client.get(f"/v1/subjects/{sid}/estimates", headers=auth).json()
+    read = client.get(f"/v1/subjects/{sid}/estimates", headers=auth).json()["items"]
     assert {e["intake_bias_kcal"] for e in read} == {None}  # shown as not estimated
     body = {"weight_kg": 99.3, "energy_intake_kcal": 3300.0, "activity_delta": 2.0}
     r = client.put(f"/v1/subjects/{sid}/days/{(base + timedelta(days=6)).isoformat()}",
                    json=body, headers=auth)  # fmt: skip
     assert r.status_code == 200, r.text
-    read = client.get(f"/v1/subjects/{sid}/estimates", headers=auth).json()
+    read = client.get(f"/v1/subjects/{sid}/estimates", headers=auth).json()["items"]
     assert len(read) == 8
     assert None not in [e["intake_bias_kcal"] for e in read]
     assert None not in [e["fat_mass_low_kg"] for e in read]

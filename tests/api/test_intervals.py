@@ -41,7 +41,7 @@ def test_estimates_carry_intervals_the_bias_and_adherence(
     sid, _ = _under_logging_subject(client, clinician_token)
     r = client.get(f"/v1/subjects/{sid}/estimates", headers=bearer(clinician_token))
     assert r.status_code == 200, r.text
-    rows = r.json()
+    rows = r.json()["items"]
     for e in rows:
         for name in ("fat_mass", "lean_mass", "weight"):
             assert e[f"{name}_low_kg"] < e[f"{name}_kg"] < e[f"{name}_high_kg"]
@@ -67,13 +67,13 @@ def test_the_recommendation_is_told_in_what_the_subject_logs(
     rec = r.json()
     bias = rec["intake_bias_kcal"]
     assert bias > 500.0
-    assert rec["energy_intake_kcal"] == max(rec["model_energy_intake_kcal"] - bias, 0.0)
-    # the bounds in force are in logged terms too: the plan's maximum (3500) holds, and the
-    # daily rail is yesterday's logged 2500 + 300 (whether the plan's minimum beats that rail
-    # is the allocator's business, issue 18 item 4)
+    # each figure rounded to 0.1 kcal as served (decision 0024)
+    assert abs(rec["energy_intake_kcal"] - (rec["model_energy_intake_kcal"] - bias)) <= 0.15
+    # the bounds in force are in logged terms too: the plan's maximum (3500) holds (the daily
+    # rails start from yesterday's issued advice and stay inside the plan; decision 0022)
     bounds = rec["bounds"]["energy_intake_kcal"]
     assert bounds["min"] - 1e-6 <= rec["energy_intake_kcal"] <= bounds["max"] + 1e-6
-    assert bounds["max"] <= 2500.0 + 300.0 + 1e-6
+    assert bounds["max"] <= 3500.0 + 1e-6
 
 
 def test_a_stateless_forecast_has_bands_that_widen_with_the_horizon(

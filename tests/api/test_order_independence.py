@@ -41,7 +41,7 @@ def _subject(client: TestClient, token: str) -> tuple[str, Any]:
 def _estimates(client: TestClient, token: str, sid: str) -> list[dict[str, Any]]:
     r = client.get(f"/v1/subjects/{sid}/estimates", headers=bearer(token))
     assert r.status_code == 200, r.text
-    return list(r.json())
+    return list(r.json()["items"])
 
 
 def test_the_same_writes_in_two_orders_give_identical_estimates(
