@@ -856,8 +856,9 @@ def advise(subject: models.Subject, allocator: Allocator | None, window: Window)
             else list(inputs.previous_advice),
             "controller_memory": inputs.memory,
             "reference_slope_kg_per_day": spec.reference.slope(advised),
-            "bounds": _bounds_dict((told_intake(spec, lo, bias), told_intake(spec, hi, bias),
-                                    dlo, dhi)),  # fmt: skip
+            "bounds": _bounds_dict(
+                (told_intake(spec, lo, bias), told_intake(spec, hi, bias), dlo, dhi)
+            ),
             "intake_bias_kcal": bias,
             "model_energy_intake_kcal": advice.energy_intake,
         },
