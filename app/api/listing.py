@@ -12,7 +12,7 @@ from fastapi import Query, Request
 from fastapi.responses import Response
 from pydantic import BaseModel
 
-from app.schemas.common import Page
+from app.schemas.common import IsoDate, Page
 
 # the most items one page of a subject's history holds (days, DXA results, estimates,
 # recommendations, reference points); a CSV export is not paged
@@ -38,6 +38,10 @@ Format = Annotated[
         description="`csv`: every item in [from, to] as CSV, not paged (as `Accept: text/csv`)",
     ),
 ]
+
+# a date range of a subject's history, both ends included and optional
+FromDate = Annotated[IsoDate | None, Query(alias="from", description="First date")]
+ToDate = Annotated[IsoDate | None, Query(description="Last date")]
 
 T = TypeVar("T", bound=BaseModel)
 

@@ -4,15 +4,17 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Path, Query, Request
+from fastapi import APIRouter, Depends, Path, Request
 from fastapi.responses import Response
 
 from app.api.listing import (
     CSV_RESPONSE,
     HISTORY_PAGE_DEFAULT,
     Format,
+    FromDate,
     Limit,
     Offset,
+    ToDate,
     csv_response,
     wants_csv,
 )
@@ -98,8 +100,8 @@ def list_days(
     request: Request,
     subject: OwnedSubjectDep,
     session: SessionDep,
-    from_: Annotated[IsoDate | None, Query(alias="from", description="First date")] = None,
-    to: Annotated[IsoDate | None, Query(description="Last date")] = None,
+    from_: FromDate = None,
+    to: ToDate = None,
     limit: Limit = HISTORY_PAGE_DEFAULT,
     offset: Offset = 0,
     format_: Format = None,

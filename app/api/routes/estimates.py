@@ -2,22 +2,22 @@
 
 from __future__ import annotations
 
-from typing import Annotated
-
-from fastapi import APIRouter, Depends, Query, Request
+from fastapi import APIRouter, Depends, Request
 from fastapi.responses import Response
 
 from app.api.listing import (
     CSV_RESPONSE,
     HISTORY_PAGE_DEFAULT,
     Format,
+    FromDate,
     Limit,
     Offset,
+    ToDate,
     csv_response,
     wants_csv,
 )
 from app.deps import SessionDep, SubjectDep, get_principal
-from app.schemas.common import IsoDate, Page
+from app.schemas.common import Page
 from app.schemas.estimate import EstimateRead
 from app.schemas.problem import AUTH, problems
 from app.services import recommending
@@ -39,8 +39,8 @@ def list_estimates(
     request: Request,
     subject: SubjectDep,
     session: SessionDep,
-    from_: Annotated[IsoDate | None, Query(alias="from", description="First date")] = None,
-    to: Annotated[IsoDate | None, Query(description="Last date")] = None,
+    from_: FromDate = None,
+    to: ToDate = None,
     limit: Limit = HISTORY_PAGE_DEFAULT,
     offset: Offset = 0,
     format_: Format = None,

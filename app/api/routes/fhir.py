@@ -6,10 +6,11 @@ import json
 from datetime import date
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Body, Depends, Query
+from fastapi import APIRouter, Body, Depends
 from fastapi.responses import Response
 
 from app.api import fhir
+from app.api.listing import FromDate, ToDate
 from app.api.responses import model_response, replay_response
 from app.deps import (
     AllocatorDep,
@@ -20,7 +21,6 @@ from app.deps import (
     get_principal,
 )
 from app.errors import ValidationProblem
-from app.schemas.common import IsoDate
 from app.schemas.fhir import ObservationImportResponse
 from app.schemas.problem import AUTH, BODY, problems
 from app.services import logs, recommending
@@ -79,8 +79,8 @@ _IMPORT_EXAMPLE: dict[str, Any] = {
 def export_fhir(
     subject: SubjectDep,
     session: SessionDep,
-    from_: Annotated[IsoDate | None, Query(alias="from", description="First date")] = None,
-    to: Annotated[IsoDate | None, Query(description="Last date")] = None,
+    from_: FromDate = None,
+    to: ToDate = None,
 ) -> Response:
     """The Patient, the logged weights (LOINC 29463-7), intakes (9052-2) and activity, the DXA
     results (body fat mass 73708-0, lean mass, body fat percentage 41982-0) and the observer's

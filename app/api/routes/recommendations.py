@@ -2,23 +2,23 @@
 
 from __future__ import annotations
 
-from typing import Annotated
-
-from fastapi import APIRouter, Depends, Query, Request
+from fastapi import APIRouter, Depends, Request
 from fastapi.responses import Response
 
 from app.api.listing import (
     CSV_RESPONSE,
     HISTORY_PAGE_DEFAULT,
     Format,
+    FromDate,
     Limit,
     Offset,
+    ToDate,
     csv_response,
     page_of,
     wants_csv,
 )
 from app.deps import AllocatorDep, SessionDep, SubjectDep, get_principal
-from app.schemas.common import IsoDate, Page
+from app.schemas.common import Page
 from app.schemas.estimate import RecommendationRead, ReferencePoint
 from app.schemas.problem import AUTH, problems
 from app.services import recommending
@@ -54,8 +54,8 @@ def list_recommendations(
     request: Request,
     subject: SubjectDep,
     session: SessionDep,
-    from_: Annotated[IsoDate | None, Query(alias="from", description="First date")] = None,
-    to: Annotated[IsoDate | None, Query(description="Last date")] = None,
+    from_: FromDate = None,
+    to: ToDate = None,
     limit: Limit = HISTORY_PAGE_DEFAULT,
     offset: Offset = 0,
     format_: Format = None,
@@ -77,8 +77,8 @@ def list_reference(
     request: Request,
     subject: SubjectDep,
     session: SessionDep,
-    from_: Annotated[IsoDate | None, Query(alias="from", description="First date")] = None,
-    to: Annotated[IsoDate | None, Query(description="Last date")] = None,
+    from_: FromDate = None,
+    to: ToDate = None,
     limit: Limit = HISTORY_PAGE_DEFAULT,
     offset: Offset = 0,
     format_: Format = None,
