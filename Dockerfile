@@ -26,8 +26,13 @@ COPY app ./app
 # Then what the service never runs leaves: the packages' own test suites (70 MB, numba's,
 # numpy's, scipy's) and pip and setuptools. (Stripping the shared libraries would save 80 MB
 # more but breaks the ones auditwheel patched: numpy's OpenBLAS no longer loads.)
+# Also the C sources and headers wheels carry for building against them (numpy's, scipy's) and
+# the FHIR STU3 models (the service speaks R4 through fhir.resources' R4B models; decision 0024).
 RUN /opt/venv/bin/pip install --quiet --no-deps . \
     && find /opt/venv/lib -depth -type d -name tests -exec rm -rf {} + \
+    && find /opt/venv/lib \( -name '*.h' -o -name '*.c' -o -name '*.cpp' -o -name '*.pyx' \
+       -o -name '*.pxd' \) -type f -delete \
+    && rm -rf /opt/venv/lib/python3.11/site-packages/fhir/resources/STU3 \
     && /opt/venv/bin/pip uninstall --quiet --yes pip setuptools
 # The runtime's whole root file system: the interpreter, the venv, a shell, and the shared
 # libraries they load, nothing more (no package manager, no pip, no compiler).

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import uuid
 from datetime import datetime
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import ConfigDict, Field, Strict
 
@@ -84,3 +84,62 @@ class TokenCreated(ReadModel):
     token: str
     created_at: datetime
     expires_at: datetime | None
+
+
+class TokenRead(ReadModel):
+    """A token as an admin lists it: never its secret nor the secret's hash."""
+
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {
+                    "id": "8e1d2c3b-4a59-4f6e-8d7c-6b5a49382716",
+                    "principal_id": "0b6f2f0e-8a1c-4c53-9a43-7c7b1d1f3a10",
+                    "principal_name": "Dr. Ada Example",
+                    "role": "clinician",
+                    "created_at": "2026-01-01T08:00:00Z",
+                    "expires_at": "2027-01-01T08:00:00Z",
+                    "revoked_at": None,
+                    "last_used_at": "2026-03-02T07:41:00Z",
+                }
+            ]
+        }
+    )
+
+    id: uuid.UUID = Field(description="The token's id (for DELETE /v1/tokens/{id})")
+    principal_id: uuid.UUID = Field(description="The principal the token stands for")
+    principal_name: str = Field(description="That principal's name")
+    role: Literal["admin", "clinician", "device"] = Field(description="That principal's role")
+    created_at: datetime = Field(description="When the token was issued (UTC)")
+    expires_at: datetime | None = Field(description="When it expires (UTC)")
+    revoked_at: datetime | None = Field(description="When it was revoked (None: it was not)")
+    last_used_at: datetime | None = Field(
+        description="Its latest use, to the minute (None: never used)"
+    )
+
+
+class AuditEntryRead(ReadModel):
+    """One write in a subject's audit trail: who, what and when; ids and dates only, never
+    health values."""
+
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {
+                    "id": "5b0e3c52-7d4f-4b8e-9f1a-2c3d4e5f6a7b",
+                    "at": "2026-03-02T07:41:00Z",
+                    "action": "day.put",
+                    "principal_id": "0b6f2f0e-8a1c-4c53-9a43-7c7b1d1f3a10",
+                    "detail": {"date": "2026-03-02"},
+                }
+            ]
+        }
+    )
+
+    id: uuid.UUID = Field(description="The entry's id")
+    at: datetime = Field(description="When the write was committed (UTC)")
+    action: str = Field(description="What was written, e.g. day.put, measurement.add")
+    principal_id: uuid.UUID | None = Field(
+        description="Who wrote it (None: a principal since removed)"
+    )
+    detail: dict[str, Any] = Field(description="The ids and dates the write touched")

@@ -18,12 +18,15 @@ from app.db.base import utcnow
 from app.db.models import ApiToken, Principal, Subject
 from app.db.session import write_transaction
 from app.errors import Conflict, NotFound, SecretAlreadyIssued, Unauthorized, ValidationProblem
+from app.schemas.common import Page
 from app.schemas.token import (
+    AuditEntryRead,
     DeviceTokenCreate,
     PrincipalCreate,
     PrincipalRead,
     TokenCreate,
     TokenCreated,
+    TokenRead,
 )
 from app.services import idempotency
 
@@ -228,3 +231,40 @@ def revoke_token(session: Session, caller: Principal, token_id: uuid.UUID) -> No
             repository.add_audit(
                 session, caller.id, "token.revoke", holder.subject_id, {"id": str(token.id)}
             )
+
+
+def list_principals(session: Session, limit: int, offset: int) -> Page[PrincipalRead]:
+    """Every principal, a page at a time (admins)."""
+    rows, total = repository.list_principals(session, limit, offset)
+    items = [PrincipalRead.model_validate(row, from_attributes=True) for row in rows]
+    return Page[PrincipalRead](items=items, total=total, limit=limit, offset=offset)
+
+
+def list_tokens(
+    session: Session, principal_id: uuid.UUID | None, limit: int, offset: int
+) -> Page[TokenRead]:
+    """Tokens (of one principal, or all), a page at a time (admins); never a secret."""
+    rows, total = repository.list_tokens(session, principal_id, limit, offset)
+    items = [
+        TokenRead(
+            id=token.id,
+            principal_id=principal.id,
+            principal_name=principal.name,
+            role=principal.role,
+            created_at=token.created_at,
+            expires_at=token.expires_at,
+            revoked_at=token.revoked_at,
+            last_used_at=token.last_used_at,
+        )
+        for token, principal in rows
+    ]
+    return Page[TokenRead](items=items, total=total, limit=limit, offset=offset)
+
+
+def audit_trail(
+    session: Session, subject: Subject, limit: int, offset: int
+) -> Page[AuditEntryRead]:
+    """A subject's audit trail, oldest first, a page at a time (its clinician)."""
+    rows, total = repository.list_audit(session, subject.id, limit, offset)
+    items = [AuditEntryRead.model_validate(row, from_attributes=True) for row in rows]
+    return Page[AuditEntryRead](items=items, total=total, limit=limit, offset=offset)

@@ -361,8 +361,15 @@ def read_subject(session: Session, subject: Subject) -> tuple[SubjectRead, str]:
     return view(subject, plan), etag(subject, plan)
 
 
-def list_subjects(session: Session, owner: Principal, limit: int, offset: int) -> Page[SubjectRead]:
-    rows, total = repository.list_subjects(session, owner.id, limit, offset)
+def list_subjects(
+    session: Session, owner: Principal, limit: int, offset: int, external_id: str | None = None
+) -> Page[SubjectRead]:
+    if external_id is not None:
+        found = repository.subject_by_external_id(session, owner.id, external_id)
+        rows: Sequence[Subject] = [found] if found is not None and offset == 0 else []
+        total = 0 if found is None else 1
+    else:
+        rows, total = repository.list_subjects(session, owner.id, limit, offset)
     plans = repository.current_plans(session, [row.id for row in rows])
     items = [view(row, plans[row.id]) for row in rows]
     return Page[SubjectRead](items=items, total=total, limit=limit, offset=offset)

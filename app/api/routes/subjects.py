@@ -7,6 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Header, Query, Response, status
 from fastapi.responses import JSONResponse
 
+from app.api.listing import HISTORY_PAGE_DEFAULT, Limit, Offset
 from app.api.responses import replay_response
 from app.deps import (
     ClinicianDep,
@@ -18,8 +19,9 @@ from app.deps import (
 )
 from app.schemas.common import Page
 from app.schemas.problem import AUTH, BODY, problems
-from app.schemas.subject import SubjectCreate, SubjectRead, SubjectUpdate
-from app.services import subjects
+from app.schemas.subject import ExternalId, SubjectCreate, SubjectRead, SubjectUpdate
+from app.schemas.token import AuditEntryRead
+from app.services import auth, subjects
 from app.services.idempotency import Replay
 
 router = APIRouter(
@@ -94,9 +96,31 @@ def list_subjects(
     offset: Annotated[
         int, Query(ge=0, le=10_000_000, description="Subjects to skip before the page's first")
     ] = 0,
+    external_id: Annotated[
+        ExternalId | None, Query(description="Only the subject with this external id")
+    ] = None,
 ) -> Page[SubjectRead]:
-    """Oldest first; ``limit`` is capped at 100."""
-    return subjects.list_subjects(session, clinician, min(limit, settings.page_size_max), offset)
+    """Oldest first; ``limit`` is capped at 100; ``external_id`` finds the one subject a
+    clinic's own record number names (an empty page when none has it)."""
+    page_size = min(limit, settings.page_size_max)
+    return subjects.list_subjects(session, clinician, page_size, offset, external_id)
+
+
+@router.get(
+    "/{subject_id}/audit",
+    summary="The subject's audit trail",
+    response_model=Page[AuditEntryRead],
+    responses=problems(*AUTH, 404, 422),
+)
+def list_audit(
+    subject: OwnedSubjectDep,
+    session: SessionDep,
+    limit: Limit = HISTORY_PAGE_DEFAULT,
+    offset: Offset = 0,
+) -> Page[AuditEntryRead]:
+    """Every write of the subject, oldest first: who, what and when (ids and dates, never
+    health values); one page."""
+    return auth.audit_trail(session, subject, limit, offset)
 
 
 @router.get(

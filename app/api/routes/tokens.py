@@ -6,9 +6,10 @@ from __future__ import annotations
 import uuid
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Path, Response, status
+from fastapi import APIRouter, Depends, Path, Query, Response, status
 from fastapi.responses import JSONResponse
 
+from app.api.listing import HISTORY_PAGE_DEFAULT, Limit, Offset
 from app.api.responses import replay_response
 from app.deps import (
     AdminDep,
@@ -20,6 +21,7 @@ from app.deps import (
     SettingsDep,
     get_principal,
 )
+from app.schemas.common import Page
 from app.schemas.problem import AUTH, BODY, problems
 from app.schemas.token import (
     DeviceTokenCreate,
@@ -27,6 +29,7 @@ from app.schemas.token import (
     PrincipalRead,
     TokenCreate,
     TokenCreated,
+    TokenRead,
 )
 from app.services import auth
 from app.services.idempotency import Replay
@@ -52,6 +55,41 @@ def create_principal(
     if isinstance(answer, Replay):
         return replay_response(answer)
     return answer
+
+
+@router.get(
+    "/principals",
+    summary="List every principal (admin)",
+    response_model=Page[PrincipalRead],
+    responses=problems(*AUTH, 422),
+)
+def list_principals(
+    admin: AdminDep,
+    session: SessionDep,
+    limit: Limit = HISTORY_PAGE_DEFAULT,
+    offset: Offset = 0,
+) -> Page[PrincipalRead]:
+    """Admins, clinicians and devices, oldest first; one page."""
+    return auth.list_principals(session, limit, offset)
+
+
+@router.get(
+    "/tokens",
+    summary="List tokens (admin)",
+    response_model=Page[TokenRead],
+    responses=problems(*AUTH, 422),
+)
+def list_tokens(
+    admin: AdminDep,
+    session: SessionDep,
+    principal_id: Annotated[
+        uuid.UUID | None, Query(description="Only this principal's tokens")
+    ] = None,
+    limit: Limit = HISTORY_PAGE_DEFAULT,
+    offset: Offset = 0,
+) -> Page[TokenRead]:
+    """Oldest first, revoked and expired ones too; never a secret or its hash."""
+    return auth.list_tokens(session, principal_id, limit, offset)
 
 
 @router.post(

@@ -2,7 +2,12 @@
 commits once (``app.db.session.write_transaction``)."""
 
 from app.db.repository._statements import MAX_ESTIMATES_WITH_ISSUE
-from app.db.repository.audit import add_audit, claim_key_in_flight, get_idempotency_key
+from app.db.repository.audit import (
+    add_audit,
+    claim_key_in_flight,
+    get_idempotency_key,
+    list_audit,
+)
 from app.db.repository.derived import (
     delete_estimates_from,
     estimate_memory_rows,
@@ -42,6 +47,8 @@ from app.db.repository.principals import (
     find_principal,
     get_principal,
     get_token,
+    list_principals,
+    list_tokens,
     token_by_hash,
 )
 from app.db.repository.subjects import (
@@ -81,12 +88,15 @@ __all__ = [
     "last_weighed_date",
     "latest_recommendation",
     "latest_weight_on_or_before",
+    "list_audit",
     "list_days",
     "list_estimates",
     "list_measurements",
     "list_plans",
+    "list_principals",
     "list_recommendations",
     "list_subjects",
+    "list_tokens",
     "lock_subject_with_plan",
     "measurement_rows",
     "page_days",

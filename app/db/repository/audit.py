@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import uuid
+from collections.abc import Sequence
 from typing import Any
 
-from sqlalchemy import select, text
+from sqlalchemy import func, select, text
 from sqlalchemy.orm import Session
 
 from app.db.base import utcnow
-from app.db.models import IdempotencyKey
+from app.db.models import AuditEntry, IdempotencyKey
 from app.db.repository._statements import _INSERT_AUDIT
 
 _TRY_ADVISORY_LOCK = text("SELECT pg_try_advisory_xact_lock(:id)")
@@ -58,3 +59,13 @@ def claim_key_in_flight(session: Session, lock_id: int) -> bool:
     if session.get_bind().dialect.name != "postgresql":
         return True
     return bool(session.scalar(_TRY_ADVISORY_LOCK, {"id": lock_id}))
+
+
+def list_audit(
+    session: Session, subject_id: uuid.UUID, limit: int, offset: int
+) -> tuple[Sequence[AuditEntry], int]:
+    """One page of a subject's audit trail, oldest first, and the total count."""
+    where = AuditEntry.subject_id == subject_id
+    total = session.scalar(select(func.count()).select_from(AuditEntry).where(where)) or 0
+    query = select(AuditEntry).where(where).order_by(AuditEntry.at, AuditEntry.id)
+    return session.scalars(query.limit(limit).offset(offset)).all(), total

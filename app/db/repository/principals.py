@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import uuid
+from collections.abc import Sequence
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.db.models import ApiToken, Principal
@@ -47,3 +48,27 @@ def get_token(session: Session, token_id: uuid.UUID) -> tuple[ApiToken, Principa
     )
     row = session.execute(query).first()
     return None if row is None else (row[0], row[1])
+
+
+def list_principals(session: Session, limit: int, offset: int) -> tuple[Sequence[Principal], int]:
+    """One page of every principal, oldest first, and the total count."""
+    total = session.scalar(select(func.count()).select_from(Principal)) or 0
+    query = select(Principal).order_by(Principal.created_at, Principal.id)
+    return session.scalars(query.limit(limit).offset(offset)).all(), total
+
+
+def list_tokens(
+    session: Session, principal_id: uuid.UUID | None, limit: int, offset: int
+) -> tuple[Sequence[tuple[ApiToken, Principal]], int]:
+    """One page of tokens (of one principal, or all), oldest first, with their principals, and
+    the total count."""
+    where = () if principal_id is None else (ApiToken.principal_id == principal_id,)
+    total = session.scalar(select(func.count()).select_from(ApiToken).where(*where)) or 0
+    query = (
+        select(ApiToken, Principal)
+        .join(Principal, ApiToken.principal_id == Principal.id)
+        .where(*where)
+        .order_by(ApiToken.created_at, ApiToken.id)
+    )
+    rows = session.execute(query.limit(limit).offset(offset)).all()
+    return [(token, principal) for token, principal in rows], total
