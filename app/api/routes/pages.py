@@ -58,6 +58,20 @@ PROBLEM_PAGES: dict[str, tuple[str, str]] = {
         "The forecast would take a compartment to 0 kg or the body above 400 kg on the day "
         "named; shorten the horizon or change the inputs.",
     ),
+    "bad-request": (
+        "Bad request",
+        "The server could not read the request as HTTP (a malformed request line or header); "
+        "the connection is closed after this answer.",
+    ),
+    "request-timeout": (
+        "Request timeout",
+        "The request's head or body did not arrive within the server's time limit "
+        "(APP_HEADER_TIMEOUT_S, APP_BODY_TIMEOUT_S); send it again at once.",
+    ),
+    "header-too-large": (
+        "Request header fields too large",
+        "The request line and headers exceed APP_MAX_HEADER_BYTES (16 KiB by default).",
+    ),
     "not-found": (
         "Not found",
         "No such resource for this caller (another clinician's subject is not found too).",
