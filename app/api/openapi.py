@@ -201,16 +201,56 @@ def operation_id(route: APIRoute) -> str:
     return route.name
 
 
+_NEW_SUBJECT = {"subject_id": "$response.body#/id"}
+_SAME_SUBJECT = {"subject_id": "$request.path.subject_id"}
+# OpenAPI links: what a client (and the stateful fuzzing of scripts/fuzz) may call next with an
+# answer's ids, by operationId and status
+LINKS: dict[str, dict[str, dict[str, tuple[str, dict[str, str]]]]] = {
+    "create_subject": {"201": {
+        name: (target, _NEW_SUBJECT)
+        for name, target in (
+            ("ReadSubject", "read_subject"), ("UpdateSubject", "update_subject"),
+            ("PutDay", "put_day"), ("PutDays", "put_days"),
+            ("CreateMeasurement", "create_measurement"), ("ListEstimates", "list_estimates"),
+            ("GetRecommendation", "get_recommendation"),
+            ("PostSubjectForecast", "post_subject_forecast"), ("ExportFhir", "export_fhir"),
+            ("ImportFhir", "import_fhir"), ("ListAudit", "list_audit"),
+            ("CreateDeviceToken", "create_device_token"), ("DeleteSubject", "delete_subject"),
+        )
+    }},
+    "put_day": {"200": {
+        "GetRecommendation": ("get_recommendation", _SAME_SUBJECT),
+        "ListDays": ("list_days", _SAME_SUBJECT),
+    }},
+    "put_days": {"200": {"ListEstimates": ("list_estimates", _SAME_SUBJECT)}},
+    "create_measurement": {"201": {
+        "ListMeasurements": ("list_measurements", _SAME_SUBJECT),
+        "ListEstimates": ("list_estimates", _SAME_SUBJECT),
+    }},
+    "create_token": {"201": {"RevokeToken": ("revoke_token", {"token_id": "$response.body#/id"})}},
+    "create_device_token": {
+        "201": {"RevokeToken": ("revoke_token", {"token_id": "$response.body#/id"})}
+    },
+}  # fmt: skip
+
+
 def refine(schema: dict[str, Any]) -> dict[str, Any]:
-    """Headers, field descriptions and schema examples added to a generated document."""
+    """Headers, links, field descriptions and schema examples added to a generated document."""
     for operations in schema.get("paths", {}).values():
         for operation in operations.values():
-            extra = OPERATION_HEADERS.get(operation.get("operationId", ""), {})
+            operation_id = operation.get("operationId", "")
+            extra = OPERATION_HEADERS.get(operation_id, {})
+            links = LINKS.get(operation_id, {})
             for status, response in operation.get("responses", {}).items():
                 headers = response.setdefault("headers", {})
                 headers["X-Request-ID"] = X_REQUEST_ID
                 for name in extra.get(status, ()):
                     headers[name] = HEADERS[name]
+                if status in links:
+                    response["links"] = {
+                        name: {"operationId": target, "parameters": parameters}
+                        for name, (target, parameters) in links[status].items()
+                    }
     components: dict[str, Any] = schema.get("components", {}).get("schemas", {})
     for model, body in components.items():
         for name, prop in body.get("properties", {}).items():

@@ -69,9 +69,14 @@ def daily_inputs(
 
 def bands(F: Any, L: Any, ECF: Any, spread: np.ndarray) -> dict[str, Any]:
     """The 90% bands about a trajectory (F, L, ECF: sequences or arrays, kg per morning) from
-    ``intake_bias.forecast_spread``'s deviations."""
+    ``intake_bias.forecast_spread``'s deviations; None for each band when the spread could not
+    be propagated (not finite: an intake far below any a body lives on, say)."""
     h = intake_bias.Z90 * spread
     out: dict[str, Any] = {}
+    if not np.all(np.isfinite(h)):
+        for name in ("fat_mass", "lean_mass", "ecf", "weight"):
+            out[f"{name}_low_kg"] = out[f"{name}_high_kg"] = None
+        return out
     weight = np.asarray(F) + np.asarray(L) + np.asarray(ECF)
     for name, values, col in (
         ("fat_mass", F, 0), ("lean_mass", L, 1), ("ecf", ECF, 2), ("weight", weight, 3)

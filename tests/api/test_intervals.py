@@ -116,3 +116,21 @@ def test_a_subject_forecast_has_bands_that_widen_with_the_horizon(
     # under the plan the body takes in the bias more than the plan's (logged) maximum of 3500
     plan = client.post(f"/v1/subjects/{sid}/forecast", json={"days": 30}, headers=auth).json()
     assert max(plan["energy_intake_kcal"]) > 3500.0
+
+
+def test_a_forecast_whose_spread_cannot_be_propagated_has_no_bands(
+    client: TestClient, clinician_token: str
+) -> None:
+    # found by scripts/fuzz: a baseline intake of 5e-324 kcal/day gave bands of NaN (null) items
+    body = {
+        "baseline": {"weight_kg": 100, "fat_mass_kg": 30, "lean_mass_kg": 45, "ecf_kg": 25,
+                     "energy_intake_kcal": 5e-324, "activity_delta": 0},
+        "days": 90, "model": "paper", "schedule": [],
+    }  # fmt: skip
+    r = client.post("/v1/forecast", json=body, headers=bearer(clinician_token))
+    assert r.status_code == 200, r.text
+    out = r.json()
+    for name in ("fat_mass", "lean_mass", "ecf", "weight"):
+        for end in ("low", "high"):
+            band = out[f"{name}_{end}_kg"]
+            assert band is None or all(isinstance(v, float) for v in band), (name, end)

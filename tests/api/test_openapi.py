@@ -115,3 +115,20 @@ def test_csv_and_fhir_media_types_are_documented(document: dict[str, Any]) -> No
     assert "application/fhir+json" in by_id["import_fhir"]["requestBody"]["content"]
     limit = next(p for p in by_id["list_estimates"]["parameters"] if p["name"] == "limit")
     assert limit["schema"]["maximum"] == 1000
+
+
+def test_links_are_declared_and_name_real_operations(document: dict[str, Any]) -> None:
+    operations = {
+        op["operationId"]: op for ops in document["paths"].values() for op in ops.values()
+    }
+    links = operations["create_subject"]["responses"]["201"]["links"]
+    assert links["PutDay"] == {
+        "operationId": "put_day",
+        "parameters": {"subject_id": "$response.body#/id"},
+    }
+    for op in operations.values():
+        for response in op["responses"].values():
+            for link in response.get("links", {}).values():
+                target = operations[link["operationId"]]
+                path_params = {p["name"] for p in target.get("parameters", []) if p["in"] == "path"}
+                assert set(link["parameters"]) <= path_params, link

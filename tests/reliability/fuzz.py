@@ -46,7 +46,7 @@ class Figures:
     server_errors: list[str] = field(default_factory=list)
     secrets_logged: int = 0
     exit_code: int = -1
-    min_cases: int = 1000
+    min_cases: int = 3000
 
     @property
     def ok(self) -> bool:
@@ -224,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--engine", choices=("sqlite", "postgres", "all"), default="sqlite")
     parser.add_argument("--max-examples", type=int, default=60)
     parser.add_argument("--seed", type=int, default=20261214)
-    parser.add_argument("--min-cases", type=int, default=1000)
+    parser.add_argument("--min-cases", type=int, default=3000)
     args = parser.parse_args(argv)
     engines = ("sqlite", "postgres") if args.engine == "all" else (args.engine,)
     ok = True
