@@ -3,9 +3,10 @@ engines: any interleaving of a set of day writes, with corrections (earlier vers
 written before its final one), partial writes (fields absent keep, ``null`` clears) and
 retries (the same write sent again, by ``PUT`` or by the batch route), stores what a serial
 write of each day's final values stores: the same day rows, the same estimates with the same
-controller memories, and the same recommendation. And the stored estimates, built by the
-writes' resumed replays, are what the service's replay from the baseline gives (the service
-level of "resuming a replay from any day equals the full replay").
+controller memories, and a recommendation for the same state (its intake and activity start
+from the advice issued the day before, decision 0022, so they may differ). And the stored
+estimates, built by the writes' resumed replays, are what the service's replay from the
+baseline gives (the service level of "resuming a replay from any day equals the full replay").
 
 Every day from the baseline to the last one written carries a logged intake and activity in
 the end, so no estimate depends on a recommendation issued at the time of a write (the fill
@@ -183,9 +184,14 @@ def test_any_order_and_retries_store_what_a_serial_write_stores(
     got, expected = _stored(db_session, shuffled["id"]), _stored(db_session, serial["id"])
     assert got[0] == expected[0], "the day rows differ"
     assert got[1] == expected[1], "the estimates differ"
-    assert _recommendation(client, clinician_token, shuffled["id"]) == _recommendation(
-        client, clinician_token, serial["id"]
-    )
+    # The recommendation's state (its date, the output and the reference it steers by) is the
+    # same; its inputs are not compared: they start from the advice issued the day before
+    # (decision 0022's rails and change penalty), which is what was told at the time, so a
+    # history of other writes may leave a different one.
+    got_rec = _recommendation(client, clinician_token, shuffled["id"])
+    want_rec = _recommendation(client, clinician_token, serial["id"])
+    for name in ("date", "output_kg", "reference_kg"):
+        assert got_rec[name] == want_rec[name], name
 
     # the service's replay from the baseline gives what the writes' resumed replays stored
     subject = db_session.get(models.Subject, uuid.UUID(shuffled["id"]))
