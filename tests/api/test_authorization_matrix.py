@@ -59,6 +59,7 @@ ROUTES: list[tuple[str, str, str, Any, int, bool]] = [
     ("forecast", "POST", "/forecast", lambda b: {"days": 5}, 200, False),
     ("fhir-export", "GET", "/fhir", None, 200, True),
     ("fhir-import", "POST", "/fhir", _fhir, 200, True),
+    ("audit", "GET", "/audit", None, 200, False),
 ]
 CALLERS = ["admin", "clinician", "other_clinician", "device", "other_device", "none", "revoked"]
 OWNER = {"clinician": "own", "other_clinician": "other", "device": "own", "other_device": "other"}

@@ -69,9 +69,24 @@ COLLECTION_ROUTES: list[tuple[str, str, str, Any, dict[str, int]]] = [
         lambda: {"name": f"dr-{uuid.uuid4().hex[:6]}"},
         {**OUT, "clinician": 403, "other_clinician": 403, "device": 403, "other_device": 403},
     ),
+    (
+        "list-principals",
+        "GET",
+        "/v1/principals",
+        None,
+        {**OUT, "clinician": 403, "other_clinician": 403, "device": 403, "other_device": 403},
+    ),
+    (
+        "list-tokens",
+        "GET",
+        "/v1/tokens",
+        None,
+        {**OUT, "clinician": 403, "other_clinician": 403, "device": 403, "other_device": 403},
+    ),
     ("forecast", "POST", "/v1/forecast", lambda: FORECAST, OUT),
 ]
-SUCCESS = {"create-subject": 201, "list-subjects": 200, "create-principal": 201, "forecast": 200}
+SUCCESS = {"create-subject": 201, "list-subjects": 200, "create-principal": 201, "forecast": 200,
+           "list-principals": 200, "list-tokens": 200}  # fmt: skip
 
 
 @pytest.mark.parametrize("caller", CALLERS)
