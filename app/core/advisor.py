@@ -12,9 +12,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Literal, Protocol, TypeVar
 
-import numpy as np
-
-from app.core.allocation import AllocationLimits, Allocator, Smoothing, ei_lower_bound
+from app.core.allocation import AllocationLimits, Allocator, SlopeFloor, Smoothing, ei_lower_bound
 from app.core.control import (
     AllocationGains,
     DeltaBounds,
@@ -329,19 +327,20 @@ def advise_from(
     mode: Literal["fl", "smc"] = "fl" if plan.controller == "allocation_fl" else "smc"
     A, b = allocation_demand(model, plan.output, est.x, y_bm, ref.slope(day), e, mode,
                              plan.allocation_gains, integral)  # fmt: skip
-    b, limited = _safe_slope(model, plan, est, y_bm, b)
+    floor, limit = _loss_floor(model, plan, est, y_bm)
     # The plan's floor that day and the clinical floor; the daily rails only inside them.
-    floor = max(plan_floor(plan, day), plan.rails.clinical_floor)
-    ei_lo, ei_hi = _railed(floor, max(plan.ei_max, floor), prev_ei, plan.rails.max_ei_step)
+    ei_floor = max(plan_floor(plan, day), plan.rails.clinical_floor)
+    ei_lo, ei_hi = _railed(ei_floor, max(plan.ei_max, ei_floor), prev_ei, plan.rails.max_ei_step)
     limits = AllocationLimits(ei_min=ei_lo, ei_max=ei_hi, delta_min=delta_box.lower,
                               delta_max=delta_box.upper)  # fmt: skip
     smoothing = None
     if plan.change_weights is not None:
         smoothing = Smoothing((prev_ei, prev_delta), plan.change_weights, plan.tracking)
-    res = allocator.solve(A, b, (base.EI, 0.0), limits, smoothing)
+    res = allocator.solve(A, b, (base.EI, 0.0), limits, smoothing, floor)
     bounds = res.active_bounds
-    if "ei_min" in bounds and floor > plan_floor(plan, day) and ei_lo == floor:
+    if "ei_min" in bounds and ei_floor > plan_floor(plan, day) and ei_lo == ei_floor:
         bounds = (*bounds, "clinical_floor")
+    limited = (limit,) if res.floor_active else ()
     return Advice(
         day=day,
         energy_intake=res.energy_intake,
@@ -372,33 +371,33 @@ def _railed(low: float, high: float, previous: float, step: float) -> tuple[floa
     return edge, edge
 
 
-def _safe_slope(
-    model: ControlModel, plan: PlanSpec, est: StateEstimate, y_bm: float, b: float
-) -> tuple[float, tuple[str, ...]]:
-    """The demanded slope ``b`` (of ``A u = b``) raised so that the output's slope stays within
-    the weekly loss cap (and at zero when the lean share of a loss exceeds the plan's goal);
-    with the names of the limits that raised it.
+WEEK_DAYS = 7.0
+"""The weekly loss cap holds the mean slope of body mass over this many days."""
 
-    The output's slope is ``C f + A u``. Body mass: at least ``-max_weekly_loss * BM / 7``; fat
-    mass: that times fat's share of the fat and lean an intake change moves (``g``'s first
-    column). The model's lean share of a loss, ``g_L / (g_F + g_L)`` for intake, depends on the
-    fat mass only (Forbes), so a goal it exceeds can only be kept by not losing more (slope >=
-    0)."""
+
+def _loss_floor(
+    model: ControlModel, plan: PlanSpec, est: StateEstimate, y_bm: float
+) -> tuple[SlopeFloor, str]:
+    """The safety limit on the advice's loss of body mass, with its name: the mean slope over
+    the next week under the advised input (:meth:`ControlModel.mean_slope`) no faster than
+    ``max_weekly_loss * BM / 7``, and no loss at all when the model's lean share of a loss
+    exceeds the plan's goal.
+
+    A week, not the slope of the next morning: the model's ECF answers a change of intake within
+    a day, so its first day's slope is many times its week's (with a 300 kcal cut, 0.17 kg/day
+    of water against 0.02 of fat) and a cap on it would forbid every cut. The lean share of a
+    loss, ``g_L / (g_F + g_L)`` for intake, depends on the fat mass only (Forbes), so a goal it
+    exceeds can only be kept by not losing. The allocator holds the advice to the floor as a
+    half-plane, not by raising the demand, so a noisy demand is averaged by the change penalty
+    before the floor acts (decision 0022)."""
+    d, G = model.mean_slope(est.x, y_bm, WEEK_DAYS)
+    row = G.sum(axis=0)
+    floor, limit = -plan.rails.max_weekly_loss * y_bm / WEEK_DAYS, "max_weekly_loss"
     g = model.g(est.x, y_bm)
-    f = model.f(est.x, y_bm)
-    row = (1.0, 1.0, 1.0) if plan.output == "body_mass" else (1.0, 0.0, 0.0)
-    Cf = float(np.dot(row, f))
-    share = 1.0 if plan.output == "body_mass" else float(g[0, 0] / (g[0, 0] + g[1, 0]))
-    limited: list[str] = []
-    cap = -plan.rails.max_weekly_loss * y_bm / 7.0 * share - Cf
-    if b < cap:
-        b = cap
-        limited.append("max_weekly_loss")
     goal = plan.max_lean_fraction_of_loss
-    if goal is not None and float(g[1, 0] / (g[0, 0] + g[1, 0])) > goal and b < -Cf:
-        b = -Cf
-        limited.append("max_lean_fraction_of_loss")
-    return b, tuple(limited)
+    if goal is not None and float(g[1, 0] / (g[0, 0] + g[1, 0])) > goal:
+        floor, limit = 0.0, "max_lean_fraction_of_loss"
+    return SlopeFloor((float(row[0]), float(row[1])), floor - float(d.sum())), limit
 
 
 def plan_floor(plan: PlanSpec, day: int) -> float:

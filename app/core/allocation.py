@@ -39,6 +39,13 @@ box point that minimises ``|A u - b|`` and then the weighted distance; with the 
 differs from that limit only when the shortfall is small and one input has little authority over
 the slope (the soft form then keeps that input near its habit rather than spend it on a
 negligible gain).
+
+Floor. A safety limit may add the half-plane ``c . u >= v`` (:class:`SlopeFloor`; e.g. the body
+mass lost over the next week no faster than a cap), with its own row ``c``. Of a convex problem
+whose solution without a half-plane lies outside it, the solution with it lies on its edge; so
+the day is solved as before and, only if that input falls below the floor, again on the line
+``c . u = v`` (the line's point within the box closest to it, when the floor is out of the box's
+reach), the form's objective unchanged.
 """
 
 from __future__ import annotations
@@ -165,6 +172,9 @@ class AllocationResult:
         The cvxpy status of the problem that produced the input, or ``"closed_form"``.
     inaccurate : bool
         True when the solver reported ``optimal_inaccurate``.
+    floor_active : bool
+        True when a :class:`SlopeFloor` holds the input (on its line, or as close to it as the
+        box allows).
     """
 
     energy_intake: float
@@ -174,6 +184,7 @@ class AllocationResult:
     active_bounds: tuple[str, ...]
     solver_status: str
     inaccurate: bool = False
+    floor_active: bool = False
 
     @property
     def u(self) -> FloatArray:
@@ -221,6 +232,28 @@ class Smoothing:
         centre = (weights * _as_pair("u_bar", u_bar, allow_row=False) + r * np.asarray(
             self.previous, dtype=np.float64)) / total  # fmt: skip
         return total, centre
+
+
+@dataclass(frozen=True, slots=True)
+class SlopeFloor:
+    """A safety limit on the input: ``row . u >= value``, whatever the demand.
+
+    Parameters
+    ----------
+    row : tuple of float
+        Sensitivity of the limited quantity to [EI, delta] (e.g. kg/day per kcal/day and per
+        kcal/kg/day).
+    value : float
+        Its smallest allowed value once ``row . u`` is added (same unit as the row times u).
+    """
+
+    row: tuple[float, float]
+    value: float
+
+    def __post_init__(self) -> None:
+        _as_pair("floor.row", self.row, allow_row=False)
+        if not math.isfinite(self.value):
+            raise ParameterError("floor.value", f"must be finite, got {self.value!r}")
 
 
 def ei_lower_bound(
@@ -293,6 +326,11 @@ class _Instance:
     z_upper: FloatArray
     reach: tuple[float, float]  # range of a . z over the box
     min_residual: float  # min over the box of |a . z - r / s|; > 0 iff the hard form is infeasible
+
+    def scaled(self, u: FloatArray) -> FloatArray:
+        """The scaled coordinates ``z`` of an input ``u`` (the inverse of :meth:`to_u` inside
+        the box)."""
+        return self.sqrt_w * (u - self.u_bar) / self.scale
 
     def to_u(self, z: FloatArray) -> FloatArray:
         """Map scaled coordinates back to the input and clip onto the box (solver round-off)."""
@@ -388,6 +426,69 @@ def _reachable(inst: _Instance) -> bool:
     return inst.min_residual <= _SEGMENT_SLACK
 
 
+@dataclass(frozen=True, slots=True)
+class _FloorLine:
+    """A :class:`SlopeFloor` in an instance's scaled coordinates: ``row . z >= rhs``."""
+
+    row: FloatArray  # unit norm
+    rhs: float  # clipped onto the largest level the box reaches
+    reachable: bool  # some input in the box meets the floor
+
+
+def _floor_line(inst: _Instance, floor: SlopeFloor | None) -> _FloorLine | None:
+    """The floor in ``inst``'s coordinates; None without a floor or when the box gives its row
+    no authority (nothing the input can change)."""
+    if floor is None:
+        return None
+    c0, c1 = floor.row
+    (w0, w1), (u0, u1) = inst.sqrt_w.tolist(), inst.u_bar.tolist()
+    cz0, cz1 = c0 * inst.scale / w0, c1 * inst.scale / w1
+    norm = math.hypot(cz0, cz1)
+    if not norm > SLOPE_TOLERANCE:
+        return None
+    r0, r1 = cz0 / norm, cz1 / norm
+    rhs = (floor.value - (c0 * u0 + c1 * u1)) / norm
+    (zl0, zl1), (zu0, zu1) = inst.z_lower.tolist(), inst.z_upper.tolist()
+    top = max(r0 * zl0, r0 * zu0) + max(r1 * zl1, r1 * zu1)
+    return _FloorLine(np.array([r0, r1]), min(rhs, top), rhs <= top + _SEGMENT_SLACK)
+
+
+_FLOOR_SLACK: Final[float] = 1e-9
+"""Scaled units. An input this close to a floor's line meets it: the solver's accuracy, so the QP
+path and the closed form agree on whether the floor holds the input."""
+
+
+def _below(line: _FloorLine | None, z: FloatArray) -> bool:
+    """Whether ``z`` falls short of the floor (always, when the floor is out of reach)."""
+    if line is None:
+        return False
+    return not line.reachable or float(line.row @ z) < line.rhs - _FLOOR_SLACK
+
+
+def _on_floor_closed_form(inst: _Instance, line: _FloorLine, weight: float) -> FloatArray:
+    """Minimise ``1/2 ||z||^2 + weight/2 (a . z - r)^2`` on the segment ``c . z = s`` inside
+    the box, exactly: along ``z = s c + t p`` (``p`` the unit normal of ``c``) the objective is a
+    convex quadratic in ``t``, minimised at ``-weight alpha beta / (1 + weight beta^2)`` with
+    ``alpha = a . (s c) - r`` and ``beta = a . p``, clipped onto the segment."""
+    c, s = line.row, line.rhs
+    p = np.array([-c[1], c[0]])
+    base = s * c
+    t_lo, t_hi = -math.inf, math.inf
+    for i in range(2):
+        lo = float(inst.z_lower[i] - base[i]) - _SEGMENT_SLACK
+        hi = float(inst.z_upper[i] - base[i]) + _SEGMENT_SLACK
+        if p[i] == 0.0:
+            continue
+        ends = (lo / p[i], hi / p[i])
+        t_lo, t_hi = max(t_lo, min(ends)), min(t_hi, max(ends))
+    alpha = float(inst.row @ base) - inst.rhs
+    beta = float(inst.row @ p)
+    t = -weight * alpha * beta / (1.0 + weight * beta * beta)
+    t = max(t_lo, min(t, t_hi)) if t_lo <= t_hi else 0.5 * (t_lo + t_hi)
+    z: FloatArray = base + t * p
+    return z
+
+
 def _active_bounds(u: FloatArray, lower: FloatArray, upper: FloatArray) -> tuple[str, ...]:
     (u0, u1), (l0, l1), (h0, h1) = u.tolist(), lower.tolist(), upper.tolist()
     t0, t1 = ACTIVE_TOLERANCE
@@ -415,11 +516,31 @@ def _result(
     )
 
 
-def _smoothed_status(inst: _Instance, active: tuple[str, ...]) -> Status:
+def _smoothed_status(
+    inst: _Instance, active: tuple[str, ...], line: _FloorLine | None = None
+) -> Status:
     """A smoothed day is saturated when a bound stops the advice short of a slope the box
     cannot deliver; a demand out of reach that the day's step does not even get to the bound
-    (one noisy weigh-in) is not saturation."""
-    return "saturated" if active and not _reachable(inst) else "ok"
+    (one noisy weigh-in) is not saturation, nor one the safety floor would stop anyway (the
+    slopes reachable within the box and the floor's half-plane, when they meet)."""
+    return "saturated" if active and not _reachable_within(inst, line) else "ok"
+
+
+def _reachable_within(inst: _Instance, line: _FloorLine | None) -> bool:
+    """Whether the demand is within the slopes the box, cut by the floor, delivers (the box's
+    alone when there is no floor or the floor is out of its reach)."""
+    if line is None or not line.reachable or inst.degenerate:
+        return _reachable(inst)
+    (zl0, zl1), (zu0, zu1) = inst.z_lower.tolist(), inst.z_upper.tolist()
+    corners = [np.array(v) for v in ((zl0, zl1), (zu0, zl1), (zu0, zu1), (zl0, zu1))]
+    points = [z for z in corners if float(line.row @ z) >= line.rhs - _SEGMENT_SLACK]
+    for k in range(4):  # the floor's line crosses the box's edges
+        p, q = corners[k], corners[(k + 1) % 4]
+        hp, hq = float(line.row @ p) - line.rhs, float(line.row @ q) - line.rhs
+        if hp * hq < 0.0:
+            points.append(p + (hp / (hp - hq)) * (q - p))
+    levels = [float(inst.row @ z) for z in points]
+    return min(levels) - _SEGMENT_SLACK <= inst.rhs <= max(levels) + _SEGMENT_SLACK
 
 
 def _degenerate_result(inst: _Instance) -> AllocationResult:
@@ -502,6 +623,7 @@ def solve_closed_form(
     *,
     penalty: float = DEFAULT_PENALTY,
     smoothing: Smoothing | None = None,
+    floor: SlopeFloor | None = None,
 ) -> AllocationResult:
     """Solve the allocation QP exactly (no solver); the oracle for :class:`Allocator`.
 
@@ -527,6 +649,8 @@ def solve_closed_form(
     smoothing : Smoothing or None
         A day-to-day change penalty with a soft slope (:class:`Smoothing`): the status is then
         ``"saturated"`` only when no input in the box delivers the slope.
+    floor : SlopeFloor or None
+        A half-plane the input must lie in, as in :meth:`Allocator.solve`.
 
     Returns
     -------
@@ -546,12 +670,27 @@ def solve_closed_form(
     if smoothing is not None:
         w, u_bar = smoothing.apply(w, u_bar)
     inst = _prepare(A, b, u_bar, limits, np.sqrt(w))
+    line = _floor_line(inst, floor)
+    result = _unfloored_closed_form(inst, penalty, smoothing, line)
+    z = inst.scaled(result.u)
+    if not _below(line, z):
+        return result
+    assert line is not None
+    weight = 0.0 if inst.degenerate else penalty if smoothing is None else smoothing.tracking
+    u = inst.to_u(_on_floor_closed_form(inst, line, weight))
+    held = _result(inst, u, "ok" if line.reachable else "saturated", "closed_form")
+    return replace(held, floor_active=True)
+
+
+def _unfloored_closed_form(
+    inst: _Instance, penalty: float, smoothing: Smoothing | None, line: _FloorLine | None
+) -> AllocationResult:
     if inst.degenerate:
         return _degenerate_result(inst)
     if smoothing is not None:
         z_soft = _soft_closed_form(inst, smoothing.tracking)
         result = _result(inst, inst.to_u(z_soft), "ok", "closed_form")
-        return replace(result, status=_smoothed_status(inst, result.active_bounds))
+        return replace(result, status=_smoothed_status(inst, result.active_bounds, line))
     z = _hard_closed_form(inst) if _reachable(inst) else None
     if z is not None:
         return _result(inst, inst.to_u(z), "ok", "closed_form")
@@ -731,6 +870,8 @@ class Allocator:
         self._z_mid = cp.Parameter(2, name="z_mid")
         self._z_half = cp.Parameter(2, nonneg=True, name="z_half")
         self._soft_scale = cp.Parameter(nonneg=True, name="soft_scale")
+        self._floor_row = cp.Parameter(2, name="floor_row")
+        self._floor_rhs = cp.Parameter(name="floor_rhs")
 
         # Parameters multiply only parameter-free expressions (DPP); the objective has none.
         # (cvxpy re-exports its atoms by a star import that strict mypy does not follow, hence
@@ -753,7 +894,13 @@ class Allocator:
             cp.Minimize(self._soft_scale * penalised),
             [self._row @ self._z - self._slack == self._rhs, *box],
         )
-        if not (self._hard.is_dpp() and self._soft.is_dpp()):  # a programming error, not input
+        # the soft form on a floor's line (module notes: Floor)
+        self._on_floor = cp.Problem(
+            cp.Minimize(self._soft_scale * penalised),
+            [self._row @ self._z - self._slack == self._rhs,
+             self._floor_row @ self._z == self._floor_rhs, *box],
+        )  # fmt: skip
+        if not all(p.is_dpp() for p in self._forms):  # a programming error, not input
             raise RuntimeError("allocation problems must be DPP")
 
         nominal = AllocationLimits(ei_min=3000.0, ei_max=3500.0, delta_min=0.0, delta_max=20.0)
@@ -762,7 +909,14 @@ class Allocator:
         with self._lock:
             self._assign(inst)
             self._run(self._soft)  # compiles the soft form
+            self._set(self._floor_row, inst.row)
+            self._set(self._floor_rhs, inst.rhs)
+            self._run(self._on_floor)  # compiles the floor's form
             self._direct = self._compile_direct()
+
+    @property
+    def _forms(self) -> tuple[cp.Problem, cp.Problem, cp.Problem]:
+        return self._hard, self._soft, self._on_floor
 
     def _compile_direct(self) -> dict[int, _CompiledClarabel] | None:
         """Clarabel on cvxpy's compiled data for both forms, if it reproduces ``problem.solve``
@@ -770,9 +924,9 @@ class Allocator:
         try:
             direct = {
                 id(problem): _CompiledClarabel(problem, self._z, self._solver_opts)
-                for problem in (self._hard, self._soft)
+                for problem in self._forms
             }
-            for problem in (self._hard, self._soft):
+            for problem in self._forms:
                 want_status, want = self._run(problem)
                 got_status, got = direct[id(problem)].solve(self._values)
                 if got_status != want_status or got is None or want is None:
@@ -785,8 +939,9 @@ class Allocator:
 
     @property
     def is_dpp(self) -> bool:
-        """Whether both the hard and the soft problem are DPP (always True once constructed)."""
-        return bool(self._hard.is_dpp() and self._soft.is_dpp())
+        """Whether the hard, the soft and the floor's problem are DPP (always True once
+        constructed)."""
+        return all(p.is_dpp() for p in self._forms)
 
     @property
     def problems(self) -> tuple[cp.Problem, cp.Problem]:
@@ -801,6 +956,7 @@ class Allocator:
         u_bar: npt.ArrayLike,
         limits: AllocationLimits,
         smoothing: Smoothing | None = None,
+        floor: SlopeFloor | None = None,
     ) -> AllocationResult:
         """Allocate one day's input; never fails because the bounds cannot deliver the slope.
 
@@ -828,6 +984,10 @@ class Allocator:
             The day's bounds.
         smoothing : Smoothing or None
             The change penalty and soft slope, or None (the paper's QP).
+        floor : SlopeFloor or None
+            A safety limit ``c . u >= v``: when the input found without it lies below, the
+            day is solved again on its line (module notes: Floor) and ``floor_active`` is set;
+            the status is then ``"ok"``, or ``"saturated"`` if no input in the box meets it.
 
         Returns
         -------
@@ -848,14 +1008,45 @@ class Allocator:
         ``"closed_form"``.
         """
         if smoothing is not None:
-            return self._solve_smoothed(A, b, u_bar, limits, smoothing)
-        inst = _prepare(A, b, u_bar, limits, self._sqrt_w)
-        if inst.degenerate:
-            return _degenerate_result(inst)
-        try:
-            return self._solve_prepared(inst)
-        except SolverFailure:
-            return solve_closed_form(A, b, u_bar, limits, self.weights, penalty=self.penalty)
+            w, centre = smoothing.apply(np.square(self._sqrt_w), u_bar)
+            inst = _prepare(A, b, centre, limits, np.sqrt(w))
+            weight = smoothing.tracking
+            result = self._solve_smoothed(inst, smoothing.tracking, _floor_line(inst, floor))
+        else:
+            inst = _prepare(A, b, u_bar, limits, self._sqrt_w)
+            weight = self.penalty
+            if inst.degenerate:
+                result = _degenerate_result(inst)
+            else:
+                try:
+                    result = self._solve_prepared(inst)
+                except SolverFailure:
+                    result = solve_closed_form(A, b, u_bar, limits, self.weights,
+                                               penalty=self.penalty)  # fmt: skip
+        line = _floor_line(inst, floor)
+        if line is None or not _below(line, inst.scaled(result.u)):
+            return result
+        return self._solve_on_floor(inst, line, 0.0 if inst.degenerate else weight)
+
+    def _solve_on_floor(self, inst: _Instance, line: _FloorLine, weight: float) -> AllocationResult:
+        """The day's form on the floor's line ``c . z = s`` (exact answer if Clarabel fails)."""
+        exact = _on_floor_closed_form(inst, line, weight)
+        with self._lock:
+            self._assign(inst, weight)
+            # the objective scaled to bring the multipliers to O(1), as for a saturated day
+            self._set(self._soft_scale, 1.0 / (1.0 + weight * abs(float(inst.row @ exact)
+                                                                - inst.rhs)))  # fmt: skip
+            self._set(self._floor_row, line.row)
+            self._set(self._floor_rhs, line.rhs)
+            try:
+                status, z = self._run(self._on_floor)
+            except SolverFailure:
+                status, z = "closed_form", None
+        if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or z is None:
+            status, z = "closed_form", exact
+        held = _result(inst, inst.to_u(z), "ok" if line.reachable else "saturated", status,
+                       inaccurate=status == cp.OPTIMAL_INACCURATE)  # fmt: skip
+        return replace(held, floor_active=True)
 
     def _solve_prepared(self, inst: _Instance) -> AllocationResult:
         with self._lock:
@@ -876,26 +1067,19 @@ class Allocator:
         )
 
     def _solve_smoothed(
-        self,
-        A: npt.ArrayLike,
-        b: float,
-        u_bar: npt.ArrayLike,
-        limits: AllocationLimits,
-        smoothing: Smoothing,
+        self, inst: _Instance, tracking: float, line: _FloorLine | None
     ) -> AllocationResult:
-        """The soft form with the smoothing's metric, centre and tracking weight (see
+        """The soft form with the smoothing's metric, centre (``inst``) and tracking weight (see
         :class:`Smoothing`); polished like a saturated day."""
-        w, centre = smoothing.apply(np.square(self._sqrt_w), u_bar)
-        inst = _prepare(A, b, centre, limits, np.sqrt(w))
         if inst.degenerate:
             return _degenerate_result(inst)
         with self._lock:
-            self._assign(inst, smoothing.tracking)
+            self._assign(inst, tracking)
             status, z = self._run(self._soft)
             soft = self._accept(inst, status, z, "saturated")
             polished = None if z is None else self._polish(inst, z)
         result = soft if polished is None else replace(polished, solver_status=soft.solver_status)
-        outcome = _smoothed_status(inst, result.active_bounds)
+        outcome = _smoothed_status(inst, result.active_bounds, line)
         return replace(result, status=outcome, inaccurate=result.inaccurate or polished is None)
 
     def solve_hard(

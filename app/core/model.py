@@ -318,6 +318,24 @@ class ControlModel:
             ]
         )
 
+    def mean_slope(
+        self, x: Sequence[float], y: float, days: float
+    ) -> tuple[FloatArray, FloatArray]:
+        """The mean slope of each compartment over the next ``days`` days under a constant
+        input u, as ``d + G u`` (kg/day): returns ``(d, G)``, shapes (3,) and (3, 2).
+
+        F and L move slowly, so their slopes are taken at ``x``. ECF relaxes at
+        ``ecf_rate`` (about one day) towards the level the input sets, so its mean slope is its
+        slope now times ``(1 - exp(-k days)) / (k days)``: over a week a change of intake moves
+        ECF by its new equilibrium's shift, not seven days of its first day's slope.
+        """
+        if not (math.isfinite(days) and days > 0.0):
+            raise ParameterError("days", f"must be > 0, got {days!r}")
+        f, g = self.f(x, y), self.g(x, y)
+        kt = self.params.ecf_rate * days
+        share = np.array([1.0, 1.0, -math.expm1(-kt) / kt])
+        return f * share, g * share[:, None]
+
 
 def _state(x: Sequence[float] | FloatArray) -> FloatArray:
     arr = np.asarray(x, dtype=np.float64)

@@ -221,10 +221,13 @@ def test_the_weekly_loss_cap_bounds_the_demanded_slope() -> None:
     far = replace(est, measured_weight=115.0, F=45.0)  # 15 kg above the plan: FL asks -10 kg/day
     a = advise_from(model, plan, AdviceInputs(far, 115.0, 0.0, 40, (2300.0, 0.0)), Allocator())
     assert "max_weekly_loss" in a.active_bounds
-    # the slope delivered is the cap: 1% of 115 kg a week
-    g, f = model.g(far.x, 115.0), model.f(far.x, 115.0)
-    slope = float(np.sum(f) + np.sum(g @ np.array([a.energy_intake, a.delta])))
+    # the week's mean slope delivered is the cap: 1% of 115 kg a week
+    d, G = model.mean_slope(far.x, 115.0, 7.0)
+    slope = float(np.sum(d) + np.sum(G @ np.array([a.energy_intake, a.delta])))
     assert slope == pytest.approx(-0.01 * 115.0 / 7.0, abs=1e-6)
+    # the next morning's slope is faster (the model's ECF answers the cut within a day)
+    g, f = model.g(far.x, 115.0), model.f(far.x, 115.0)
+    assert float(np.sum(f) + np.sum(g @ np.array([a.energy_intake, a.delta]))) < slope - 0.05
 
 
 def test_a_lean_share_goal_the_loss_would_exceed_holds_the_loss_and_says_so() -> None:
@@ -241,11 +244,13 @@ def test_a_lean_share_goal_the_loss_would_exceed_holds_the_loss_and_says_so() ->
 
 
 def test_rails_and_change_penalty_start_from_yesterdays_advice_when_given() -> None:
-    # an under-logger: logged 1400 kcal, advised (and eaten) 2000: the advice stays near 2000
+    # an under-logger: logged 1400 kcal, advised (and eaten) 2000: the rails are 2000 +- 300
+    # (not 1400 +- 300) and the advice moves a small share of the way to the demand
     model, plan, est = _clinic()
     inputs = AdviceInputs(est, 100.0, 0.0, 40, (1400.0, 0.0), previous_advice=(2000.0, 1.0))
     a = advise_from(model, plan, inputs, Allocator())
-    assert abs(a.energy_intake - 2000.0) <= 50.0
+    assert a.limits[:2] == (1700.0, 2300.0)
+    assert abs(a.energy_intake - 2000.0) <= 150.0
     assert abs(a.delta - 1.0) <= 0.5
 
 

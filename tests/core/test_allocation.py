@@ -446,3 +446,75 @@ def test_a_box_that_is_almost_a_point_is_answered_by_the_closed_form(allocator: 
     assert result == exact
     assert result.status == "ok"
     assert abs(result.residual) < SLOPE_ATOL
+
+
+def _objective(
+    u: FloatArray, a: FloatArray, b: float, u_bar: FloatArray, smooth: Any, penalty: float
+) -> float:
+    """The day's objective in the input's units (module notes of app.core.allocation)."""
+    w = W.copy()
+    if smooth is not None:
+        r = np.asarray(smooth.weights)
+        u_bar, w = (W * u_bar + r * np.asarray(smooth.previous)) / (W + r), W + r
+        penalty = smooth.tracking
+    return float(0.5 * np.sum(w * (u - u_bar) ** 2)
+                 + 0.5 * penalty * (a @ u - b) ** 2 / np.sum(a * a / w))  # fmt: skip
+
+
+def test_a_slope_floor_holds_the_input_on_its_line_and_agrees_with_the_closed_form(
+    allocator: Allocator,
+) -> None:
+    # random days with a weekly-loss-like floor (its own row, not the demand's); with and
+    # without the change penalty
+    from app.core.allocation import SlopeFloor, Smoothing
+
+    rng = np.random.default_rng(11)
+    seen = {"held": 0, "free": 0, "out_of_reach": 0}
+    for k in range(400):
+        a = np.array([rng.uniform(3e-5, 6e-4), -rng.uniform(5e-3, 2.5e-2)])
+        c = np.array([rng.uniform(3e-5, 1.5e-4), -rng.uniform(5e-3, 2.5e-2)])
+        ei_bar = rng.uniform(2200.0, 4000.0)
+        limits = AllocationLimits(ei_min=ei_bar - rng.uniform(0.0, 900.0), ei_max=ei_bar,
+                                  delta_min=0.0, delta_max=rng.uniform(0.0, 15.0))  # fmt: skip
+        u_bar = np.array([ei_bar, 0.0])
+        b = float(a @ u_bar + rng.uniform(-0.8, 0.2))
+        # the floor somewhere across the box's range of c . u (sometimes beyond it)
+        lo = c @ [limits.ei_min, limits.delta_max]
+        hi = c @ [limits.ei_max, limits.delta_min]
+        floor = SlopeFloor(
+            (float(c[0]), float(c[1])), float(lo + rng.uniform(-0.1, 1.1) * (hi - lo))
+        )
+        smooth = None
+        if k % 2:
+            prev = (rng.uniform(limits.ei_min, limits.ei_max), rng.uniform(0.0, limits.delta_max))
+            smooth = Smoothing(prev, (200.0, 2e6), 0.05)
+        free = solve_closed_form(a, b, u_bar, limits, smoothing=smooth)
+        exact = solve_closed_form(a, b, u_bar, limits, smoothing=smooth, floor=floor)
+        got = allocator.solve(a, b, u_bar, limits, smooth, floor)
+        _assert_close(got, exact, ACCEPT_EI, ACCEPT_DELTA)
+        assert got.floor_active == exact.floor_active
+        assert limits.ei_min <= got.energy_intake <= limits.ei_max
+        assert limits.delta_min <= got.delta <= limits.delta_max
+        margin = floor.value - c @ free.u  # kg/day the unfloored input falls short of the floor
+        if abs(margin) < 1e-6:  # on the edge, within the solvers' accuracy: either is right
+            continue
+        if margin < 0:  # the floor is not in the way: nothing changes
+            assert not exact.floor_active
+            _assert_close(exact, free, 1e-9, 1e-12)
+            seen["free"] += 1
+            continue
+        assert exact.floor_active
+        if c @ [limits.ei_max, limits.delta_min] < floor.value:  # out of the box's reach
+            assert exact.status == "saturated"
+            seen["out_of_reach"] += 1
+            continue
+        seen["held"] += 1
+        assert c @ exact.u == pytest.approx(floor.value, abs=1e-9)
+        # the best point on the floor's line: moving along it, within the box, costs more
+        along = np.array([-c[1], c[0]]) / np.hypot(c[0], c[1])
+        best = _objective(exact.u, a, b, u_bar, smooth, allocator.penalty)
+        for step in (1e-3, -1e-3):
+            u = exact.u + step * along
+            if np.all(u >= limits.lower) and np.all(u <= limits.upper):
+                assert _objective(u, a, b, u_bar, smooth, allocator.penalty) >= best - 1e-9
+    assert min(seen.values()) > 20, seen
