@@ -61,10 +61,11 @@ recommendations, never the logs."""
 
 
 def build_allocator() -> Allocator:
-    """The allocation QP, compiled once per process (hook: called from the lifespan)."""
-    from app.core.allocation import Allocator
+    """The allocation QP, compiled once per process (hook: called from the lifespan); it
+    reports each solve's time to the request's recorder (``app.services.instruments``)."""
+    from app.services.instruments import TimedAllocator
 
-    return Allocator()
+    return TimedAllocator()
 
 
 @asynccontextmanager

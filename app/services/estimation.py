@@ -25,6 +25,7 @@ from app.core.parameters import Baseline, ModelParameters, ObserverGains
 from app.core.trajectory import CubicReference
 from app.db import models, repository
 from app.db.base import utcnow
+from app.services import instruments
 from app.settings import get_settings
 
 MODEL_VERSION = "bodycomp-core/1"
@@ -359,6 +360,7 @@ class _Resume:
     measurement_rows: Sequence[Any] | None = None
 
 
+@instruments.timed_replay
 def replay(
     session: Session,
     subject: models.Subject,
@@ -900,7 +902,8 @@ def issue(
 ) -> dict[str, Any]:
     """Store the recommendation :func:`advise` computed from ``window`` (with the estimates
     ``window`` left to store), or find the stored record that stands for the same inputs; its
-    public shape. Callers hold the subject's write lock and commit."""
+    public shape. A new version is counted by its status in the request's recorder. Callers
+    hold the subject's write lock and commit."""
     day = values["date"]
     _drop(session, window)
     version = repository.issue_recommendation(session, values, window.pending)
@@ -909,6 +912,7 @@ def issue(
         issued = repository.latest_recommendation(session, subject.id, day)
         assert issued is not None
         return recommendation_dict(issued)
+    instruments.current().issued(values["status"])
     return _recommendation_view({**values, "version": version})
 
 

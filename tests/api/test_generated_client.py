@@ -6,7 +6,8 @@ The document is dumped from the app, the client generated once per module into a
 folder (no post hooks: nothing formats or fetches) and imported from there; each engine gets
 its own server on a free loopback port, its database migrated and its token made by the
 ``bodycomp`` command, as in production. What the client is called (its modules and functions)
-comes from the operationIds, and the API's enums are generated as enums.
+comes from the operationIds, and the API's enums are generated as enums. The server's /metrics,
+read through the client too, counts the replays, solves and recommendations of that work.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from typing import Any
 
 import httpx
 import pytest
+from prometheus_client.parser import text_string_to_metric_families
 
 from app.main import create_app
 from app.settings import Settings
@@ -209,3 +211,19 @@ def test_the_generated_client_drives_the_served_api(
     assert problem.request_id == bad.headers["x-request-id"]
     assert isinstance(problem.errors, list)
     assert [e.loc for e in problem.errors] == [["body", "weight_kg"]]
+
+    # the server's own figures of that work (its process served only this test): the day and
+    # the DXA result replayed once each and issued a recommendation each; their advice and
+    # the 30 forecast days solved once each
+    text = _api(pkg, "health", "metrics").sync(client=client)
+    assert isinstance(text, str)
+    figures = {
+        (s.name, s.labels.get("status")): s.value
+        for family in text_string_to_metric_families(text)
+        for s in family.samples
+    }
+    assert figures["bodycomp_observer_replay_duration_seconds_count", None] == 2
+    assert figures["bodycomp_allocator_solve_duration_seconds_count", None] == 2 + 30
+    issued = {status: figures["bodycomp_recommendations_issued_total", status]
+              for status in ("ok", "saturated", "insufficient_data")}  # fmt: skip
+    assert issued == {"ok": 2, "saturated": 0, "insufficient_data": 0}
