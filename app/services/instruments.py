@@ -20,7 +20,13 @@ from typing import ParamSpec, Protocol, TypeVar
 
 import numpy.typing as npt
 
-from app.core.allocation import AllocationLimits, AllocationResult, Allocator, Smoothing
+from app.core.allocation import (
+    AllocationLimits,
+    AllocationResult,
+    Allocator,
+    SlopeFloor,
+    Smoothing,
+)
 
 P = ParamSpec("P")
 R = TypeVar("R")
@@ -98,8 +104,9 @@ class TimedAllocator(Allocator):
         u_bar: npt.ArrayLike,
         limits: AllocationLimits,
         smoothing: Smoothing | None = None,
+        floor: SlopeFloor | None = None,
     ) -> AllocationResult:
         started = time.perf_counter()
-        result = super().solve(A, b, u_bar, limits, smoothing)
+        result = super().solve(A, b, u_bar, limits, smoothing, floor)
         current().solved(time.perf_counter() - started)
         return result
