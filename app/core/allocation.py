@@ -470,21 +470,14 @@ def _on_floor_closed_form(inst: _Instance, line: _FloorLine, weight: float) -> F
     the box, exactly: along ``z = s c + t p`` (``p`` the unit normal of ``c``) the objective is a
     convex quadratic in ``t``, minimised at ``-weight alpha beta / (1 + weight beta^2)`` with
     ``alpha = a . (s c) - r`` and ``beta = a . p``, clipped onto the segment."""
-    c, s = line.row, line.rhs
-    p = np.array([-c[1], c[0]])
-    base = s * c
-    t_lo, t_hi = -math.inf, math.inf
-    for i in range(2):
-        lo = float(inst.z_lower[i] - base[i]) - _SEGMENT_SLACK
-        hi = float(inst.z_upper[i] - base[i]) + _SEGMENT_SLACK
-        if p[i] == 0.0:
-            continue
-        ends = (lo / p[i], hi / p[i])
-        t_lo, t_hi = max(t_lo, min(ends)), min(t_hi, max(ends))
+    base, p, (t_lo, t_hi) = _segment(inst, line.row, line.rhs)
     alpha = float(inst.row @ base) - inst.rhs
     beta = float(inst.row @ p)
     t = -weight * alpha * beta / (1.0 + weight * beta * beta)
-    t = max(t_lo, min(t, t_hi)) if t_lo <= t_hi else 0.5 * (t_lo + t_hi)
+    if t_lo <= t_hi:
+        t = max(t_lo, min(t, t_hi))
+    elif math.isfinite(t_lo) and math.isfinite(t_hi):  # touches the box at a point (round-off)
+        t = 0.5 * (t_lo + t_hi)
     z: FloatArray = base + t * p
     return z
 
@@ -555,25 +548,33 @@ def _degenerate_result(inst: _Instance) -> AllocationResult:
 # --------------------------------------------------------------------------------------------
 
 
-def _hard_closed_form(inst: _Instance) -> FloatArray | None:
-    """Minimise 1/2 ||z||^2 on the segment {a . z = r} inside the box; None if it is empty.
-
-    Along the line ``z = r a + t p`` (``p`` the unit normal of ``a``) the objective is
-    ``1/2 (r^2 + t^2)``, so the minimiser is the feasible ``t`` closest to 0.
-    """
-    a, r = inst.row, inst.rhs
-    p = np.array([-a[1], a[0]])
-    base = r * a
+def _segment(
+    inst: _Instance, row: FloatArray, level: float
+) -> tuple[FloatArray, FloatArray, tuple[float, float]]:
+    """The line ``row . z = level`` (``row`` of unit norm) as ``base + t p``, with the range of
+    ``t`` inside the box widened by :data:`_SEGMENT_SLACK` (empty: ``t_lo > t_hi``)."""
+    p = np.array([-row[1], row[0]])
+    base = level * row
     t_lo, t_hi = -math.inf, math.inf
     for i in range(2):
         lo = float(inst.z_lower[i] - base[i]) - _SEGMENT_SLACK
         hi = float(inst.z_upper[i] - base[i]) + _SEGMENT_SLACK
         if p[i] == 0.0:
             if not lo <= 0.0 <= hi:
-                return None
+                return base, p, (math.inf, -math.inf)
             continue
         ends = (lo / p[i], hi / p[i])
         t_lo, t_hi = max(t_lo, min(ends)), min(t_hi, max(ends))
+    return base, p, (t_lo, t_hi)
+
+
+def _hard_closed_form(inst: _Instance) -> FloatArray | None:
+    """Minimise 1/2 ||z||^2 on the segment {a . z = r} inside the box; None if it is empty.
+
+    Along the line ``z = r a + t p`` (``p`` the unit normal of ``a``) the objective is
+    ``1/2 (r^2 + t^2)``, so the minimiser is the feasible ``t`` closest to 0.
+    """
+    base, p, (t_lo, t_hi) = _segment(inst, inst.row, inst.rhs)
     if t_lo > t_hi:
         return None
     t = min(max(0.0, t_lo), t_hi)
