@@ -72,9 +72,12 @@ class FilterNoise:
         The baseline's uncertainty in F, L, ECF (kg) and b (kcal/day).
     ffm_split_sd : float
         How far the split of the fat-free mass between lean and ECF may differ from the
-        baseline's (kg): the ECF share of fat-free mass differs between people, and neither
-        the weight nor a fat DXA tells it. It widens the lean and ECF intervals (with opposite
-        signs, so not the body mass's); the filter itself carries the split as known.
+        baseline's (kg) when the baseline derived it from the paper's fixed share (ECF 25/70 of
+        the fat-free mass): the ECF share differs between people, and neither the weight nor a
+        fat DXA tells it. 1.6 kg is the RMS difference of that rule from Silva's published ECF
+        equation over adults drawn as the synthetic population is (1,000 people). The filter
+        itself carries the split as known (its ECF relaxes to the baseline's), so the error does
+        not decay: :func:`split_sd` turns it into the intervals' allowance.
     window_days : int
         Days of the intake reference and of the adherence figure.
     """
@@ -86,7 +89,7 @@ class FilterNoise:
     missing_intake_sd: float = 450.0
     bias_walk_sd: float = 12.0
     compartment_walk_sd: tuple[float, float, float] = (0.03, 0.04, 0.3)
-    ffm_split_sd: float = 1.5
+    ffm_split_sd: float = 1.6
     initial_sd: tuple[float, float, float, float] = (1.5, 1.5, 1.0, 350.0)
     window_days: int = 14
 
@@ -369,6 +372,20 @@ def intervals(
     return Intervals(
         out[0], out[1], out[2], Interval(S, max(S - hS, 0.0), S + hS), Interval(b, b - hb, b + hb)
     )
+
+
+def split_sd(noise: FilterNoise, split_derived: bool) -> float:
+    """The standard deviation of the lean/ECF split about the baseline's (kg), the allowance
+    :func:`intervals` adds to lean and ECF.
+
+    The filter's ECF relaxes to the baseline's ECF within days, so an error in the baseline's
+    split of the fat-free mass stays whole however many weigh-ins and fat DXAs follow, and the
+    filter's own covariance forgets it: its size is the baseline's. Derived from the fixed
+    share (``split_derived``, no lean or ECF given): ``noise.ffm_split_sd``, the spread of that
+    rule about a published equation. Given (a measured lean or ECF, the other the remainder of
+    the weight): the measurement's, ``noise.dxa_lean_sd``.
+    """
+    return noise.ffm_split_sd if split_derived else noise.dxa_lean_sd
 
 
 def interval_columns(

@@ -163,19 +163,28 @@ UNCERTAINTY_FIELDS = (
 
 
 def uncertainty_fields(
-    estimates: Sequence[observer.StateEstimate], filtered: intake_bias.Filtered
+    estimates: Sequence[observer.StateEstimate],
+    filtered: intake_bias.Filtered,
+    split_sd: float,
 ) -> list[dict[str, Any]]:
     """The 90% intervals about each observer estimate from the filter's covariance on the same
-    morning (``intake_bias.intervals``, computed for every morning at once), the bias with its
-    interval and the adherence."""
+    morning (``intake_bias.intervals``, computed for every morning at once), lean and ECF
+    widened by the baseline's split uncertainty ``split_sd`` (:func:`split_sd`), the bias with
+    its interval and the adherence."""
     x = np.array([e.x for e in estimates], dtype=np.float64).reshape(-1, 3)
-    iv = intake_bias.interval_columns(x, filtered.z, filtered.P, NOISE.ffm_split_sd)
+    iv = intake_bias.interval_columns(x, filtered.z, filtered.P, split_sd)
     adherence = [None if a != a else a for a in filtered.adherence.tolist()]
     columns = [c.tolist() for c in iv]
     return [
         dict(zip(UNCERTAINTY_FIELDS, values, strict=True))
         for values in zip(*columns, adherence, strict=True)
     ]
+
+
+def split_sd(subject: models.Subject) -> float:
+    """How uncertain the subject's baseline split of the fat-free mass into lean and ECF is
+    (kg): derived from the fixed share when neither was given (decision 0023)."""
+    return intake_bias.split_sd(NOISE, subject.lean_derived and subject.ecf_derived)
 
 
 def _state_fields(est: observer.StateEstimate) -> dict[str, Any]:
@@ -390,7 +399,7 @@ def replay(
         model, logs, measurements, advised, resume.estimate, resume.filter_state
     )
     spec, memories = _plan_memories(subject, plan, resume, estimates, advised)
-    uncertainty = uncertainty_fields(estimates, filtered)
+    uncertainty = uncertainty_fields(estimates, filtered, split_sd(subject))
     rows, drop_from = _replacing_rows(
         subject, resume, estimates, memories, advised, uncertainty, filtered.state_lists()
     )

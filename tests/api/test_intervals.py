@@ -6,8 +6,10 @@ from __future__ import annotations
 from datetime import timedelta
 from typing import Any
 
+import pytest
 from fastapi.testclient import TestClient
 
+from app.core import intake_bias
 from tests.support import bearer, subject_payload, today
 
 DAYS = 40
@@ -134,3 +136,49 @@ def test_a_forecast_whose_spread_cannot_be_propagated_has_no_bands(
         for end in ("low", "high"):
             band = out[f"{name}_{end}_kg"]
             assert band is None or all(isinstance(v, float) for v in band), (name, end)
+
+
+def test_a_derived_lean_ecf_split_widens_lean_and_ecf_more_than_a_measured_one(
+    client: TestClient, clinician_token: str
+) -> None:
+    """The same body (the 25/70 share of 70 kg fat-free mass is the given 45/25 kg) and the same
+    logs: given lean and ECF leave those intervals the lean measurement's split allowance,
+    derived ones the fixed share's spread (decision 0023); fat and weight are untouched."""
+    base_date = today() - timedelta(days=10)
+    rows = {}
+    for name, given in (("measured", True), ("derived", False)):
+        payload = subject_payload()
+        payload["baseline"]["date"] = base_date.isoformat()
+        if not given:
+            del payload["baseline"]["lean_mass_kg"], payload["baseline"]["ecf_kg"]
+        r = client.post("/v1/subjects", json=payload, headers=bearer(clinician_token))
+        assert r.status_code == 201, r.text
+        sid = r.json()["id"]
+        sources = r.json()["baseline"]["sources"]
+        assert (sources["ecf_kg"]["source"] == "measured") is given
+        days = [
+            {"date": (base_date + timedelta(days=k)).isoformat(), "weight_kg": 100.0 - 0.1 * k,
+             "energy_intake_kcal": 3000.0, "activity_delta": 0.0}
+            for k in range(10)
+        ]  # fmt: skip
+        r = client.post(
+            f"/v1/subjects/{sid}/days", json={"days": days}, headers=bearer(clinician_token)
+        )
+        assert r.status_code == 200, r.text
+        r = client.get(f"/v1/subjects/{sid}/estimates", headers=bearer(clinician_token))
+        rows[name] = r.json()["items"]
+    noise = intake_bias.FilterNoise()
+    assert noise.ffm_split_sd > noise.dxa_lean_sd
+    for measured, derived in zip(rows["measured"], rows["derived"], strict=True):
+        assert derived["fat_mass_kg"] == measured["fat_mass_kg"]
+        for key in ("fat_mass", "weight"):
+            assert derived[f"{key}_low_kg"] == measured[f"{key}_low_kg"]
+            assert derived[f"{key}_high_kg"] == measured[f"{key}_high_kg"]
+        for key in ("lean_mass", "ecf"):
+            half_m = (measured[f"{key}_high_kg"] - measured[f"{key}_kg"]) / intake_bias.Z90
+            half_d = (derived[f"{key}_high_kg"] - derived[f"{key}_kg"]) / intake_bias.Z90
+            # the filter's variance is the same; only the split's allowance differs (the
+            # served figures are rounded to 0.001 kg)
+            assert half_d**2 - half_m**2 == pytest.approx(
+                noise.ffm_split_sd**2 - noise.dxa_lean_sd**2, abs=0.01
+            )

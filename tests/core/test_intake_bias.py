@@ -197,3 +197,9 @@ def test_the_interval_columns_equal_the_intervals_of_each_morning() -> None:
             iv.weight.low, iv.weight.high, iv.bias.value, iv.bias.low, iv.bias.high,
         )  # fmt: skip
         np.testing.assert_allclose([c[i] for c in cols], want, rtol=1e-12)
+
+
+def test_the_split_allowance_is_the_share_rules_spread_only_when_the_split_was_derived() -> None:
+    noise = FilterNoise(ffm_split_sd=1.6, dxa_lean_sd=1.0)
+    assert intake_bias.split_sd(noise, split_derived=True) == 1.6
+    assert intake_bias.split_sd(noise, split_derived=False) == 1.0
