@@ -1,10 +1,11 @@
 """A synthetic population of patients for validating the estimator and the advice (issue 18).
 
 Each :class:`Patient` has a physiology (the paper's model with its constants varied, or Hall's
-adult model) and a behaviour: an under-report of 0-35% of what was eaten, days without an
-intake log (25%) or a weigh-in (10%), a scale of 0.3-0.6 kg noise with day-to-day water shifts
-(an AR(1) process), imperfect adherence (a persistent over- or under-eating of the advice plus
-a daily scatter), activity done short of the advice, and DXA with 0.7 kg error every 90 days.
+adult model, both from the same body at day 0) and a behaviour: an under-report of 0-35% of what
+was eaten, days without an intake log (25%) or a weigh-in (10%), a scale of 0.3-0.6 kg noise
+with day-to-day water shifts (an AR(1) process), imperfect adherence (a persistent over- or
+under-eating of the advice plus a daily scatter), activity done short of the advice, and DXA
+with 0.7 kg error every 90 days.
 :class:`Person` steps the truth one day at a time from what was eaten, and draws the day's
 observations; the caller (a service run, or a core run) decides what to advise.
 
@@ -20,6 +21,7 @@ from typing import Literal
 
 import numpy as np
 
+from app.core import anthropometry
 from app.core.hall_plant import HallPlant, HallSubject
 from app.core.model import Plant, State
 from app.core.parameters import Baseline, ModelParameters
@@ -62,7 +64,12 @@ class Patient:
 
     @property
     def baseline(self) -> Baseline:
-        return Baseline.from_weight(self.weight, self.fat, self.intake)
+        """The person's true compartments at day 0: ECF by Silva's equation (as the Hall model
+        starts), lean the remainder, so the two plants' people are the same at baseline and
+        their ECF share of the fat-free mass varies as people's does, not the fixed 25/70 an
+        estimator derives."""
+        ecf = anthropometry.ecf_silva(self.sex, self.age, self.height_m, self.weight)
+        return Baseline.from_weight(self.weight, self.fat, self.intake, ECF=ecf)
 
 
 def draw(n: int, seed: int = 0) -> list[Patient]:

@@ -42,3 +42,16 @@ def test_a_person_logs_what_it_ate_short_of_its_under_report() -> None:
         share = np.mean([g / e for e, g in logged])
         assert abs(share - (1 - patient.under_report)) < 0.02
         assert abs(person.true_bias(100) - patient.under_report * np.mean(person.eaten)) < 150
+
+
+def test_both_plants_start_from_the_same_body_whose_ecf_share_varies() -> None:
+    shares = []
+    for patient in population.draw(20, seed=4):
+        paper = population.Person(patient, "paper").x
+        hall = population.Person(patient, "hall").x
+        np.testing.assert_allclose(paper, hall, rtol=1e-12)
+        assert abs(sum(paper) - patient.weight) < 1e-9
+        shares.append(paper[2] / (paper[1] + paper[2]))
+    # not the fixed 25/70 an estimator derives: people differ
+    assert np.std(shares) > 0.01
+    assert abs(np.mean(shares) - 25.0 / 70.0) < 0.05
