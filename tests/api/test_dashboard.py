@@ -6,13 +6,18 @@ from __future__ import annotations
 import re
 import tomllib
 from pathlib import Path
+from typing import get_args
 
 import pytest
 from fastapi.testclient import TestClient
 
 from app.api.routes.dashboard import ROOT, dashboard_asset
+from app.core import anthropometry
 from app.errors import NotFound
 from app.main import create_app
+from app.schemas.estimate import ActiveBound
+from app.schemas.subject import FigureSource
+from app.services import subjects
 from app.settings import Settings
 from tests.support import PROBLEM_JSON
 
@@ -120,3 +125,25 @@ def test_every_dashboard_file_ships_in_the_wheel() -> None:
     shipped = {path for pattern in patterns for path in package.glob(pattern) if path.is_file()}
     files = {p for p in ROOT.rglob("*") if p.is_file() and "__pycache__" not in p.parts}
     assert files - shipped == set()
+
+
+def test_the_subject_page_names_every_baseline_equation_and_safety_limit() -> None:
+    """The page tells which baseline figures were estimated and with which equation, and warns
+    of a safety limit: every equation the API reports in ``baseline.sources`` and every safety
+    bound of ``active_bounds`` has its text (an unnamed one would show as a raw code)."""
+    script = (ROOT / "static/subject.js").read_text()
+    # the service's sources: the FigureSource constants its responses are built from
+    equations = {v.equation for v in vars(subjects).values() if isinstance(v, FigureSource)}
+    equations.discard(None)
+    assert equations >= {anthropometry.FAT_EQUATION, anthropometry.INTAKE_EQUATION}
+    for equation in equations:
+        assert f'"{equation}":' in script, equation
+    limits = [
+        b for b in get_args(ActiveBound) if b not in ("ei_min", "ei_max", "delta_min", "delta_max")
+    ]
+    assert limits
+    for name in limits:
+        assert f"{name}:" in script, name
+    page = (ROOT / "index.html").read_text()
+    assert 'data-slot="baseline"' in page
+    assert 'data-slot="safety"' in page

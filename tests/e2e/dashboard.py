@@ -480,6 +480,53 @@ class Flow:
         finally:
             self.driver.set_window_size(1400, 1000)
 
+    def an_estimated_baseline_says_so(self) -> None:
+        """A subject created from sex, age, height and weight alone (no DXA, no intake): its
+        page says which baseline figures were estimated and with which equation, and warns
+        when its latest recommendation was held back by a safety limit (as the API says)."""
+        today = date.fromisoformat(self.browser_today())
+        start = date.fromordinal(today.toordinal() - 6)
+        created = self.service.post("/v1/subjects", {
+            "external_id": "clinic-baseline", "sex": "female", "birth_date": "1950-05-01",
+            "height_cm": 152.0, "baseline": {"date": start.isoformat(), "weight_kg": 54.0},
+            "plan": {"output": "body_mass", "controller": "allocation_fl", "target_kg": 52.0,
+                     "target_date": date.fromordinal(today.toordinal() + 150).isoformat()},
+        })  # fmt: skip
+        sources = created["baseline"]["sources"]
+        check(sources["fat_mass_kg"]["source"] == "estimated", f"API sources {sources}")
+        days = [{"date": date.fromordinal(start.toordinal() + k).isoformat(), "weight_kg": 54.0}
+                for k in range(6)]  # fmt: skip
+        self.service.post(f"/v1/subjects/{created['id']}/days", {"days": days})
+        self.js(f"location.hash = '#/subjects/{created['id']}'")
+        self.wait(
+            lambda d: (
+                self.js("return document.getElementById('subject-title')?.textContent")
+                == "clinic-baseline"
+                and d.find_elements(By.CSS_SELECTOR, "#subject-page[data-loaded-at]")
+            ),
+            "the estimated subject's page",
+        )
+        fat = self.text("#base-fat")
+        check("estimated (Jackson et al. 2002" in fat, f"baseline fat shown as {fat!r}")
+        intake = self.text("#base-intake")
+        check("estimated (Mifflin–St Jeor 1990" in intake and "1.60" in intake, intake)
+        check(self.text("#base-ecf").endswith("derived (25/70 of the fat-free mass)"), "ECF source")
+        kinds = self.js(
+            "return [...document.querySelectorAll('#baseline [data-source]')]"
+            ".map(e => e.dataset.source)"
+        )
+        check(kinds == ["estimated", "derived", "derived", "estimated"], f"sources {kinds}")
+        rec = self.service.get(f"/v1/subjects/{created['id']}/recommendation")
+        limits = ("clinical_floor", "max_weekly_loss", "max_lean_fraction_of_loss")
+        safety = [b for b in rec["active_bounds"] if b in limits]
+        notice = self.find("#safety-notice")
+        check(notice.is_displayed() == bool(safety), f"safety notice vs active bounds {safety}")
+        check((notice.get_attribute("data-bounds") or "").split() == safety, "notice's bounds")
+        if safety:
+            check(self.text("#safety-notice").startswith("Safety limit:"), "notice text")
+        self.notes["safety"] = safety
+        self.screenshot("subject-estimated-baseline.png", full_page=False)
+
 
 STEPS = (
     Flow.login_rejects_a_wrong_token,
@@ -495,6 +542,7 @@ STEPS = (
     Flow.everything_came_from_the_service,
     Flow.screenshot_of_the_subject_page,
     Flow.clinic_view_sorts_by_attention,
+    Flow.an_estimated_baseline_says_so,
 )
 
 

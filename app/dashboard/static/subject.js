@@ -20,6 +20,20 @@ const SAFETY_TEXT = {
   max_lean_fraction_of_loss: "the plan's lean-share goal held the loss",
 };
 
+// where a baseline figure came from (baseline.sources; decision 0022): the equations by name
+const EQUATION_TEXT = {
+  "jackson-2002-bmi-age": "Jackson et al. 2002, from age and BMI",
+  "mifflin-st-jeor-1990-x-pal": "Mifflin–St Jeor 1990 resting rate × activity level",
+  "ecf-25/70-of-fat-free-mass": "25/70 of the fat-free mass",
+  "weight-minus-fat-and-ecf": "weight minus fat and ECF",
+};
+const BASELINE_FIGURES = [
+  ["fat_mass_kg", "Fat mass", "base-fat", 1, "kg"],
+  ["lean_mass_kg", "Lean mass", "base-lean", 1, "kg"],
+  ["ecf_kg", "Extracellular fluid", "base-ecf", 1, "kg"],
+  ["energy_intake_kcal", "Energy intake", "base-intake", 0, "kcal/day"],
+];
+
 async function load(state) {
   const base = `/v1/subjects/${state.id}`;
   const [subject, days, measurements, estimates, current] = await Promise.all([
@@ -90,6 +104,39 @@ function renderHeader(page, state) {
   stale.textContent = stale.hidden ? "" :
     `No log for ${plural(missingDays, "day")} (${lastLog ? `the last was ${lastLog}` : "none since the baseline"}): ` +
     "the estimates of those days rest on assumed inputs, not on logs.";
+}
+
+/** "estimated (equation)", "derived (equation)" or "measured" for one baseline figure. */
+function sourceText(source, pal) {
+  if (!source || source.source === "measured") return "measured";
+  const name = EQUATION_TEXT[source.equation] ?? source.equation;
+  const level = source.equation === "mifflin-st-jeor-1990-x-pal" && pal ? ` ${num(pal, 2)}` : "";
+  return name ? `${source.source} (${name}${level})` : source.source;
+}
+
+function renderBaseline(page, state) {
+  const { baseline } = state.subject;
+  const sources = baseline.sources ?? {};
+  fillDefinitions(slot(page, "baseline"), [
+    ["Date", baseline.date],
+    ["Weight", `${num(baseline.weight_kg, 1)} kg, measured`],
+    ...BASELINE_FIGURES.map(([key, label, id, digits, unit]) => {
+      const source = sources[key];
+      const text = `${num(baseline[key], digits)} ${unit}, ${sourceText(source, baseline.physical_activity_level)}`;
+      return [label, el("span", { "data-source": source?.source ?? "measured" }, text), id];
+    }),
+  ]);
+}
+
+/** A page-level warning when the current recommendation was held back by a safety limit. */
+function renderSafety(page, state) {
+  const notice = slot(page, "safety");
+  const hit = (state.current?.active_bounds ?? []).filter((name) => SAFETY_TEXT[name]);
+  notice.hidden = hit.length === 0;
+  notice.dataset.bounds = hit.join(" ");
+  notice.textContent = hit.length
+    ? `Safety limit: the recommendation for ${state.current.date} was held back (${hit.map((name) => SAFETY_TEXT[name]).join("; ")}).`
+    : "";
 }
 
 function renderRecommendation(page, state) {
@@ -277,7 +324,9 @@ function renderCharts(page, state) {
 function render(page, state) {
   renderHeader(page, state);
   renderRecommendation(page, state);
+  renderSafety(page, state);
   renderEstimate(page, state);
+  renderBaseline(page, state);
   renderCharts(page, state);
   const dayDate = page.querySelector("#day-date");
   const today = todayIso();
