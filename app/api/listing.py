@@ -1,14 +1,21 @@
 """What every list route shares: the page parameters, and the CSV form of a list
-(``?format=csv`` or ``Accept: text/csv``)."""
+(``?format=csv`` or ``Accept: text/csv``).
+
+A route takes its list's query parameters as one dependency: ``PageDep`` (limit, offset),
+``DateWindowDep`` (from, to) or ``HistoryDep`` (from, to, limit, offset, format). Each is a
+function whose signature names the parameters in the order the OpenAPI document lists them, so
+a client sees the same parameters as when every route declared them itself."""
 
 from __future__ import annotations
 
 import csv
 import io
 from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import date
 from typing import Annotated, Any, Literal, TypeVar
 
-from fastapi import Query, Request
+from fastapi import Depends, Query, Request
 from fastapi.responses import Response
 from pydantic import BaseModel
 
@@ -51,6 +58,67 @@ def wants_csv(request: Request, format_: str | None) -> bool:
     if format_ is not None:
         return format_ == "csv"
     return CSV_MEDIA_TYPE in request.headers.get("accept", "")
+
+
+@dataclass(frozen=True, slots=True)
+class PageQuery:
+    """One page of a list: at most ``limit`` items after the first ``offset``."""
+
+    limit: int
+    offset: int
+
+
+@dataclass(frozen=True, slots=True)
+class DateWindow:
+    """A date range of a subject's history, both ends included; ``None`` leaves an end open."""
+
+    from_date: date | None
+    to_date: date | None
+
+    def holds(self, day: date) -> bool:
+        """``day`` lies within the window."""
+        return (self.from_date is None or day >= self.from_date) and (
+            self.to_date is None or day <= self.to_date
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class HistoryQuery:
+    """A list of a subject's history: a date window and a page of it, or (``csv``) every item
+    of the window as CSV, not paged."""
+
+    from_date: date | None
+    to_date: date | None
+    limit: int
+    offset: int
+    csv: bool
+
+
+def page_query(limit: Limit = HISTORY_PAGE_DEFAULT, offset: Offset = 0) -> PageQuery:
+    """The page parameters of a list."""
+    return PageQuery(limit, offset)
+
+
+def date_window(from_: FromDate = None, to: ToDate = None) -> DateWindow:
+    """The ``from`` and ``to`` parameters of an export."""
+    return DateWindow(from_, to)
+
+
+def history_query(
+    request: Request,
+    from_: FromDate = None,
+    to: ToDate = None,
+    limit: Limit = HISTORY_PAGE_DEFAULT,
+    offset: Offset = 0,
+    format_: Format = None,
+) -> HistoryQuery:
+    """The parameters of a list of a subject's history, and whether it is asked for as CSV."""
+    return HistoryQuery(from_, to, limit, offset, wants_csv(request, format_))
+
+
+PageDep = Annotated[PageQuery, Depends(page_query)]
+DateWindowDep = Annotated[DateWindow, Depends(date_window)]
+HistoryDep = Annotated[HistoryQuery, Depends(history_query)]
 
 
 def page_of(items: Sequence[T], limit: int, offset: int) -> Page[T]:

@@ -4,20 +4,10 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Path, Request
+from fastapi import APIRouter, Depends, Path
 from fastapi.responses import Response
 
-from app.api.listing import (
-    CSV_RESPONSE,
-    HISTORY_PAGE_DEFAULT,
-    Format,
-    FromDate,
-    Limit,
-    Offset,
-    ToDate,
-    csv_response,
-    wants_csv,
-)
+from app.api.listing import CSV_RESPONSE, HistoryDep, csv_response
 from app.api.responses import model_response, replay_response
 from app.deps import (
     AllocatorDep,
@@ -97,17 +87,12 @@ def put_days(
     responses={**CSV_RESPONSE, **problems(*AUTH, 404, 422)},
 )
 def list_days(
-    request: Request,
-    subject: OwnedSubjectDep,
-    session: SessionDep,
-    from_: FromDate = None,
-    to: ToDate = None,
-    limit: Limit = HISTORY_PAGE_DEFAULT,
-    offset: Offset = 0,
-    format_: Format = None,
+    subject: OwnedSubjectDep, session: SessionDep, query: HistoryDep
 ) -> Page[DayRead] | Response:
     """In date order, optionally within [from, to]; one page, or every day as CSV."""
-    if wants_csv(request, format_):
-        every = logs.list_days(session, subject, from_, to)
+    if query.csv:
+        every = logs.list_days(session, subject, query.from_date, query.to_date)
         return csv_response(every.items, DayRead, "days.csv")
-    return logs.list_days(session, subject, from_, to, limit, offset)
+    return logs.list_days(
+        session, subject, query.from_date, query.to_date, query.limit, query.offset
+    )

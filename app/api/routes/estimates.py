@@ -2,20 +2,10 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Request
+from fastapi import APIRouter, Depends
 from fastapi.responses import Response
 
-from app.api.listing import (
-    CSV_RESPONSE,
-    HISTORY_PAGE_DEFAULT,
-    Format,
-    FromDate,
-    Limit,
-    Offset,
-    ToDate,
-    csv_response,
-    wants_csv,
-)
+from app.api.listing import CSV_RESPONSE, HistoryDep, csv_response
 from app.deps import SessionDep, SubjectDep, get_principal
 from app.schemas.common import Page
 from app.schemas.estimate import EstimateRead
@@ -36,19 +26,14 @@ router = APIRouter(
     responses={**CSV_RESPONSE, **problems(*AUTH, 404, 422)},
 )
 def list_estimates(
-    request: Request,
-    subject: SubjectDep,
-    session: SessionDep,
-    from_: FromDate = None,
-    to: ToDate = None,
-    limit: Limit = HISTORY_PAGE_DEFAULT,
-    offset: Offset = 0,
-    format_: Format = None,
+    subject: SubjectDep, session: SessionDep, query: HistoryDep
 ) -> Page[EstimateRead] | Response:
     """One estimate per morning from the baseline to the day after the latest log, in date
     order; ``inputs_assumed`` marks mornings reached with inputs that were not logged. One
     page, or every estimate in [from, to] as CSV."""
-    if wants_csv(request, format_):
-        every = recommending.list_estimates(session, subject, from_, to)
+    if query.csv:
+        every = recommending.list_estimates(session, subject, query.from_date, query.to_date)
         return csv_response(every.items, EstimateRead, "estimates.csv")
-    return recommending.list_estimates(session, subject, from_, to, limit, offset)
+    return recommending.list_estimates(
+        session, subject, query.from_date, query.to_date, query.limit, query.offset
+    )

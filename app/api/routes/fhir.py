@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import json
-from datetime import date
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Depends
 from fastapi.responses import Response
 
 from app.api import fhir
-from app.api.listing import FromDate, ToDate
+from app.api.listing import DateWindowDep
 from app.api.responses import model_response, replay_response
 from app.deps import (
     AllocatorDep,
@@ -76,27 +75,19 @@ _IMPORT_EXAMPLE: dict[str, Any] = {
         **problems(*AUTH, 404, 422),
     },
 )
-def export_fhir(
-    subject: SubjectDep,
-    session: SessionDep,
-    from_: FromDate = None,
-    to: ToDate = None,
-) -> Response:
+def export_fhir(subject: SubjectDep, session: SessionDep, window: DateWindowDep) -> Response:
     """The Patient, the logged weights (LOINC 29463-7), intakes (9052-2) and activity, the DXA
     results (body fat mass 73708-0, lean mass, body fat percentage 41982-0) and the observer's
     daily estimates of fat, lean and ECF, marked derived (``method`` observer-estimate,
     ``derivedFrom`` the day's weight); UCUM units, within [from, to] when given."""
-    days = logs.list_days(session, subject, from_, to).items
+    first, last = window.from_date, window.to_date
+    days = logs.list_days(session, subject, first, last).items
     measurements = [
-        m for m in logs.list_measurements(session, subject).items if _within(m.date, from_, to)
+        m for m in logs.list_measurements(session, subject).items if window.holds(m.date)
     ]
-    estimates = recommending.list_estimates(session, subject, from_, to).items
+    estimates = recommending.list_estimates(session, subject, first, last).items
     bundle = fhir.export_bundle(subject, days, measurements, estimates)
     return Response(json.dumps(bundle, separators=(",", ":")), media_type=fhir.FHIR_JSON)
-
-
-def _within(day: date, first: date | None, last: date | None) -> bool:
-    return (first is None or day >= first) and (last is None or day <= last)
 
 
 @router.post(

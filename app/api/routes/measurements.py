@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Depends, Response, status
 from fastapi.responses import JSONResponse
 
-from app.api.listing import HISTORY_PAGE_DEFAULT, Limit, Offset
+from app.api.listing import PageDep
 from app.api.responses import replay_response
 from app.deps import (
     AllocatorDep,
@@ -67,10 +67,7 @@ def create_measurement(
     responses=problems(*AUTH, 404, 422),
 )
 def list_measurements(
-    subject: OwnedSubjectDep,
-    session: SessionDep,
-    limit: Limit = HISTORY_PAGE_DEFAULT,
-    offset: Offset = 0,
+    subject: OwnedSubjectDep, session: SessionDep, page: PageDep
 ) -> Page[MeasurementRead]:
     """In date order, one page."""
-    return logs.list_measurements(session, subject, limit, offset)
+    return logs.list_measurements(session, subject, page.limit, page.offset)

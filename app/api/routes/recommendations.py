@@ -2,21 +2,10 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Request
+from fastapi import APIRouter, Depends
 from fastapi.responses import Response
 
-from app.api.listing import (
-    CSV_RESPONSE,
-    HISTORY_PAGE_DEFAULT,
-    Format,
-    FromDate,
-    Limit,
-    Offset,
-    ToDate,
-    csv_response,
-    page_of,
-    wants_csv,
-)
+from app.api.listing import CSV_RESPONSE, HistoryDep, csv_response, page_of
 from app.deps import AllocatorDep, SessionDep, SubjectDep, get_principal
 from app.schemas.common import Page
 from app.schemas.estimate import RecommendationRead, ReferencePoint
@@ -51,20 +40,15 @@ def get_recommendation(
     responses={**CSV_RESPONSE, **problems(*AUTH, 404, 422)},
 )
 def list_recommendations(
-    request: Request,
-    subject: SubjectDep,
-    session: SessionDep,
-    from_: FromDate = None,
-    to: ToDate = None,
-    limit: Limit = HISTORY_PAGE_DEFAULT,
-    offset: Offset = 0,
-    format_: Format = None,
+    subject: SubjectDep, session: SessionDep, query: HistoryDep
 ) -> Page[RecommendationRead] | Response:
     """In date and version order; one page, or every record in [from, to] as CSV."""
-    if wants_csv(request, format_):
-        every = recommending.list_recommendations(session, subject, from_, to)
+    if query.csv:
+        every = recommending.list_recommendations(session, subject, query.from_date, query.to_date)
         return csv_response(every.items, RecommendationRead, "recommendations.csv")
-    return recommending.list_recommendations(session, subject, from_, to, limit, offset)
+    return recommending.list_recommendations(
+        session, subject, query.from_date, query.to_date, query.limit, query.offset
+    )
 
 
 @router.get(
@@ -74,19 +58,12 @@ def list_recommendations(
     responses={**CSV_RESPONSE, **problems(*AUTH, 404, 422)},
 )
 def list_reference(
-    request: Request,
-    subject: SubjectDep,
-    session: SessionDep,
-    from_: FromDate = None,
-    to: ToDate = None,
-    limit: Limit = HISTORY_PAGE_DEFAULT,
-    offset: Offset = 0,
-    format_: Format = None,
+    subject: SubjectDep, session: SessionDep, query: HistoryDep
 ) -> Page[ReferencePoint] | Response:
     """The cubic reference of the current plan version (held at the target after its date),
     by default from the plan's start to its target date; ``day`` counts from the baseline.
     One page, or every point as CSV."""
-    points = recommending.reference(session, subject, from_, to)
-    if wants_csv(request, format_):
+    points = recommending.reference(session, subject, query.from_date, query.to_date)
+    if query.csv:
         return csv_response(points, ReferencePoint, "reference.csv")
-    return page_of(points, limit, offset)
+    return page_of(points, query.limit, query.offset)

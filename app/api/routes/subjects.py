@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Header, Query, Response, status
 from fastapi.responses import JSONResponse
 
-from app.api.listing import HISTORY_PAGE_DEFAULT, Limit, Offset
+from app.api.listing import PageDep
 from app.api.responses import replay_response
 from app.deps import (
     ClinicianDep,
@@ -113,14 +113,11 @@ def list_subjects(
     responses=problems(*AUTH, 404, 422),
 )
 def list_audit(
-    subject: OwnedSubjectDep,
-    session: SessionDep,
-    limit: Limit = HISTORY_PAGE_DEFAULT,
-    offset: Offset = 0,
+    subject: OwnedSubjectDep, session: SessionDep, page: PageDep
 ) -> Page[AuditEntryRead]:
     """Every write of the subject, oldest first: who, what and when (ids and dates, never
     health values); one page."""
-    return auth.audit_trail(session, subject, limit, offset)
+    return auth.audit_trail(session, subject, page.limit, page.offset)
 
 
 @router.get(

@@ -9,7 +9,7 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Path, Query, Response, status
 from fastapi.responses import JSONResponse
 
-from app.api.listing import HISTORY_PAGE_DEFAULT, Limit, Offset
+from app.api.listing import PageDep
 from app.api.responses import replay_response
 from app.deps import (
     AdminDep,
@@ -63,14 +63,9 @@ def create_principal(
     response_model=Page[PrincipalRead],
     responses=problems(*AUTH, 422),
 )
-def list_principals(
-    admin: AdminDep,
-    session: SessionDep,
-    limit: Limit = HISTORY_PAGE_DEFAULT,
-    offset: Offset = 0,
-) -> Page[PrincipalRead]:
+def list_principals(admin: AdminDep, session: SessionDep, page: PageDep) -> Page[PrincipalRead]:
     """Admins, clinicians and devices, oldest first; one page."""
-    return auth.list_principals(session, limit, offset)
+    return auth.list_principals(session, page.limit, page.offset)
 
 
 @router.get(
@@ -82,14 +77,13 @@ def list_principals(
 def list_tokens(
     admin: AdminDep,
     session: SessionDep,
+    page: PageDep,
     principal_id: Annotated[
         uuid.UUID | None, Query(description="Only this principal's tokens")
     ] = None,
-    limit: Limit = HISTORY_PAGE_DEFAULT,
-    offset: Offset = 0,
 ) -> Page[TokenRead]:
     """Oldest first, revoked and expired ones too; never a secret or its hash."""
-    return auth.list_tokens(session, principal_id, limit, offset)
+    return auth.list_tokens(session, principal_id, page.limit, page.offset)
 
 
 @router.post(
