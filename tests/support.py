@@ -1,8 +1,11 @@
-"""Request helpers shared by the API tests."""
+"""Helpers shared by the tests: requests to the API, and what importing a package loads."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import uuid
+from collections.abc import Sequence
 from datetime import UTC, date, datetime, timedelta
 from typing import Any
 
@@ -73,3 +76,31 @@ def assert_problem(response: Any, status: int, type_: str) -> dict[str, Any]:
 
 def error_locs(body: dict[str, Any]) -> list[list[str | int]]:
     return [error["loc"] for error in body.get("errors", [])]
+
+
+def modules_loaded_by(package: str, watched: Sequence[str]) -> list[str]:
+    """The ``watched`` modules that importing ``package`` and each of its modules loads.
+
+    Imports in a fresh interpreter, so what the test process has loaded does not count.
+
+    Parameters
+    ----------
+    package : str
+        A package's dotted name, e.g. ``app.core``.
+    watched : Sequence[str]
+        Dotted names of modules it must not load.
+
+    Returns
+    -------
+    list[str]
+        The watched modules found in ``sys.modules`` afterwards, in the order given.
+    """
+    code = (
+        "import sys, pkgutil, importlib\n"
+        f"package = importlib.import_module({package!r})\n"
+        "for m in pkgutil.iter_modules(package.__path__):\n"
+        f"    importlib.import_module({package!r} + '.' + m.name)\n"
+        f"print(','.join(m for m in {tuple(watched)!r} if m in sys.modules))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return [name for name in out.stdout.strip().split(",") if name]

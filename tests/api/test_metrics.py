@@ -3,8 +3,6 @@ observer replays and allocator solves timed, recommendations issued counted by s
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from datetime import date, timedelta
 from typing import Any
 
@@ -14,7 +12,7 @@ from prometheus_client.parser import text_string_to_metric_families
 
 from app.metrics import build_metrics
 from app.services import instruments
-from tests.support import bearer
+from tests.support import bearer, modules_loaded_by
 
 
 def _samples(client: TestClient) -> dict[str, list[Any]]:
@@ -148,13 +146,6 @@ def test_figures_outside_a_request_are_dropped_and_apps_keep_their_own() -> None
 
 
 def test_the_use_cases_load_no_metrics_or_web_code() -> None:
-    code = (
-        "import sys, pkgutil, importlib, app.services\n"
-        "for m in pkgutil.iter_modules(app.services.__path__):\n"
-        "    importlib.import_module('app.services.' + m.name)\n"
-        "bad = [m for m in ('prometheus_client', 'app.metrics', 'app.api', 'app.deps',"
-        " 'app.main') if m in sys.modules]\n"
-        "print(','.join(bad))\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "", f"app.services pulled in: {out.stdout.strip()}"
+    watched = ("prometheus_client", "app.metrics", "app.api", "app.deps", "app.main")
+    loaded = modules_loaded_by("app.services", watched)
+    assert loaded == [], f"app.services pulled in: {loaded}"
