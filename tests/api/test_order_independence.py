@@ -102,3 +102,37 @@ def test_an_unlogged_intake_is_not_read_as_zero_nor_as_the_recommendation(
     assert morning9["inputs_assumed"]
     assert abs(morning9["fat_mass_kg"] - morning6["fat_mass_kg"]) < 0.05
     assert abs(morning9["intake_bias_kcal"]) < 200.0
+
+
+def test_advice_follows_the_advice_issued_the_day_before(
+    client: TestClient, clinician_token: str
+) -> None:
+    """Decision 0022: an issued recommendation is a stored input of the next one. The same logs
+    written in date order (advice issued every day, each from the one before) and latest day
+    first (no advice before day 5's) give the same estimates, different advice for day 5, and so
+    different advice for day 6; what differs is exactly what was issued before."""
+    auth = bearer(clinician_token)
+    logs = {
+        k: {"weight_kg": round(100.0 - 0.1 * k, 2), "energy_intake_kcal": 2900.0,
+            "activity_delta": 1.0}
+        for k in range(6)
+    }  # fmt: skip
+    advice = []
+    for order in ([0, 1, 2, 3, 4], [4, 0, 1, 2, 3]):
+        sid, base_date = _subject(client, clinician_token)
+        for k in [*order, 5]:
+            d = (base_date + timedelta(days=k)).isoformat()
+            r = client.put(f"/v1/subjects/{sid}/days/{d}", json=logs[k], headers=auth)
+            assert r.status_code == 200, r.text
+        r = client.get(f"/v1/subjects/{sid}/recommendations", headers=auth)
+        assert r.status_code == 200, r.text
+        newest = {item["date"]: item for item in r.json()["items"]}  # in version order
+        advice.append((newest, _estimates(client, clinician_token, sid)))
+    (dated, dated_estimates), (latest_first, latest_first_estimates) = advice
+    assert dated_estimates == latest_first_estimates
+    day = [(base_date + timedelta(days=k)).isoformat() for k in (2, 5, 6)]
+    assert day[0] in dated
+    assert day[0] not in latest_first  # no advice before day 5's
+    for d in day[1:]:
+        # the rails and the change penalty hold each day near the advice before it
+        assert abs(dated[d]["energy_intake_kcal"] - latest_first[d]["energy_intake_kcal"]) > 50, d
