@@ -99,3 +99,34 @@ def test_infeasible_days_agree_with_the_closed_form(allocator: Allocator, case: 
 @given(instances())
 def test_any_day_agrees_with_the_closed_form(allocator: Allocator, case: Case) -> None:
     _check(allocator, *case)
+
+
+@settings(max_examples=scaled(60))
+@given(instances(), st.data())
+def test_days_with_a_slope_floor_and_smoothing_agree_with_the_closed_form(
+    allocator: Allocator, case: Case, data: st.DataObject
+) -> None:
+    # the advice's own form: the change penalty, and the weekly cap's half-plane with a row of
+    # its own placed anywhere across (or beyond) the box's reach
+    from app.core.allocation import SlopeFloor, Smoothing
+
+    a, b, u_bar, limits = case
+    c = np.array([data.draw(st.floats(3e-5, 1.5e-4)), -data.draw(st.floats(5e-3, 2.5e-2))])
+    lo = float(c @ [limits.ei_min, limits.delta_max])
+    hi = float(c @ [limits.ei_max, limits.delta_min])
+    floor = SlopeFloor((float(c[0]), float(c[1])), lo + (hi - lo) * data.draw(st.floats(-0.2, 1.2)))
+    smoothing = None
+    if data.draw(st.booleans()):
+        prev = (data.draw(st.floats(limits.ei_min, limits.ei_max)),
+                data.draw(st.floats(limits.delta_min, limits.delta_max)))  # fmt: skip
+        smoothing = Smoothing(prev, (200.0, 2e6), 0.05)
+    exact = solve_closed_form(a, b, u_bar, limits, smoothing=smoothing, floor=floor)
+    result = allocator.solve(a, b, u_bar, limits, smoothing, floor)
+    assert abs(result.energy_intake - exact.energy_intake) <= ACCEPT_EI, (result, exact)
+    assert abs(result.delta - exact.delta) <= ACCEPT_DELTA, (result, exact)
+    for r in (result, exact):
+        assert limits.ei_min <= r.energy_intake <= limits.ei_max
+        assert limits.delta_min <= r.delta <= limits.delta_max
+    if hi >= floor.value + 1e-6:  # the floor within reach: no advice below it
+        for r in (result, exact):
+            assert float(c @ r.u) >= floor.value - 1e-6, (r, floor)
