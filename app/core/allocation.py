@@ -45,7 +45,10 @@ mass lost over the next week no faster than a cap), with its own row ``c``. Of a
 whose solution without a half-plane lies outside it, the solution with it lies on its edge; so
 the day is solved as before and, only if that input falls below the floor, again on the line
 ``c . u = v`` (the line's point within the box closest to it, when the floor is out of the box's
-reach), the form's objective unchanged.
+reach), the form's objective unchanged. On that line one dimension is left, a scalar quadratic
+minimised exactly (``_on_floor_closed_form``): an interior-point solve of it resolves the
+position along the line only to about the square root of its tolerance when the penalty's
+part that the line fixes is large (0.5 kcal/day off on a day whose floor row is the demand's).
 """
 
 from __future__ import annotations
@@ -871,8 +874,6 @@ class Allocator:
         self._z_mid = cp.Parameter(2, name="z_mid")
         self._z_half = cp.Parameter(2, nonneg=True, name="z_half")
         self._soft_scale = cp.Parameter(nonneg=True, name="soft_scale")
-        self._floor_row = cp.Parameter(2, name="floor_row")
-        self._floor_rhs = cp.Parameter(name="floor_rhs")
 
         # Parameters multiply only parameter-free expressions (DPP); the objective has none.
         # (cvxpy re-exports its atoms by a star import that strict mypy does not follow, hence
@@ -895,12 +896,6 @@ class Allocator:
             cp.Minimize(self._soft_scale * penalised),
             [self._row @ self._z - self._slack == self._rhs, *box],
         )
-        # the soft form on a floor's line (module notes: Floor)
-        self._on_floor = cp.Problem(
-            cp.Minimize(self._soft_scale * penalised),
-            [self._row @ self._z - self._slack == self._rhs,
-             self._floor_row @ self._z == self._floor_rhs, *box],
-        )  # fmt: skip
         if not all(p.is_dpp() for p in self._forms):  # a programming error, not input
             raise RuntimeError("allocation problems must be DPP")
 
@@ -910,14 +905,11 @@ class Allocator:
         with self._lock:
             self._assign(inst)
             self._run(self._soft)  # compiles the soft form
-            self._set(self._floor_row, inst.row)
-            self._set(self._floor_rhs, inst.rhs)
-            self._run(self._on_floor)  # compiles the floor's form
             self._direct = self._compile_direct()
 
     @property
-    def _forms(self) -> tuple[cp.Problem, cp.Problem, cp.Problem]:
-        return self._hard, self._soft, self._on_floor
+    def _forms(self) -> tuple[cp.Problem, cp.Problem]:
+        return self._hard, self._soft
 
     def _compile_direct(self) -> dict[int, _CompiledClarabel] | None:
         """Clarabel on cvxpy's compiled data for both forms, if it reproduces ``problem.solve``
@@ -940,8 +932,7 @@ class Allocator:
 
     @property
     def is_dpp(self) -> bool:
-        """Whether the hard, the soft and the floor's problem are DPP (always True once
-        constructed)."""
+        """Whether both the hard and the soft problem are DPP (always True once constructed)."""
         return all(p.is_dpp() for p in self._forms)
 
     @property
@@ -1005,7 +996,8 @@ class Allocator:
         -----
         If Clarabel fails for any reason other than infeasibility (a ``NumericalError`` on a box
         that is almost a point: an activity range of zero width and an intake range of a few
-        thousandths of a kcal), the exact closed form answers instead, with ``solver_status``
+        thousandths of a kcal), or ends ``optimal_inaccurate`` (a feasible day's slope then met
+        only to 2e-9 kg/day), the exact closed form answers instead, with ``solver_status``
         ``"closed_form"``.
         """
         if smoothing is not None:
@@ -1024,29 +1016,20 @@ class Allocator:
                 except SolverFailure:
                     result = solve_closed_form(A, b, u_bar, limits, self.weights,
                                                penalty=self.penalty)  # fmt: skip
+        if result.inaccurate:  # Clarabel's "almost solved" (or a failed polish): exact instead
+            result = solve_closed_form(A, b, u_bar, limits, self.weights, penalty=self.penalty,
+                                       smoothing=smoothing)  # fmt: skip
         line = _floor_line(inst, floor)
         if line is None or not _below(line, inst.scaled(result.u)):
             return result
         return self._solve_on_floor(inst, line, 0.0 if inst.degenerate else weight)
 
-    def _solve_on_floor(self, inst: _Instance, line: _FloorLine, weight: float) -> AllocationResult:
-        """The day's form on the floor's line ``c . z = s`` (exact answer if Clarabel fails)."""
-        exact = _on_floor_closed_form(inst, line, weight)
-        with self._lock:
-            self._assign(inst, weight)
-            # the objective scaled to bring the multipliers to O(1), as for a saturated day
-            self._set(self._soft_scale, 1.0 / (1.0 + weight * abs(float(inst.row @ exact)
-                                                                - inst.rhs)))  # fmt: skip
-            self._set(self._floor_row, line.row)
-            self._set(self._floor_rhs, line.rhs)
-            try:
-                status, z = self._run(self._on_floor)
-            except SolverFailure:
-                status, z = "closed_form", None
-        if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or z is None:
-            status, z = "closed_form", exact
-        held = _result(inst, inst.to_u(z), "ok" if line.reachable else "saturated", status,
-                       inaccurate=status == cp.OPTIMAL_INACCURATE)  # fmt: skip
+    @staticmethod
+    def _solve_on_floor(inst: _Instance, line: _FloorLine, weight: float) -> AllocationResult:
+        """The day's form on the floor's line: one dimension left, minimised exactly (module
+        notes: Floor)."""
+        u = inst.to_u(_on_floor_closed_form(inst, line, weight))
+        held = _result(inst, u, "ok" if line.reachable else "saturated", "closed_form")
         return replace(held, floor_active=True)
 
     def _solve_prepared(self, inst: _Instance) -> AllocationResult:

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, given, note, settings
 from hypothesis import strategies as st
 
 from app.core.allocation import AllocationLimits, Allocator, FloatArray, solve_closed_form
@@ -122,6 +122,7 @@ def test_days_with_a_slope_floor_and_smoothing_agree_with_the_closed_form(
         smoothing = Smoothing(prev, (200.0, 2e6), 0.05)
     exact = solve_closed_form(a, b, u_bar, limits, smoothing=smoothing, floor=floor)
     result = allocator.solve(a, b, u_bar, limits, smoothing, floor)
+    note(repr((a.tolist(), b, u_bar.tolist(), limits, floor, smoothing)))
     assert abs(result.energy_intake - exact.energy_intake) <= ACCEPT_EI, (result, exact)
     assert abs(result.delta - exact.delta) <= ACCEPT_DELTA, (result, exact)
     for r in (result, exact):
