@@ -77,7 +77,9 @@ FIELD_DOCS: dict[str, str] = {
     "recommendation": "The next recommendation (null while the subject has no plan)",
     "reference_kg": "The plan's reference value for that morning (kg)",
     "request_id": "The request's id, also in the X-Request-ID header",
-    "residual_slope_kg_per_day": "The slope the bounds could not deliver (kg/day; 0 when met)",
+    "residual_slope_kg_per_day": "The advised input's slope minus the slope the feedback law "
+    "asked (kg/day): the change penalty moves the advice a share of the way each day, and the "
+    "bounds and safety limits may hold it",
     "role": "admin, clinician or device",
     "schedule": "Intake and activity, piecewise constant from each item's from_day",
     "sex": "female or male",
