@@ -27,12 +27,16 @@ COPY app ./app
 # numpy's, scipy's) and pip and setuptools. (Stripping the shared libraries would save 80 MB
 # more but breaks the ones auditwheel patched: numpy's OpenBLAS no longer loads.)
 # Also the C sources and headers wheels carry for building against them (numpy's, scipy's) and
-# the FHIR STU3 models (the service speaks R4 through fhir.resources' R4B models; decision 0024).
+# the FHIR STU3 and R5 models (the service speaks R4 through fhir.resources' R4B models, which
+# import nothing from the R5 modules at the package's top; decision 0024).
 RUN /opt/venv/bin/pip install --quiet --no-deps . \
     && find /opt/venv/lib -depth -type d -name tests -exec rm -rf {} + \
     && find /opt/venv/lib \( -name '*.h' -o -name '*.c' -o -name '*.cpp' -o -name '*.pyx' \
        -o -name '*.pxd' \) -type f -delete \
     && rm -rf /opt/venv/lib/python3.11/site-packages/fhir/resources/STU3 \
+       /opt/venv/lib/python3.11/site-packages/fhir/resources/__pycache__ \
+    && find /opt/venv/lib/python3.11/site-packages/fhir/resources -maxdepth 1 -name '*.py' \
+       ! -name '__init__.py' -delete \
     && /opt/venv/bin/pip uninstall --quiet --yes pip setuptools
 # The runtime's whole root file system: the interpreter, the venv, a shell, and the shared
 # libraries they load, nothing more (no package manager, no pip, no compiler).
