@@ -1004,10 +1004,12 @@ class Allocator:
             w, centre = smoothing.apply(np.square(self._sqrt_w), u_bar)
             inst = _prepare(A, b, centre, limits, np.sqrt(w))
             weight = smoothing.tracking
-            result = self._solve_smoothed(inst, smoothing.tracking, _floor_line(inst, floor))
+            line = _floor_line(inst, floor)
+            result = self._solve_smoothed(inst, smoothing.tracking, line)
         else:
             inst = _prepare(A, b, u_bar, limits, self._sqrt_w)
             weight = self.penalty
+            line = _floor_line(inst, floor)
             if inst.degenerate:
                 result = _degenerate_result(inst)
             else:
@@ -1017,9 +1019,8 @@ class Allocator:
                     result = solve_closed_form(A, b, u_bar, limits, self.weights,
                                                penalty=self.penalty)  # fmt: skip
         if result.inaccurate:  # Clarabel's "almost solved" (or a failed polish): exact instead
-            result = solve_closed_form(A, b, u_bar, limits, self.weights, penalty=self.penalty,
-                                       smoothing=smoothing)  # fmt: skip
-        line = _floor_line(inst, floor)
+            return solve_closed_form(A, b, u_bar, limits, self.weights, penalty=self.penalty,
+                                     smoothing=smoothing, floor=floor)  # fmt: skip
         if line is None or not _below(line, inst.scaled(result.u)):
             return result
         return self._solve_on_floor(inst, line, 0.0 if inst.degenerate else weight)
