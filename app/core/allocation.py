@@ -681,6 +681,12 @@ def solve_closed_form(
         return result
     assert line is not None
     weight = 0.0 if inst.degenerate else penalty if smoothing is None else smoothing.tracking
+    return _solve_on_floor(inst, line, weight)
+
+
+def _solve_on_floor(inst: _Instance, line: _FloorLine, weight: float) -> AllocationResult:
+    """The day's form on the floor's line: one dimension left, minimised exactly (module notes:
+    Floor); ok when the floor is within the box's reach, else saturated."""
     u = inst.to_u(_on_floor_closed_form(inst, line, weight))
     held = _result(inst, u, "ok" if line.reachable else "saturated", "closed_form")
     return replace(held, floor_active=True)
@@ -1023,15 +1029,7 @@ class Allocator:
                                      smoothing=smoothing, floor=floor)  # fmt: skip
         if line is None or not _below(line, inst.scaled(result.u)):
             return result
-        return self._solve_on_floor(inst, line, 0.0 if inst.degenerate else weight)
-
-    @staticmethod
-    def _solve_on_floor(inst: _Instance, line: _FloorLine, weight: float) -> AllocationResult:
-        """The day's form on the floor's line: one dimension left, minimised exactly (module
-        notes: Floor)."""
-        u = inst.to_u(_on_floor_closed_form(inst, line, weight))
-        held = _result(inst, u, "ok" if line.reachable else "saturated", "closed_form")
-        return replace(held, floor_active=True)
+        return _solve_on_floor(inst, line, 0.0 if inst.degenerate else weight)
 
     def _solve_prepared(self, inst: _Instance) -> AllocationResult:
         with self._lock:
