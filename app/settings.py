@@ -54,6 +54,10 @@ class Settings(BaseSettings):
     # safety limits of every recommendation (decision 0022), passed to the core as plain values
     clinical_floor_kcal: float = Field(default=1200.0, ge=0, le=3000)
     max_weekly_loss_fraction: float = Field(default=0.01, gt=0, le=0.05)
+    # a stretch of more days than this with nothing logged is a gap: the plan is re-planned
+    # from the first day back and advice for a day this far past the latest log is stale
+    # (decision 0033)
+    replan_gap_days: int = Field(default=7, ge=1, le=365)
 
 
 @lru_cache

@@ -108,7 +108,8 @@ MODEL_FIELD_DOCS: dict[str, str] = {
     "Health.status": "ok: the process answers",
     "Ready.status": "ok: the service can take requests",
     "RecommendationRead.status": "ok; saturated (the bounds cannot deliver the planned slope: "
-    "see residual_slope_kg_per_day); insufficient_data (too little logged to steer)",
+    "see residual_slope_kg_per_day); insufficient_data (too little logged to steer); stale "
+    "(nothing logged for longer than the gap limit: what was last told is held)",
     "RecommendationRead.version": "Version for this date: a new log issues a new version",
     "PlanRead.version": "Plan version: every plan change makes a new one",
     "Problem.status": "The HTTP status code",

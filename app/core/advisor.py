@@ -29,7 +29,7 @@ from app.core.trajectory import CubicReference
 
 Controller = Literal["tdc", "switching", "allocation_fl", "allocation_smc"]
 Output = Literal["body_mass", "fat_mass"]
-Status = Literal["ok", "saturated", "insufficient_data"]
+Status = Literal["ok", "saturated", "insufficient_data", "stale"]
 S = TypeVar("S")
 
 
@@ -61,7 +61,9 @@ class SafetyRails:
     ``insufficient_data`` (inputs held instead of a new command). ``clinical_floor`` (kcal/day)
     is the lowest intake ever advised, whatever the plan's bounds; ``max_weekly_loss`` the
     largest planned loss of body mass per week as a share of the body mass (the allocation
-    controllers never ask for a faster one).
+    controllers never ask for a faster one). ``replan_gap_days``: more days than this with
+    nothing logged are a gap; advice for a day that far past the latest log is ``stale``
+    (inputs held) and the plan restarts from the first day back (decision 0033).
     """
 
     max_ei_step: float = 300.0
@@ -69,6 +71,7 @@ class SafetyRails:
     stale_weight_days: int = 7
     clinical_floor: float = 1200.0
     max_weekly_loss: float = 0.01
+    replan_gap_days: int = 7
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.clinical_floor) and self.clinical_floor >= 0):
@@ -83,6 +86,8 @@ class SafetyRails:
             raise ParameterError("max_delta_step", f"must be > 0, got {self.max_delta_step!r}")
         if self.stale_weight_days < 1:
             raise ParameterError("stale_weight_days", "must be >= 1")
+        if self.replan_gap_days < 1:
+            raise ParameterError("replan_gap_days", "must be >= 1")
 
 
 DEFAULT_CHANGE_WEIGHTS: tuple[float, float] = (200.0, 2e6)
@@ -172,6 +177,9 @@ class AdviceInputs:
         (EI, delta) advised for the day before, if any: the allocation controllers' daily rails
         and change penalty start from it (a subject who under-logs is not walked down to the
         floor by his own logs); else from ``previous_inputs``.
+    last_logged : int or None
+        The latest day with any log or measurement before the advised morning (None: the
+        morning before it, as when advice follows the latest log).
     """
 
     estimate: StateEstimate
@@ -180,6 +188,7 @@ class AdviceInputs:
     last_weighed: int | None
     previous_inputs: tuple[float, float]
     previous_advice: tuple[float, float] | None = None
+    last_logged: int | None = None
 
 
 def output_of(output: Output, estimate: StateEstimate) -> float:
@@ -289,6 +298,11 @@ def advise_from(
     yd = ref.value(day) if plan.controller != "switching" else ref.y1
     e = y - yd
     last_weighed = inputs.last_weighed
+    gap = None if inputs.last_logged is None else day - inputs.last_logged - 1
+    if gap is not None and gap > plan.rails.replan_gap_days:
+        # nothing logged for longer than a gap: what the subject was last told is held
+        held_ei, held_delta = inputs.previous_advice or inputs.previous_inputs
+        return _held(day, held_ei, held_delta, est, yd, y, plan, "stale")
     stale = last_weighed is None or day - last_weighed > plan.rails.stale_weight_days
     if stale or day < plan.start_day:
         return _held(day, prev_ei, prev_delta, est, yd, y, plan, "insufficient_data")

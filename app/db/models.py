@@ -28,7 +28,7 @@ ROLES = ("admin", "clinician", "device")
 SEXES = ("female", "male")
 OUTPUTS = ("body_mass", "fat_mass")
 CONTROLLERS = ("allocation_fl", "allocation_smc", "tdc", "switching")
-RECOMMENDATION_STATUSES = ("ok", "saturated", "insufficient_data")
+RECOMMENDATION_STATUSES = ("ok", "saturated", "insufficient_data", "stale")
 # a measurement's standing (decision 0031): accepted and confirmed ones feed the estimates,
 # held and rejected ones do not
 MEASUREMENT_STATUSES = ("accepted", "held", "confirmed", "rejected")
@@ -210,6 +210,10 @@ class Plan(Base):
     ei_change_weight: Mapped[float | None] = mapped_column(Double)
     delta_change_weight: Mapped[float | None] = mapped_column(Double)
     max_lean_fraction_of_loss: Mapped[float | None] = mapped_column(Double)
+    # the morning the version's reference starts (None: made before migration 0015; version 1
+    # starts on the baseline day, later ones on their creation day); a version re-planned
+    # after a gap starts on the first day back (decision 0033)
+    starts_on: Mapped[date | None]
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 

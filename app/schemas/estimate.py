@@ -155,7 +155,7 @@ class BoundsInForce(ReadModel):
     activity_delta: Interval
 
 
-RecommendationStatus = Literal["ok", "saturated", "insufficient_data"]
+RecommendationStatus = Literal["ok", "saturated", "insufficient_data", "stale"]
 # the plan's four bounds, then the safety limits (decision 0022)
 ActiveBound = Literal[
     "ei_min",

@@ -371,6 +371,8 @@ class Window:
     uncertainty: list[dict[str, Any]] = field(default_factory=list)
     # (EI, delta) advised for the day before the advised one, if any (decision 0022)
     previous_advice: tuple[float, float] | None = None
+    # the latest day logged when the advised day is later than the day after it (decision 0033)
+    last_logged: int | None = None
 
     @property
     def advised_day(self) -> int:
@@ -430,8 +432,10 @@ def replay(
     plan: models.Plan | None,
     from_date: date,
     known: KnownLogs | None = None,
+    through: int | None = None,
 ) -> Window:
-    """Re-run the observer from ``from_date`` through the advised day; reads only. The window
+    """Re-run the observer from ``from_date`` through the advised day (``through`` when that is
+    later: the days after the latest log run unlogged); reads only. The window
     holds the rows that replace the stored estimates: :func:`store` (or :func:`issue`, with the
     recommendation) writes them.
 
@@ -451,6 +455,8 @@ def replay(
     measurements = core_measurements(subject, measurement_rows)
     logs = _day_inputs_from(session, subject, resume, log_rows)
     advised = _advised_day(session, subject, resume, logs, measurements)
+    if through is not None:
+        advised = max(advised, through)
     prior = prior_of(subject, measurements) if resume.filter_state is None else None
     estimates, filtered = filtered_replay(
         model, logs, measurements, advised, resume.estimate, resume.filter_state, prior
@@ -743,7 +749,14 @@ def plan_start_day(subject: models.Subject, plan: models.Plan, last: int) -> int
     return max(0, min(_plan_day(subject, plan), last))
 
 
+def plan_start_date(subject: models.Subject, plan: models.Plan) -> date:
+    """The morning the plan version's reference starts (before any clamp to the data)."""
+    return date_of(subject, _plan_day(subject, plan))
+
+
 def _plan_day(subject: models.Subject, plan: models.Plan) -> int:
+    if plan.starts_on is not None:
+        return day_index(subject, plan.starts_on)
     start_date = subject.baseline_date if plan.version == 1 else plan.created_at.date()
     return day_index(subject, start_date)
 
@@ -773,15 +786,24 @@ def _change_weights(plan: models.Plan) -> tuple[float, float] | None:
     return (plan.ei_change_weight, plan.delta_change_weight)
 
 
+def safety_rails() -> advisor.SafetyRails:
+    """The safety limits every plan is advised under."""
+    return _rails()
+
+
 def _rails() -> advisor.SafetyRails:
     """The safety limits from the settings (decision 0022)."""
     settings = get_settings()
-    return _rails_of(settings.clinical_floor_kcal, settings.max_weekly_loss_fraction)
+    return _rails_of(
+        settings.clinical_floor_kcal, settings.max_weekly_loss_fraction, settings.replan_gap_days
+    )
 
 
 @lru_cache(maxsize=16)
-def _rails_of(floor: float, weekly: float) -> advisor.SafetyRails:
-    return advisor.SafetyRails(clinical_floor=floor, max_weekly_loss=weekly)
+def _rails_of(floor: float, weekly: float, gap_days: int = 7) -> advisor.SafetyRails:
+    return advisor.SafetyRails(
+        clinical_floor=floor, max_weekly_loss=weekly, replan_gap_days=gap_days
+    )
 
 
 @lru_cache(maxsize=4096)
@@ -869,6 +891,26 @@ def current_recommendation(
     return issue(session, subject, advise(subject, allocator, window), window)
 
 
+def recommendation_on(
+    session: Session, subject: models.Subject, allocator: Allocator | None, day: int
+) -> dict[str, Any]:
+    """The recommendation for ``day``, later than the day after the latest log (decision
+    0033): the days between run unlogged, what the subject was last told stands for the day
+    before, and more than the gap limit after the latest log it is ``stale``. The estimates of
+    those days are not stored (the next log changes them). Callers hold the write lock."""
+    plan = repository.current_plan(session, subject.id)
+    if plan is None:
+        raise LookupError("subject has no plan")
+    advised = last_day(session, subject)
+    window = replay(session, subject, plan, date_of(subject, advised), through=day)
+    window.pending, window.drop_from = [], None
+    told = repository.latest_recommendation_before(session, subject.id, date_of(subject, day))
+    if window.previous_advice is None and told is not None:
+        window.previous_advice = (told.energy_intake_kcal, told.activity_delta)
+    window.last_logged = advised - 1
+    return issue(session, subject, advise(subject, allocator, window), window)
+
+
 def advise(subject: models.Subject, allocator: Allocator | None, window: Window) -> dict[str, Any]:
     """The column values of the recommendation for the day after ``window``'s advised morning,
     computed without the database (:func:`issue` stores them); LookupError without a plan."""
@@ -885,6 +927,7 @@ def advise(subject: models.Subject, allocator: Allocator | None, window: Window)
         last_weighed=window.last_weighed,
         previous_inputs=window.previous_inputs,
         previous_advice=window.previous_advice,
+        last_logged=window.last_logged,
     )
     bias = window.bias
     fingerprint = _fingerprint(plan, spec, inputs, bias)

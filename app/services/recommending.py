@@ -19,7 +19,7 @@ from app.errors import NotFound, ValidationProblem
 from app.schemas.common import Page
 from app.schemas.estimate import EstimateRead, RecommendationRead, ReferencePoint
 from app.schemas.forecast import SubjectForecastRequest, SubjectForecastResponse
-from app.services import estimation, forecasting
+from app.services import estimation, forecasting, logs
 
 
 def list_estimates(
@@ -79,14 +79,33 @@ def reference(
     ]
 
 
-def current(session: Session, subject: Subject, allocator: Allocator) -> RecommendationRead:
-    """The next day's recommendation: the stored record, or a new version issued and committed.
+def current(
+    session: Session, subject: Subject, allocator: Allocator, on: date | None = None
+) -> RecommendationRead:
+    """The recommendation for ``on`` (default: the day after the latest log): the stored record,
+    or a new version issued and committed. ``on`` before the day after the latest log is a 422
+    (past advice is in the history); after it, the advice is for ``on`` and says ``stale`` once
+    nothing was logged for more than the gap limit (decision 0033).
 
     A read may issue a record, so it runs in a write transaction under the subject's lock.
     """
     with write_transaction(session, subject):
         try:
-            rec = estimation.current_recommendation(session, subject, allocator)
+            advised = estimation.last_day(session, subject)
+            day = advised if on is None else estimation.day_index(subject, on)
+            if day < advised:
+                first = estimation.date_of(subject, advised).isoformat()
+                raise ValidationProblem.single(
+                    ["query", "date"],
+                    f"advice is issued from {first}, the day after the latest log; earlier "
+                    "advice is in GET .../recommendations",
+                )
+            if on is not None and day > advised:
+                logs.check_date(subject, on, ["query", "date"])
+            if day == advised:
+                rec = estimation.current_recommendation(session, subject, allocator)
+            else:
+                rec = estimation.recommendation_on(session, subject, allocator, day)
         except LookupError as exc:
             raise NotFound("The subject has no plan.") from exc
     return RecommendationRead.model_validate(rec)

@@ -127,7 +127,7 @@ def test_operation_ids_name_the_generated_functions(
 def test_enums_are_generated_as_enums(client_package: ModuleType) -> None:
     status = _model(client_package, "RecommendationReadStatus")
     assert issubclass(status, Enum)
-    assert {member.value for member in status} == {"ok", "saturated", "insufficient_data"}
+    assert {member.value for member in status} == {"ok", "saturated", "insufficient_data", "stale"}
     controller = _model(client_package, "PlanInController")
     assert issubclass(controller, Enum)
     assert {m.value for m in controller} == {"allocation_fl", "allocation_smc", "tdc", "switching"}

@@ -86,7 +86,7 @@ def test_every_parameter_operation_and_tag_is_described(document: dict[str, Any]
 
 def test_closed_sets_are_enums(document: dict[str, Any]) -> None:
     rec = document["components"]["schemas"]["RecommendationRead"]["properties"]
-    assert rec["status"]["enum"] == ["ok", "saturated", "insufficient_data"]
+    assert rec["status"]["enum"] == ["ok", "saturated", "insufficient_data", "stale"]
     assert set(rec["active_bounds"]["items"]["enum"]) == {
         "ei_min", "ei_max", "delta_min", "delta_max",
         "clinical_floor", "max_weekly_loss", "max_lean_fraction_of_loss",

@@ -9,6 +9,7 @@ from app.core.advisor import (
     AdviceInputs,
     PlanSpec,
     SafetyRails,
+    advice_inputs,
     advise,
     advise_from,
     memories,
@@ -99,6 +100,24 @@ def test_stale_weighings_give_insufficient_data_and_hold_inputs() -> None:
     a = advise(model, plan, stale, {11: (3400.0, 3.0)}, None)
     assert a.status == "insufficient_data"
     assert (a.energy_intake, a.delta) == (3400.0, 3.0)
+
+
+@pytest.mark.parametrize("gap", [7, 8])
+def test_advice_past_the_gap_limit_is_stale_and_holds_what_was_told(gap: int) -> None:
+    model, plan, hist = _simple()
+    plan = replace(plan, controller="allocation_fl")
+    day = 3 + gap + 1  # ``gap`` days with nothing logged after day 3
+    unlogged = hist + [replace(hist[-1], day=d, measured_weight=None) for d in range(4, day + 1)]
+    inputs = advice_inputs(plan, unlogged, {day - 1: (3450.0, 2.0)}, (3500.0, 0.0),
+                           {day - 1: (3100.0, 4.0)})  # fmt: skip
+    a = advise_from(model, plan, replace(inputs, last_logged=3), Allocator())
+    if gap > plan.rails.replan_gap_days:
+        assert a.status == "stale"
+        assert (a.energy_intake, a.delta) == (3100.0, 4.0)  # the advice last told, held
+        assert a.active_bounds == ()
+    else:
+        assert a.status == "insufficient_data"  # no weigh-in for a week: inputs held
+        assert (a.energy_intake, a.delta) == (3450.0, 2.0)
 
 
 @pytest.mark.parametrize("controller", ["tdc", "switching", "allocation_fl", "allocation_smc"])

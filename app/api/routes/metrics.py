@@ -31,7 +31,7 @@ def metrics(request: Request) -> Response:
     ``bodycomp_observer_replay_duration_seconds``, one observation per replay of a subject's
     history (each write that re-estimates); ``bodycomp_allocator_solve_duration_seconds``,
     one per allocator solve (advice and plan forecasts); and
-    ``bodycomp_recommendations_issued_total`` by status (ok, saturated, insufficient_data),
+    ``bodycomp_recommendations_issued_total`` by status (ok, saturated, insufficient_data, stale),
     counting each new version issued. No subject data; with several workers each process
     answers its own.
 

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends
+from datetime import date
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, Query
 from fastapi.responses import Response
 
 from app.api.listing import CSV_RESPONSE, HistoryDep, csv_response, page_of
@@ -21,16 +24,30 @@ router = APIRouter(
 
 @router.get(
     "/recommendation",
-    summary="The recommendation for the day after the latest log",
+    summary="The recommendation for a day: by default the day after the latest log",
     response_model=RecommendationRead,
     responses=problems(*AUTH, 404, 422),
 )
 def get_recommendation(
-    subject: SubjectDep, session: SessionDep, allocator: AllocatorDep
+    subject: SubjectDep,
+    session: SessionDep,
+    allocator: AllocatorDep,
+    on: Annotated[
+        date | None,
+        Query(
+            alias="date",
+            description="The day the advice is for: the client's today (at most tomorrow, server "
+            "UTC). Default: the day after the latest log. Earlier than that is a 422; later, the "
+            "days between count as "
+            "unlogged, and more than the gap limit (APP_REPLAN_GAP_DAYS, 7) after the latest "
+            "log the advice holds what was last told, with status `stale`.",
+        ),
+    ] = None,
 ) -> RecommendationRead:
     """The first read for a date issues and stores the record; later reads return it until a
-    new log changes its inputs, which issues a new version. Issued records never change."""
-    return recommending.current(session, subject, allocator)
+    new log changes its inputs, which issues a new version. Issued records never change. A
+    phone asks with its own date, so advice after a break is dated the day it is for."""
+    return recommending.current(session, subject, allocator, on)
 
 
 @router.get(

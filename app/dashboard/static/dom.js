@@ -28,7 +28,8 @@ export function fillDefinitions(dl, rows) {
   }
 }
 
-const STATUS_TEXT = { ok: "ok", saturated: "saturated", insufficient_data: "insufficient data" };
+const STATUS_TEXT = { ok: "ok", saturated: "saturated", insufficient_data: "insufficient data",
+  stale: "stale: nothing logged lately" };
 
 export function statusBadge(status) {
   const kind = status === "ok" ? "ok" : "warn";

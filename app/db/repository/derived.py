@@ -53,6 +53,17 @@ def latest_recommendation(
     return session.scalars(query).first()
 
 
+def latest_recommendation_before(
+    session: Session, subject_id: uuid.UUID, day: date
+) -> Recommendation | None:
+    """The newest version issued for the latest date before ``day``."""
+    query = select(Recommendation).where(
+        Recommendation.subject_id == subject_id, Recommendation.date < day
+    )
+    query = query.order_by(Recommendation.date.desc(), Recommendation.version.desc()).limit(1)
+    return session.scalars(query).first()
+
+
 def list_recommendations(session: Session, subject_id: uuid.UUID) -> Sequence[Recommendation]:
     query = select(Recommendation).where(Recommendation.subject_id == subject_id)
     return session.scalars(query.order_by(Recommendation.date, Recommendation.version)).all()
