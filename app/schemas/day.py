@@ -18,7 +18,7 @@ from app.schemas.common import (
     ReadModel,
     WeightKg,
 )
-from app.schemas.estimate import EstimateRead, RecommendationRead
+from app.schemas.estimate import EstimateRead, RecommendationRead, WeightFlag
 
 Grams = Annotated[float, Strict(), Field(ge=0, le=4000, description="grams per day")]
 FatGrams = Annotated[float, Strict(), Field(ge=0, le=2000, description="grams per day")]
@@ -123,6 +123,12 @@ class DayRead(ReadModel):
     physical_activity_kcal: float | None
     note: str | None
     updated_at: datetime
+    flags: list[WeightFlag] = Field(
+        default_factory=list,
+        description="What the day's weigh-in suggests, as on its estimate: "
+        "suspected_fluid_shift (3-8 sd from the prediction) or suspected_wrong_person (beyond "
+        "8 sd); empty when it fits or was not weighed",
+    )
 
 
 class DayWriteResponse(ReadModel):

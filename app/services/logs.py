@@ -168,7 +168,7 @@ def put_day(
         computed = _day_write(session, principal, subject, plan, day, payload, allocator)
         row, estimate, recommendation = _store_day(session, principal, subject, computed)
     return DayWriteResponse(
-        day=DayRead.model_validate(row),
+        day=_day_read(row, None if estimate is None else estimate.get("weight_score_sd")),
         estimate=None if estimate is None else EstimateRead.model_validate(estimate),
         recommendation=None
         if recommendation is None
@@ -282,10 +282,16 @@ def _store_days(
     replayed = estimation.replay(session, subject, plan, first, known)
     estimate, recommendation = _extras(session, subject, last, allocator, replayed)
     return DayBatchResponse(
-        days=[DayRead.model_validate(row) for row in stored],
+        days=[_day_read(row, _score(subject, replayed, row.date)) for row in stored],
         estimate=estimate,
         recommendation=recommendation,
     )
+
+
+def _score(subject: Subject, window: estimation.Window, day: date) -> float | None:
+    """A day's weigh-in score as the write's replay computed it (None outside it)."""
+    extra = window.uncertainty_on(estimation.day_index(subject, day))
+    return None if extra is None else extra.get("weight_score_sd")
 
 
 def list_days(
@@ -298,8 +304,24 @@ def list_days(
 ) -> Page[DayRead]:
     """One page of the logged days in date order (every one when ``limit`` is None)."""
     rows, total = repository.page_days(session, subject.id, from_date, to_date, limit, offset)
-    items = [DayRead.model_validate(row) for row in rows]
+    scores = _weight_scores(session, subject, rows)
+    items = [_day_read(row, scores.get(row.date)) for row in rows]
     return Page[DayRead](items=items, total=total, limit=_limit(limit, total), offset=offset)
+
+
+def _weight_scores(session: Session, subject: Subject, rows: Sequence[Any]) -> dict[date, Any]:
+    """The stored weigh-in scores of the weighed days among ``rows`` (one read)."""
+    weighed = [row.date for row in rows if row.weight_kg is not None]
+    if not weighed:
+        return {}
+    return repository.weight_scores(session, subject.id, min(weighed), max(weighed))
+
+
+def _day_read(row: Any, score: float | None) -> DayRead:
+    """A stored day with the flags its weigh-in's score raises."""
+    day = DayRead.model_validate(row)
+    day.flags = estimation.weight_flags(score)  # type: ignore[assignment]
+    return day
 
 
 def _limit(limit: int | None, total: int) -> int:
@@ -520,7 +542,7 @@ def _store_import(
     replayed = estimation.replay(session, subject, plan, min(dates))
     estimate, recommendation = _extras(session, subject, max(dates), allocator, replayed)
     return ObservationImportResponse(
-        days=[DayRead.model_validate(row) for row in stored],
+        days=[_day_read(row, _score(subject, replayed, row.date)) for row in stored],
         measurements=[
             MeasurementRead.model_validate(m) for m in sorted(measurements, key=lambda m: m.date)
         ],

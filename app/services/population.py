@@ -10,6 +10,7 @@ pools the figures of the acceptance list.
 
 from __future__ import annotations
 
+import itertools
 import math
 import tempfile
 import uuid
@@ -564,6 +565,31 @@ def _safety(runs: Sequence[PatientRun]) -> dict[str, Any]:
         "largest_weekly_loss_percent": float(100 * f.max()) if len(f) else None,
         "days_told_below_floor": below_told,
         "days_model_intake_below_floor": below_model,
+        "after_a_holiday": _after_holiday(runs),
+    }
+
+
+def _after_holiday(runs: Sequence[PatientRun], weeks: int = 3) -> dict[str, Any]:
+    """The ``weeks`` weeks after each patient's holiday (a stretch with no log of any kind):
+    how many lost more than 1% of the 7-day mean true body weight against the week before, the
+    first week back against the last week before the holiday, and the largest such loss."""
+    falls: list[float] = []
+    for r in runs:
+        holiday = getattr(r.patient, "holiday", None)
+        days = len(r.truth) - 1
+        if holiday is None or not r.patient.on_holiday(holiday[0], days):
+            continue
+        weight = r.truth.sum(axis=1)
+        start, end = holiday[0], holiday[0] + holiday[1]
+        blocks = [weight[max(0, start - 7) : start].mean()]
+        blocks += [weight[end + 7 * k : end + 7 * (k + 1)].mean() for k in range(weeks)
+                   if end + 7 * (k + 1) <= days + 1]  # fmt: skip
+        falls += [(a - b) / a for a, b in itertools.pairwise(blocks)]
+    f = np.array(falls)
+    return {
+        "weeks": len(f),
+        "weeks_losing_over_1_percent": int(np.count_nonzero(f > 0.01)),
+        "largest_weekly_loss_percent": float(100 * f.max()) if len(f) else None,
     }
 
 
@@ -581,6 +607,7 @@ def summary_text_out_of_sample(summaries: dict[str, dict[str, Any]], out: Path) 
     lines = []
     for arm, s in summaries.items():
         safe = s["safety"]
+        hol = safe["after_a_holiday"]
         ib, adh, plan, adv = (s["intake_bias"], s["adherence"],
                               s["weight_at_plan_date_minus_target_kg"], s["advice"])  # fmt: skip
         lines += [
@@ -627,6 +654,9 @@ def summary_text_out_of_sample(summaries: dict[str, dict[str, Any]], out: Path) 
             f"0), the largest {_f(safe['largest_weekly_loss_percent'], '.2f')}%; days below "
             f"the floor told {safe['days_told_below_floor']}, planned to be eaten "
             f"{safe['days_model_intake_below_floor']} (target 0)",
+            f"  after a holiday: {hol['weeks_losing_over_1_percent']} of {hol['weeks']} weeks "
+            f"lost more than 1% (target 0), the largest "
+            f"{_f(hol['largest_weekly_loss_percent'], '.2f')}%",
             f"  NaN: {s['nan_count']}",
         ]
     lines.append(f"written to {out}")

@@ -62,3 +62,34 @@ def test_a_salty_morning_is_flagged_and_moves_little(
     week = JUMP_DAY + 7
     change = salty_advice[week]["energy_intake_kcal"] - steady_advice[week]["energy_intake_kcal"]
     assert abs(change) <= 50.0
+
+
+def test_the_day_itself_carries_the_flag_in_writes_and_lists(
+    client: TestClient, clinician_token: str
+) -> None:
+    base = today() - timedelta(days=DAYS)
+    payload = subject_payload()
+    payload["baseline"]["date"] = base.isoformat()
+    r = client.post("/v1/subjects", json=payload, headers=bearer(clinician_token))
+    sid = r.json()["id"]
+    days = [{"date": (base + timedelta(days=k)).isoformat(),
+             "weight_kg": round(100.0 - 0.05 * k + (2.0 if k == JUMP_DAY else 0.0), 2),
+             "energy_intake_kcal": 3300.0, "activity_delta": 1.0}
+            for k in range(JUMP_DAY + 1)]  # fmt: skip
+    r = client.post(f"/v1/subjects/{sid}/days", json={"days": days},
+                    headers=bearer(clinician_token))  # fmt: skip
+    assert r.status_code == 200, r.text
+    batch = r.json()["days"]
+    assert [d["flags"] for d in batch[:-1]] == [[]] * JUMP_DAY
+    assert batch[-1]["flags"] == ["suspected_fluid_shift"]
+    listed = client.get(f"/v1/subjects/{sid}/days", headers=bearer(clinician_token)).json()
+    assert [d["flags"] for d in listed["items"]] == [d["flags"] for d in batch]
+    # the next morning back on the trend: its own day is clean, the jump day stays flagged
+    nxt = {"weight_kg": round(100.0 - 0.05 * (JUMP_DAY + 1), 2), "energy_intake_kcal": 3300.0,
+           "activity_delta": 1.0}  # fmt: skip
+    day = (base + timedelta(days=JUMP_DAY + 1)).isoformat()
+    r = client.put(f"/v1/subjects/{sid}/days/{day}", json=nxt, headers=bearer(clinician_token))
+    assert r.json()["day"]["flags"] == []
+    listed = client.get(f"/v1/subjects/{sid}/days", headers=bearer(clinician_token)).json()
+    assert listed["items"][JUMP_DAY]["flags"] == ["suspected_fluid_shift"]
+    assert listed["items"][-1]["flags"] == []

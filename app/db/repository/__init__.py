@@ -19,6 +19,7 @@ from app.db.repository.derived import (
     list_estimates,
     list_recommendations,
     upsert_estimates,
+    weight_scores,
 )
 from app.db.repository.history import (
     history_dates,
@@ -119,6 +120,7 @@ __all__ = [
     "subject_by_external_id",
     "token_by_hash",
     "upsert_estimates",
+    "weight_scores",
     "weights_on",
     "window_start_rows",
 ]

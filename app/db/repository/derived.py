@@ -108,6 +108,16 @@ def estimate_memory_rows(
     )
 
 
+def weight_scores(
+    session: Session, subject_id: uuid.UUID, first: date, last: date
+) -> dict[date, float | None]:
+    """The stored weigh-in score (sd) of each estimate in [first, last], by date."""
+    query = select(Estimate.date, Estimate.weight_score_sd).where(
+        Estimate.subject_id == subject_id, Estimate.date >= first, Estimate.date <= last
+    )
+    return {row.date: row.weight_score_sd for row in session.execute(query)}
+
+
 def upsert_estimates(session: Session, rows: Sequence[dict[str, Any]]) -> None:
     """Insert estimate rows, replacing stored ones of the same subject and date (``INSERT ...
     ON CONFLICT DO UPDATE`` on both engines, the rows sent as one batch)."""
