@@ -28,7 +28,7 @@ from app.api.routes import (
     subjects,
     tokens,
 )
-from app.core import observer
+from app.core import intake_bias, observer
 from app.core.allocation import Allocator
 from app.db import migrations
 from app.db.session import (
@@ -79,7 +79,7 @@ def build_allocator() -> Allocator:
 @asynccontextmanager
 async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     """Engine, sessionmaker, the request turns and allocator are built once here and disposed of
-    at shutdown; the observer's compiled kernel is loaded here too."""
+    at shutdown; the observer's and the filter's compiled kernels are loaded here too."""
     settings: Settings = app.state.settings
     timeouts = Timeouts(
         connect_s=settings.database_connect_timeout_s,
@@ -96,7 +96,10 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     app.state.compute_turns = Turns(settings.compute_slots, settings.compute_wait_s, "compute slot")
     app.state.migration_heads = migrations.head_revisions()
     app.state.allocator = build_allocator()
-    observer.warm_up()  # the replay kernel compiled or loaded from its cache before any request
+    # every compiled kernel a request runs is compiled, or loaded from its cache, before any
+    # request: the observer's replay, the filter's run and the forecast's spread
+    observer.warm_up()
+    intake_bias.warm_up()
     freeze_startup_heap()
     try:
         yield

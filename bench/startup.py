@@ -51,8 +51,12 @@ t4 = time.perf_counter()
 from app.core import observer
 observer.warm_up()
 t5 = time.perf_counter()
+from app.core import intake_bias
+intake_bias.warm_up()
+t6 = time.perf_counter()
 print(json.dumps({"import_cvxpy": t1 - t0, "import_app_main": t2 - t1, "create_app": t3 - t2,
-                  "allocator": t4 - t3, "replay_kernel_warm_up": t5 - t4}))
+                  "allocator": t4 - t3, "replay_kernel_warm_up": t5 - t4,
+                  "filter_kernels_warm_up": t6 - t5}))
 """
 
 

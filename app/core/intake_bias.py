@@ -587,10 +587,15 @@ def _unpack(values: FloatArray) -> FloatArray:
 
 
 def warm_up() -> None:
-    """Compile the filter kernel (or load it from numba's cache) with a tiny run."""
+    """Compile the filter's kernels, the run and the forecast's spread (or load them from
+    numba's cache), with a tiny run of each; the web app calls it at start-up so no request
+    does."""
     from app.core.parameters import Baseline, ModelParameters
 
     base = Baseline(F=30.0, L=45.0, ECF=25.0, EI=3000.0)
     model = ControlModel(ModelParameters(), base, a=0.5, b=0.0)
     logs = [DayInput(0, weight=100.0), DayInput(1, weight=100.0, EI=3000.0, delta=0.0)]
     run(model, FilterNoise(), logs, [Measurement(1, F=30.0)], last_day=2)
+    P0 = np.eye(NZ)
+    forecast_spread(model, FilterNoise(), [30.0, 45.0, 25.0, 0.0, 0.0, 0.0, 0.0, 0.0], P0,
+                    [3000.0], [0.0])  # fmt: skip
