@@ -210,10 +210,6 @@ class Plan(Base):
     ei_change_weight: Mapped[float | None] = mapped_column(Double)
     delta_change_weight: Mapped[float | None] = mapped_column(Double)
     max_lean_fraction_of_loss: Mapped[float | None] = mapped_column(Double)
-    # the morning the version's reference starts (None: made before migration 0015; version 1
-    # starts on the baseline day, later ones on their creation day); a version re-planned
-    # after a gap starts on the first day back (decision 0033)
-    starts_on: Mapped[date | None]
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 

@@ -344,11 +344,6 @@ class PlanRead(ReadModel):
         description="Largest share of a loss that may be lean mass (None: no goal); the "
         "recommendation names max_lean_fraction_of_loss in active_bounds when it binds",
     )
-    starts_on: date = Field(
-        description="The morning the version's reference starts: the baseline day for version "
-        "1, the day a later version was made, or the first day back after a gap in the logs "
-        "(a version re-planned by the service, audited as plan.replan)"
-    )
     created_at: datetime
 
 

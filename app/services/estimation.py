@@ -749,14 +749,7 @@ def plan_start_day(subject: models.Subject, plan: models.Plan, last: int) -> int
     return max(0, min(_plan_day(subject, plan), last))
 
 
-def plan_start_date(subject: models.Subject, plan: models.Plan) -> date:
-    """The morning the plan version's reference starts (before any clamp to the data)."""
-    return date_of(subject, _plan_day(subject, plan))
-
-
 def _plan_day(subject: models.Subject, plan: models.Plan) -> int:
-    if plan.starts_on is not None:
-        return day_index(subject, plan.starts_on)
     start_date = subject.baseline_date if plan.version == 1 else plan.created_at.date()
     return day_index(subject, start_date)
 

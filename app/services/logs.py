@@ -35,7 +35,7 @@ from app.schemas.day import (
 from app.schemas.estimate import EstimateRead, RecommendationRead
 from app.schemas.fhir import ObservationImport, ObservationImportResponse
 from app.schemas.measurement import MeasurementCreate, MeasurementRead
-from app.services import estimation, gaps, gating, idempotency, subjects
+from app.services import estimation, gating, idempotency, subjects
 
 MAX_DAILY_WEIGHT_CHANGE_KG = 5.0
 Loc = list[str | int]
@@ -165,7 +165,7 @@ def put_day(
 ) -> DayWriteResponse:
     """Upsert one day's log, re-estimate from that day, issue the next recommendation, commit."""
     with write_transaction(session, subject) as plan:
-        computed = _day_write(session, principal, subject, plan, day, payload, allocator)
+        computed = _day_write(session, subject, plan, day, payload, allocator)
         row, estimate, recommendation = _store_day(session, principal, subject, computed)
     return DayWriteResponse(
         day=_day_read(row, None if estimate is None else estimate.get("weight_score_sd")),
@@ -189,7 +189,6 @@ class _DayWrite:
 
 def _day_write(
     session: Session,
-    principal: Principal,
     subject: Subject,
     plan: Plan | None,
     day: date,
@@ -197,7 +196,7 @@ def _day_write(
     allocator: Allocator | None,
 ) -> _DayWrite:
     """Validate the day against the stored window around it, merge it, replay and advise:
-    reads only, but for a new plan version when the day comes back after a gap."""
+    reads only."""
     check_date(subject, day, ["path", "day"])
     first, last = day - timedelta(days=1), day + timedelta(days=1)
     window, start_rows = _day_window(session, subject, plan, first, last, day)
@@ -205,7 +204,6 @@ def _day_write(
     days = {d: _values(row) for d, row in rows.items()}
     days[day] = _merge(days.get(day, _values(None)), payload)
     _check_jumps(subject, days, {day: ["body"]})
-    plan = gaps.replan_after_gap(session, principal, subject, plan, day, days[day]["weight_kg"])
     # the merged logs, standing in for the rows the replay would read once they are stored
     merged = [SimpleNamespace(date=d, **days[d]) for d in sorted(days)]
     known = estimation.KnownLogs(first, last, merged, start_rows)
@@ -270,8 +268,6 @@ def _store_days(
     for item in payload.days:
         days[item.date] = _merge(days.get(item.date, _values(None)), item)
     _check_jumps(subject, days, changed)
-    plan = gaps.replan_after_gap(session, principal, subject, plan, first,
-                                 days[first]["weight_kg"])  # fmt: skip
     stored = [_store(session, subject, rows, d, days[d]) for d in sorted(changed)]
     session.flush()
     repository.add_audit(
@@ -514,9 +510,6 @@ def _store_import(
         for item in payload.days:
             days[item.date] = _merge(days.get(item.date, _values(None)), item)
         _check_jumps(subject, days, changed)
-        first = min(changed)
-        plan = gaps.replan_after_gap(session, principal, subject, plan, first,
-                                     days[first]["weight_kg"])  # fmt: skip
         stored = [_store(session, subject, rows, d, days[d]) for d in sorted(changed)]
         session.flush()  # the DXA checks below read the weights just stored
         repository.add_audit(

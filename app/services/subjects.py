@@ -161,7 +161,6 @@ def view(subject: Subject, plan: Plan) -> SubjectRead:
             ei_change_weight=_weight(plan.ei_change_weight, 0),
             delta_change_weight=_weight(plan.delta_change_weight, 1),
             max_lean_fraction_of_loss=plan.max_lean_fraction_of_loss,
-            starts_on=estimation.plan_start_date(subject, plan),
             created_at=plan.created_at,
         ),
         created_at=subject.created_at,
@@ -482,7 +481,6 @@ def update_subject(
             fat = known[-1].fat_mass_kg if known else subject.baseline_fat_mass_kg
             y0 = weight if payload.plan.output == "body_mass" else fat
             plan = _new_plan(subject, payload.plan, plan.version + 1, start, y0, weight)
-            plan.starts_on = start
             session.add(plan)
             detail["plan_version"] = plan.version
         subject.updated_at = utcnow()
