@@ -7,8 +7,9 @@ import contextlib
 import copy
 import logging
 import sys
+import uuid
 from collections.abc import Callable, Iterator, Sequence
-from datetime import timedelta
+from datetime import UTC, date, datetime, timedelta
 from importlib import metadata
 from pathlib import Path
 from typing import Any, NoReturn
@@ -247,6 +248,155 @@ def _create_token(args: argparse.Namespace) -> int:
     return 0
 
 
+def _since(text: str) -> datetime:
+    """An argparse ``type``: a date (midnight UTC) or a timestamp with a zone offset."""
+    try:
+        if len(text) == 10:
+            day = date.fromisoformat(text)
+            return datetime(day.year, day.month, day.day, tzinfo=UTC)
+        parsed = datetime.fromisoformat(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a date YYYY-MM-DD or a timestamp with its offset, got {text!r}"
+        ) from None
+    if parsed.tzinfo is None:
+        raise argparse.ArgumentTypeError(f"a timestamp needs its offset (e.g. Z), got {text!r}")
+    return parsed.astimezone(UTC)
+
+
+def _kcal(text: str) -> float:
+    """An argparse ``type``: a finite number of kcal, 0 or more."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not 0 <= value < float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text}")
+    return value
+
+
+def _subject_ids(path: Path) -> tuple[uuid.UUID, ...]:
+    """The subject ids of a file, one a line (blank lines and ``#`` comments ignored)."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise CliError(f"cannot read the subjects file {path}: {exc.strerror}") from None
+    ids = []
+    for number, raw in enumerate(text.splitlines(), start=1):
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        try:
+            ids.append(uuid.UUID(line))
+        except ValueError:
+            raise CliError(f"{path}, line {number}: not a subject id: {line[:60]!r}") from None
+    return tuple(ids)
+
+
+def _reestimate(args: argparse.Namespace) -> int:
+    import json
+
+    from app.db import migrations
+    from app.services import reestimation
+
+    settings = _settings()
+    url = settings.database_url
+    if args.subjects is not None:
+        selection = reestimation.Selection("subjects", subject_ids=_subject_ids(args.subjects))
+    elif args.since is not None:
+        selection = reestimation.Selection("since", since=args.since, force=args.force)
+    else:
+        selection = reestimation.Selection("all", force=args.force)
+    options = reestimation.Options(dry_run=args.dry_run, threshold_kcal=args.threshold_kcal)
+    with _database(url):
+        migrations.upgrade_head(url)
+        summary = reestimation.run(
+            url, selection, options, workers=args.workers, report=args.report,
+            progress=_progress("reestimate", "subject", every_s=0.5),
+        )  # fmt: skip
+    print(file=sys.stderr)
+    line = summary.as_line()
+    print(json.dumps({k: v for k, v in line.items() if k not in ("kind", "review")}))
+    verb = "would move" if args.dry_run else "moved"
+    print(f"advice {verb} more than {args.threshold_kcal:g} kcal for {len(summary.review)} "
+          f"subject(s), listed in {args.report}", file=sys.stderr)  # fmt: skip
+    return 1 if summary.statuses.get("failed") else 0
+
+
+def _add_reestimate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    from app.services.reestimation import DEFAULT_THRESHOLD_KCAL
+
+    reestimate = sub.add_parser(
+        "reestimate",
+        help="replay stored subjects from their baselines after a model or parameter change, "
+        "each in its own write transaction (safe while the API serves), and report how far "
+        "each one's latest fat estimate and next advice moved",
+        description="Replays each selected subject from its baseline in the write transaction "
+        "a day write takes and stores its estimates stamped with the current model version. "
+        "A subject whose every stored row the current version made is skipped, so a rerun "
+        "after a kill resumes where it stopped (--force replays them too). Subjects without "
+        "stored estimates (nothing logged) are skipped. Exit status 1 when a subject failed "
+        "(it stays stale: the next run replays it).",
+    )
+    which = reestimate.add_mutually_exclusive_group(required=True)
+    which.add_argument(
+        "--all",
+        action="store_true",
+        help="every live subject whose stored estimates the current model version did not all make",
+    )
+    which.add_argument(
+        "--since",
+        type=_since,
+        metavar="DATE",
+        help="those of --all with a day log written or a measurement added at or after DATE "
+        "(YYYY-MM-DD: midnight UTC; or an ISO timestamp with its offset): the subjects "
+        "active since then (no default: one of --all, --since, --subjects is required)",
+    )
+    which.add_argument(
+        "--subjects",
+        type=Path,
+        metavar="FILE",
+        help="the subjects whose ids FILE lists, one a line (# comments), replayed whatever "
+        "version made their rows (no default)",
+    )
+    reestimate.add_argument(
+        "--force",
+        action="store_true",
+        help="with --all or --since, replay subjects the current version made too (a "
+        "parameter change that kept the model version); a rerun then starts over",
+    )
+    reestimate.add_argument(
+        "--workers",
+        type=bounded_int(1, 64),
+        default=1,
+        metavar="N",
+        help="worker processes, each taking subjects in turn with one database connection",
+    )
+    reestimate.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="compute the report and store nothing (each subject's transaction rolled "
+        "back): review it before the model goes live",
+    )
+    reestimate.add_argument(
+        "--report",
+        type=Path,
+        default=Path("reestimate.jsonl"),
+        metavar="PATH",
+        help="JSON lines appended (file created 0600): one per subject with its latest fat "
+        "estimate and next advice before and after, then a summary line listing the "
+        "subjects to review",
+    )
+    reestimate.add_argument(
+        "--threshold-kcal",
+        type=_kcal,
+        default=DEFAULT_THRESHOLD_KCAL,
+        metavar="KCAL",
+        help="a subject whose next advised intake moves more than this is listed for review",
+    )
+    reestimate.set_defaults(func=_reestimate)
+
+
 def _add_service_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     serve = sub.add_parser("serve", help="apply migrations, then serve the API with uvicorn")
     serve.add_argument("--host", default="127.0.0.1", help="address to listen on")
@@ -293,6 +443,7 @@ def _add_service_commands(sub: argparse._SubParsersAction[argparse.ArgumentParse
         help="token lifetime (default: APP_TOKEN_LIFETIME_DAYS, 365 unless set)",
     )
     token.set_defaults(func=_create_token)
+    _add_reestimate(sub)
 
 
 # core commands
@@ -324,16 +475,24 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def _progress(label: str) -> Callable[[int, int], None]:
-    """A progress line on stderr: patients done, time spent and an estimate of what is left."""
+def _progress(
+    label: str, unit: str = "patient", every_s: float = 0.0
+) -> Callable[[int, int], None]:
+    """A progress line on stderr: ``unit``s done, time spent and an estimate of what is left,
+    redrawn at most every ``every_s`` seconds (and at the end)."""
     import time
 
     started = time.perf_counter()
+    shown = [0.0]
 
     def show(done: int, total: int) -> None:
-        spent = time.perf_counter() - started
-        left = spent / done * (total - done)
-        print(f"\r{label}: patient {done}/{total}, {spent:.0f} s, about {left:.0f} s left ",
+        now = time.perf_counter()
+        if done < total and now - shown[0] < every_s:
+            return
+        shown[0] = now
+        spent = now - started
+        left = spent / done * (total - done) if done else float("nan")
+        print(f"\r{label}: {unit} {done}/{total}, {spent:.0f} s, about {left:.0f} s left ",
               end="", file=sys.stderr, flush=True)  # fmt: skip
 
     return show

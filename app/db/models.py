@@ -324,6 +324,9 @@ class Estimate(Base):
     observer_fat_mass_kg: Mapped[float | None] = mapped_column(Double)
     observer_lean_mass_kg: Mapped[float | None] = mapped_column(Double)
     observer_ecf_kg: Mapped[float | None] = mapped_column(Double)
+    # the estimator's version that computed the row (app.services.estimation.MODEL_VERSION;
+    # migration 0015); NULL: not known (a row from before it, or stored without it)
+    model_version: Mapped[str | None] = mapped_column(String(40))
 
 
 class Recommendation(Base):

@@ -55,6 +55,12 @@ from app.db.repository.principals import (
     list_tokens,
     token_by_hash,
 )
+from app.db.repository.reestimation import (
+    StoredEstimates,
+    live_subjects_among,
+    stored_estimates,
+    subjects_to_reestimate,
+)
 from app.db.repository.subjects import (
     current_plan,
     current_plans,
@@ -67,6 +73,7 @@ from app.db.repository.subjects import (
 
 __all__ = [
     "MAX_ESTIMATES_WITH_ISSUE",
+    "StoredEstimates",
     "add_audit",
     "attached_day_log",
     "claim_key_in_flight",
@@ -105,6 +112,7 @@ __all__ = [
     "list_recommendations",
     "list_subjects",
     "list_tokens",
+    "live_subjects_among",
     "lock_subject_with_plan",
     "measurement_rows",
     "page_days",
@@ -112,7 +120,9 @@ __all__ = [
     "page_measurements",
     "page_recommendations",
     "store_day_log",
+    "stored_estimates",
     "subject_by_external_id",
+    "subjects_to_reestimate",
     "token_by_hash",
     "upsert_estimates",
     "weights_on",

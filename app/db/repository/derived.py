@@ -97,12 +97,20 @@ def estimate_memory_rows(
     )
 
 
+def _versioned(rows: Sequence[dict[str, Any]]) -> Sequence[dict[str, Any]]:
+    """``rows`` with ``model_version`` NULL (not known) where a row does not say it."""
+    if all("model_version" in row for row in rows):
+        return rows
+    return [row if "model_version" in row else {**row, "model_version": None} for row in rows]
+
+
 def upsert_estimates(session: Session, rows: Sequence[dict[str, Any]]) -> None:
     """Insert estimate rows, replacing stored ones of the same subject and date (``INSERT ...
-    ON CONFLICT DO UPDATE`` on both engines, the rows sent as one batch)."""
+    ON CONFLICT DO UPDATE`` on both engines, the rows sent as one batch). A row without
+    ``model_version`` is stored with it NULL."""
     if rows:
         connection = session.connection()
-        _UPSERT_ESTIMATES[connection.dialect.name].execute_many(connection, rows)
+        _UPSERT_ESTIMATES[connection.dialect.name].execute_many(connection, _versioned(rows))
 
 
 def issue_recommendation(
@@ -119,7 +127,7 @@ def issue_recommendation(
     params = {**values, "sid": values["subject_id"], "day": values["date"], "version": None}
     dialect = connection.dialect.name
     if estimates and dialect == "postgresql" and len(estimates) <= MAX_ESTIMATES_WITH_ISSUE:
-        for i, row in enumerate(estimates):
+        for i, row in enumerate(_versioned(estimates)):
             params.update({f"e{i}_{name}": value for name, value in row.items()})
         stored: int | None = _ISSUE_STORING[len(estimates)].scalar(connection, params)
         return stored
