@@ -26,6 +26,7 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime
+from itertools import pairwise
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any, Literal
@@ -34,6 +35,7 @@ from sqlalchemy import Engine
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
+from app.core import observer
 from app.core.allocation import Allocator
 from app.db import repository
 from app.db.session import (
@@ -157,26 +159,27 @@ def reestimate_subject(
     if subject is None:
         return {**line, "status": "gone"}
     line.update(owner_id=str(subject.owner_id), external_id=subject.external_id)
-    started = time.perf_counter()
+    t: dict[str, float] = {"start": time.perf_counter()}
     try:
         with write_transaction(session, subject) as plan:
+            t["lock"] = time.perf_counter()
             stored = repository.stored_estimates(session, subject.id, version)
             line.update(model_versions_before=stored.versions, estimates_before=stored.rows)
             if stored.rows == 0:
                 return {**line, "status": "no_estimates"}
             if options.stale_only and stored.stale == 0:
                 return {**line, "status": "current"}
-            t0 = time.perf_counter()
+            t["check"] = time.perf_counter()
             window = estimation.replay(session, subject, plan, subject.baseline_date)
-            t1 = time.perf_counter()
+            t["replay"] = time.perf_counter()
             advice = estimation.advise_if_planned(subject, allocator, window)
-            t2 = time.perf_counter()
+            t["advise"] = time.perf_counter()
             line.update(_moved(session, subject.id, stored, window, advice, options))
+            t["report"] = time.perf_counter()
             for row in window.pending:
                 row["model_version"] = version
             estimation.store(session, window)
-            t3 = time.perf_counter()
-            line["seconds"] = {"replay": t1 - t0, "advise": t2 - t1, "store": t3 - t2}
+            t["store"] = time.perf_counter()
             if options.dry_run:
                 raise _RolledBack
         status: Status = "reestimated"
@@ -184,8 +187,18 @@ def reestimate_subject(
         status = "dry_run"
     except SubjectGone:
         return {**line, "status": "gone"}
-    line["seconds"]["total"] = time.perf_counter() - started  # the commit included
+    t["commit"] = time.perf_counter()  # or the rollback of a dry run
+    line["seconds"] = _phases(t)
     return {**line, "status": status, "model_version": version}
+
+
+def _phases(t: dict[str, float]) -> dict[str, float]:
+    """Each phase's seconds from the times it ended (``t``, in order, from ``start``), and the
+    total."""
+    names = list(t)
+    out = {b: t[b] - t[a] for a, b in pairwise(names)}
+    out["total"] = t[names[-1]] - t[names[0]]
+    return out
 
 
 def _moved(
@@ -293,6 +306,7 @@ def _start_worker(url: str) -> None:
     global _worker
     engine = build_engine(url, timeouts=timeouts(), pool_size=1, max_overflow=0)
     _worker = _Worker(engine, build_sessionmaker(engine), instruments.TimedAllocator())
+    observer.warm_up()  # the replay kernel compiled or loaded before the first subject
 
 
 def _stop_worker() -> None:
