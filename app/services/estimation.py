@@ -192,6 +192,7 @@ def _to_row(
         "controller_memory": memory,
         **extra,
         "filter_state": state,
+        "model_version": MODEL_VERSION,  # which model made the row (bodycomp reestimate)
     }
 
 
