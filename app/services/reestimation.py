@@ -11,7 +11,7 @@ and the estimate), and the report says how far that advice moved.
 
 Subjects are partitioned over worker processes (``workers``), each with its own engine and
 allocator; the parent lists the subjects, writes the report as the workers finish them and
-calls ``progress``. Decision record: docs/decisions/XXXX-reestimate.md.
+calls ``progress``. Decision record: docs/decisions/0034-reestimate.md.
 """
 
 from __future__ import annotations
