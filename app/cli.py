@@ -194,7 +194,12 @@ def _serve(args: argparse.Namespace) -> int:
         "level": log_level,
         "propagate": False,
     }
-    # The server's limits and its bounded stop are app.server's (decision 0021); the
+    # Stock uvicorn with its own settings for the limits it offers (decision XXXX): the h11
+    # parser refuses a request line and headers over max_header_bytes (400), an idle kept-alive
+    # connection closes after keep_alive_s, a request beyond max_connections on a worker gets
+    # 503, and SIGTERM gives in-flight requests shutdown_grace_s. What uvicorn does not bound
+    # (the time to send a head, slow clients) is the proxy's in front (deploy/haproxy.cfg).
+    # app.server's factory bounds the stop and ties the workers to their supervisor; the
     # application writes the one access line per request (uvicorn's, which records query
     # strings, is off).
     uvicorn.run(
@@ -203,7 +208,9 @@ def _serve(args: argparse.Namespace) -> int:
         host=args.host,
         port=args.port,
         workers=args.workers,
-        http="app.server:GuardedProtocol",
+        http="h11",
+        h11_max_incomplete_event_size=settings.max_header_bytes,
+        timeout_keep_alive=settings.keep_alive_s,
         limit_concurrency=settings.max_connections,
         limit_connection_max_age=connection_max_age(args.workers, args.connection_max_age),
         timeout_graceful_shutdown=settings.shutdown_grace_s,

@@ -47,9 +47,6 @@ SECURITY_HEADERS = {
     "Strict-Transport-Security": "max-age=31536000; includeSubDomains",
 }
 API_CSP = "default-src 'none'; frame-ancestors 'none'"
-# scope["state"] key: the server (app.server) answered this request itself and wrote its
-# access line; the application's answer, if any, is dropped
-ANSWERED_BY_SERVER = "answered_by_server"
 
 
 def _header(scope: Scope, name: bytes) -> str | None:
@@ -57,6 +54,34 @@ def _header(scope: Scope, name: bytes) -> str | None:
         if key == name:
             return bytes(value).decode("latin-1")
     return None
+
+
+async def refuse(scope: Scope, send: Send, problem: AppError) -> None:
+    """Answer ``problem`` and close the connection: the rest of the body is never read."""
+    body = problem_body(
+        None,
+        type_=problem.type,
+        title=problem.title,
+        status=problem.status,
+        detail=problem.detail,
+        path=scope.get("path", ""),
+        request_id=scope.get("state", {}).get("request_id"),
+    )
+    payload = json.dumps(body).encode()
+    headers = [(name.lower().encode(), value.encode()) for name, value in problem.headers.items()]
+    await send(
+        {
+            "type": "http.response.start",
+            "status": problem.status,
+            "headers": [
+                (b"content-type", PROBLEM_MEDIA_TYPE.encode()),
+                (b"content-length", str(len(payload)).encode()),
+                (b"connection", b"close"),
+                *headers,
+            ],
+        }
+    )
+    await send({"type": "http.response.body", "body": payload})
 
 
 class RequestContextMiddleware:
@@ -97,23 +122,32 @@ class RequestContextMiddleware:
 
         try:
             await self.app(scope, receive, send_with_headers)
+        except asyncio.CancelledError:
+            # uvicorn cancels the requests still running when its graceful shutdown ends
+            # (timeout_graceful_shutdown): one not yet answered is answered 503, to be retried
+            # (elsewhere), rather than uvicorn's plain-text 500; the task then ends
+            if answered:
+                raise
+            stopping = NotReady(
+                "The server is stopping; retry the request.", headers={"Retry-After": "1"}
+            )
+            await refuse(scope, send_with_headers, stopping)
         finally:
             if state.get("client_gone") and not answered:
                 status = None  # the client left before its request was complete
-            if ANSWERED_BY_SERVER not in state:
-                access_log.info(
-                    json.dumps(
-                        {
-                            "event": "request",
-                            "method": scope.get("method"),
-                            "path": path,
-                            "status": status,
-                            "duration_ms": round((time.perf_counter() - started) * 1000, 3),
-                            "request_id": request_id,
-                            "principal_id": state.get("principal_id"),
-                        }
-                    )
+            access_log.info(
+                json.dumps(
+                    {
+                        "event": "request",
+                        "method": scope.get("method"),
+                        "path": path,
+                        "status": status,
+                        "duration_ms": round((time.perf_counter() - started) * 1000, 3),
+                        "request_id": request_id,
+                        "principal_id": state.get("principal_id"),
+                    }
                 )
+            )
 
 
 async def _no_body() -> Message:
@@ -165,7 +199,7 @@ class BodyLimitMiddleware:
             return
         declared = _header(scope, b"content-length")
         if declared is not None and declared.isdigit() and int(declared) > self.max_body_bytes:
-            await self._refuse(
+            await refuse(
                 scope,
                 send,
                 PayloadTooLarge(f"The request body exceeds {self.max_body_bytes} bytes."),
@@ -182,7 +216,7 @@ class BodyLimitMiddleware:
         if has_body:
             refused = await self._caller_refused(scope)
             if refused is not None:
-                await self._refuse(scope, send, refused)
+                await refuse(scope, send, refused)
                 return
         chunks: list[bytes] = []
         size = 0
@@ -197,7 +231,7 @@ class BodyLimitMiddleware:
                     body = message.get("body", b"")
                     size += len(body)
                     if size > self.max_body_bytes:
-                        await self._refuse(
+                        await refuse(
                             scope,
                             send,
                             PayloadTooLarge(
@@ -209,7 +243,7 @@ class BodyLimitMiddleware:
                     if not message.get("more_body", False):
                         break
         except TimeoutError:
-            await self._refuse(
+            await refuse(
                 scope,
                 send,
                 RequestTimeout(
@@ -250,36 +284,6 @@ class BodyLimitMiddleware:
                 headers={"Retry-After": "1"},
             )
         return None
-
-    @staticmethod
-    async def _refuse(scope: Scope, send: Send, problem: AppError) -> None:
-        """Answer ``problem`` and close the connection: the rest of the body is never read."""
-        body = problem_body(
-            None,
-            type_=problem.type,
-            title=problem.title,
-            status=problem.status,
-            detail=problem.detail,
-            path=scope.get("path", ""),
-            request_id=scope.get("state", {}).get("request_id"),
-        )
-        payload = json.dumps(body).encode()
-        headers = [
-            (name.lower().encode(), value.encode()) for name, value in problem.headers.items()
-        ]
-        await send(
-            {
-                "type": "http.response.start",
-                "status": problem.status,
-                "headers": [
-                    (b"content-type", PROBLEM_MEDIA_TYPE.encode()),
-                    (b"content-length", str(len(payload)).encode()),
-                    (b"connection", b"close"),
-                    *headers,
-                ],
-            }
-        )
-        await send({"type": "http.response.body", "body": payload})
 
 
 class HeadAsGetMiddleware:

@@ -34,13 +34,14 @@ class Settings(BaseSettings):
     compute_slots: int = Field(default=2, ge=1, le=64)
     compute_wait_s: float = Field(default=5.0, gt=0, le=600)
     max_body_bytes: int = Field(default=1024 * 1024, ge=1)
-    # The HTTP server's limits (bodycomp serve; decision 0021): the request line and headers
-    # together, the time to send them (from the connection's opening or the previous
-    # response), the time to send the body once the headers are in, the connections one worker
-    # serves at once (a request beyond them is answered 503), and how long SIGTERM waits for
-    # in-flight requests before it cuts them (the process has gone 5 s later at the latest).
+    # The HTTP server's limits (bodycomp serve in stock uvicorn; decisions 0021 and XXXX): the
+    # request line and headers together (uvicorn's h11 parser: 400 above), how long an idle
+    # kept-alive connection stays open, the time to send the body once the application reads
+    # it, the connections one worker serves at once (a request beyond them is answered 503),
+    # and how long SIGTERM waits for in-flight requests before it cuts them (the process has
+    # gone 5 s later at the latest). The time to send a head is the proxy's (deploy/).
     max_header_bytes: int = Field(default=16 * 1024, ge=1024, le=1024 * 1024)
-    header_timeout_s: float = Field(default=10.0, gt=0, le=600)
+    keep_alive_s: int = Field(default=5, ge=1, le=600)
     body_timeout_s: float = Field(default=30.0, gt=0, le=3600)
     max_connections: int = Field(default=128, ge=1)
     shutdown_grace_s: int = Field(default=20, ge=0, le=3600)

@@ -1,11 +1,15 @@
-"""The HTTP server's limits (issue 21, item 2; decision 0021), over real sockets against a
-real ``bodycomp serve``: the request head's size (431 above 16 KiB) and time (408), the body's
-time (408), the per-worker connection cap (503), malformed HTTP (400), each a problem
-document; and one access line per request, the application's, with no query string
-(issue 20)."""
+"""What ``bodycomp serve`` alone enforces with stock uvicorn's settings (decisions 0021 and
+XXXX), over real sockets: the h11 parser's bound on a request head (400 once more than
+16 KiB of an unfinished head is buffered: the server does not grow), an idle kept-alive
+connection closed after APP_KEEP_ALIVE_S, the body's time (408, the application's), the
+per-worker connection cap (503), malformed HTTP (400); and one access line per request, the
+application's, with no query string (issue 20). What uvicorn does not bound (a head's time, a
+whole head over 16 KiB in one read, slow clients) is the proxy's:
+tests/reliability/test_proxy_limits.py."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import socket
 import threading
@@ -20,7 +24,7 @@ from tests.reliability import rawhttp
 from tests.reliability.harness import Server, create_token
 from tests.support import PROBLEM_JSON
 
-HEADER_TIMEOUT_S = 1.5
+KEEP_ALIVE_S = 1
 BODY_TIMEOUT_S = 1.5
 # how late a timeout may fire on a loaded machine (two cores shared with other work)
 SLACK_S = 3.0
@@ -30,7 +34,7 @@ SLACK_S = 3.0
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     workdir = tmp_path_factory.mktemp("limits")
     settings = {
-        "APP_HEADER_TIMEOUT_S": str(HEADER_TIMEOUT_S),
+        "APP_KEEP_ALIVE_S": str(KEEP_ALIVE_S),
         "APP_BODY_TIMEOUT_S": str(BODY_TIMEOUT_S),
     }
     with Server(f"sqlite:///{workdir / 'bodycomp.db'}", workdir, settings=settings) as served:
@@ -72,21 +76,40 @@ def test_an_8_kib_header_is_served_and_the_connection_kept(server: Server) -> No
     assert first.json() == {"status": "ok"}
 
 
-def test_a_20_kib_header_is_a_431_problem(server: Server) -> None:
-    reply = rawhttp.exchange(server.port, rawhttp.head("GET", "/healthz", "X-A: " + "a" * 20480))
-    body = _assert_problem(reply, 431, "/problems/header-too-large")
-    assert "16384 bytes" in str(body["detail"])
+def _sent_in_pieces(port: int, data: bytes, piece: int = 1024) -> rawhttp.Reply:
+    """``data`` sent in writes of ``piece`` bytes, then one response read. h11 refuses a head
+    when more than 16 KiB of it is buffered and it is still incomplete: a head that arrives
+    whole in one read is parsed whatever its size (the proxy holds that to 16 KiB)."""
+    with rawhttp.connect(port) as sock:
+        started = time.monotonic()
+        with contextlib.suppress(BrokenPipeError, ConnectionResetError):
+            for start in range(0, len(data), piece):
+                sock.sendall(data[start : start + piece])
+                time.sleep(0.005)
+        return rawhttp.read_reply(sock, started)
 
 
-def test_many_headers_adding_up_past_the_limit_are_a_431(server: Server) -> None:
+def _assert_refused_by_uvicorn(reply: rawhttp.Reply, status: int = 400) -> None:
+    # uvicorn's own answer: plain text, and the connection closed
+    assert reply.status == status, reply
+    assert reply.headers["connection"] == "close"
+    assert reply.headers["content-type"].startswith("text/plain")
+
+
+def test_a_20_kib_header_read_in_pieces_is_a_400(server: Server) -> None:
+    reply = _sent_in_pieces(server.port, rawhttp.head("GET", "/healthz", "X-A: " + "a" * 20480))
+    _assert_refused_by_uvicorn(reply)
+
+
+def test_many_headers_adding_up_past_the_limit_are_a_400(server: Server) -> None:
     headers = [f"X-H{i}: {'b' * 100}" for i in range(200)]  # 200 x about 108 bytes
-    reply = rawhttp.exchange(server.port, rawhttp.head("GET", "/healthz", *headers))
-    _assert_problem(reply, 431, "/problems/header-too-large")
+    reply = _sent_in_pieces(server.port, rawhttp.head("GET", "/healthz", *headers))
+    _assert_refused_by_uvicorn(reply)
 
 
 def test_huge_headers_on_many_connections_do_not_grow_the_server(server: Server) -> None:
     # the attack of issue 21: 20 connections each sending a 50 MiB header grew the workers by
-    # more than 500 MB; the server now stops reading a head at 16 KiB
+    # more than 500 MB; h11 refuses a head once more than 16 KiB of it is buffered
     assert server.process is not None
     before = _rss_kib(server.process.pid)
     payload = rawhttp.head("GET", "/healthz", "X-A: " + "a" * (8 * 1024 * 1024))
@@ -101,56 +124,23 @@ def test_huge_headers_on_many_connections_do_not_grow_the_server(server: Server)
     for thread in threads:
         thread.join(timeout=60)
     after = _rss_kib(server.process.pid)
-    assert [r.status for r in replies].count(431) >= 18, [r.status for r in replies]
-    assert {r.status for r in replies} <= {431, 0}  # 0: reset while still sending
+    assert [r.status for r in replies].count(400) >= 18, [r.status for r in replies]
+    assert {r.status for r in replies} <= {400, 0}  # 0: reset while still sending
     assert after - before < 40 * 1024, (before, after)
 
 
-# the request head's time
+# keep-alive
 
 
-def test_a_head_sent_slowly_is_a_408_within_the_timeout(server: Server) -> None:
-    with rawhttp.connect(server.port) as sock:
-        started = time.monotonic()
-        sock.sendall(b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\n")
-        sent = 0
-        sock.settimeout(0.25)
-        data = b""
-        while time.monotonic() - started < HEADER_TIMEOUT_S + SLACK_S:
-            try:
-                sock.sendall(f"X-Slow-{sent}: a\r\n".encode())  # never the blank line
-                sent += 1
-            except (BrokenPipeError, ConnectionResetError):
-                break
-            try:
-                data += sock.recv(65536)
-                if b"\r\n\r\n" in data:
-                    break
-            except TimeoutError:
-                pass
-        elapsed = time.monotonic() - started
-    assert data.startswith(b"HTTP/1.1 408 "), data[:200]
-    assert b"/problems/request-timeout" in data
-    assert HEADER_TIMEOUT_S - 0.1 <= elapsed <= HEADER_TIMEOUT_S + SLACK_S, elapsed
-    assert sent >= 3  # the head kept arriving, slowly: the clock is not an idle timeout
-
-
-def test_the_next_head_on_a_kept_connection_has_the_same_clock(server: Server) -> None:
+def test_an_idle_kept_alive_connection_is_closed_after_the_keep_alive_time(
+    server: Server,
+) -> None:
     with rawhttp.connect(server.port) as sock:
         sock.sendall(rawhttp.head("GET", "/healthz"))
         assert rawhttp.read_reply(sock).status == 200
-        started = time.monotonic()
-        sock.sendall(b"GET /healthz HTTP/1.1\r\n")  # and never the rest
-        reply = rawhttp.read_reply(sock, started, timeout_s=HEADER_TIMEOUT_S + SLACK_S)
-    _assert_problem(reply, 408, "/problems/request-timeout")
-    assert reply.elapsed_s <= HEADER_TIMEOUT_S + SLACK_S
-
-
-def test_a_connection_that_sends_nothing_is_closed_within_the_timeout(server: Server) -> None:
-    with rawhttp.connect(server.port) as sock:
-        closed_after = rawhttp.wait_closed(sock, HEADER_TIMEOUT_S + SLACK_S)
+        closed_after = rawhttp.wait_closed(sock, KEEP_ALIVE_S + SLACK_S)
     assert closed_after is not None, "the idle connection was still open"
-    assert HEADER_TIMEOUT_S - 0.1 <= closed_after <= HEADER_TIMEOUT_S + SLACK_S
+    assert KEEP_ALIVE_S - 0.1 <= closed_after <= KEEP_ALIVE_S + SLACK_S
 
 
 # the body's time
@@ -202,8 +192,8 @@ def test_a_body_sent_slowly_is_a_408_within_the_timeout(server: Server) -> None:
     ],
     ids=["no-request-line", "header-without-colon", "bad-content-length", "nul-in-header"],
 )
-def test_malformed_http_is_a_400_problem(server: Server, request_bytes: bytes) -> None:
-    _assert_problem(rawhttp.exchange(server.port, request_bytes), 400, "/problems/bad-request")
+def test_malformed_http_is_a_400(server: Server, request_bytes: bytes) -> None:
+    _assert_refused_by_uvicorn(rawhttp.exchange(server.port, request_bytes))
 
 
 # the access log
@@ -221,10 +211,10 @@ def test_one_access_line_per_request_and_no_query_string(server: Server) -> None
             server.port, rawhttp.head(method, path, f"X-Request-ID: {request_id}")
         )
         assert reply.status == status
-    refused = rawhttp.exchange(
+    refused = _sent_in_pieces(
         server.port, rawhttp.head("GET", f"/?q={marker}", "X-A: " + "a" * 20000)
     )
-    assert refused.status == 431
+    assert refused.status == 400
     time.sleep(0.3)  # the log lines are written after the responses
     lines = server.log_text().splitlines()
     assert not [line for line in lines if marker in line and not line.startswith("{")], (
@@ -236,8 +226,8 @@ def test_one_access_line_per_request_and_no_query_string(server: Server) -> None
         assert (mine[0]["method"], mine[0]["status"]) == (method, status)
         assert mine[0]["path"] == path.partition("?")[0]
     assert not [line for line in lines if f"={marker}" in line], "a query string was logged"
-    refusal = [json.loads(line) for line in lines if refused.headers["x-request-id"] in line]
-    assert [(r["event"], r["status"]) for r in refusal] == [("request", 431)]
+    # uvicorn's refusal never reached the application: its one line is uvicorn's warning
+    assert "Invalid HTTP request received." in server.log_text()
     assert not [line for line in lines if '" 200' in line or 'HTTP/1.1" ' in line]
 
 
@@ -247,23 +237,24 @@ def test_one_access_line_per_request_and_no_query_string(server: Server) -> None
 def test_requests_beyond_the_connection_cap_get_503_until_connections_close(
     tmp_path: Path,
 ) -> None:
+    # uvicorn's limit_concurrency counts the open connections, this one included: with a cap
+    # of 4, a request is served while 3 connections are open, refused on the 4th
     cap = 4
-    settings = {"APP_MAX_CONNECTIONS": str(cap), "APP_HEADER_TIMEOUT_S": "20"}
+    settings = {"APP_MAX_CONNECTIONS": str(cap)}
     with Server(f"sqlite:///{tmp_path / 'bodycomp.db'}", tmp_path, settings=settings) as server:
         time.sleep(0.5)  # the readiness probe's connection is gone
         held: list[socket.socket] = []
         try:
-            for _ in range(cap - 1):  # connections whose heads have not arrived yet
+            for _ in range(cap - 2):  # connections whose heads have not arrived yet
                 sock = rawhttp.connect(server.port)
                 sock.sendall(b"GET /healthz HTTP/1.1\r\n")
                 held.append(sock)
-            last = rawhttp.connect(server.port)  # the cap-th connection is served
+            last = rawhttp.connect(server.port)  # the third open connection is served
             held.append(last)
             last.sendall(rawhttp.head("GET", "/healthz"))
             assert rawhttp.read_reply(last).status == 200
             beyond = rawhttp.exchange(server.port, rawhttp.head("GET", "/healthz"))
-            _assert_problem(beyond, 503, "/problems/not-ready")
-            assert beyond.headers["retry-after"] == "1"
+            _assert_refused_by_uvicorn(beyond, 503)
         finally:
             for sock in held:
                 sock.close()
