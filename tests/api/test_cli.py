@@ -146,19 +146,24 @@ def test_serve_migrates_then_runs_the_factory(
     assert (kwargs["host"], kwargs["port"]) == ("127.0.0.1", 8123)
 
 
-def test_serve_runs_the_guarded_protocol_with_the_settings_limits(
+def test_serve_runs_stock_uvicorn_with_the_settings_limits(
     database_file: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    # decision 0021: the server's limits and stop come from the settings; uvicorn's own access
-    # line (which records query strings) is off, the application's JSON line is the only one
+    # decisions 0021 and XXXX: uvicorn's own limits come from the settings; uvicorn's own
+    # access line (which records query strings) is off, the application's JSON line is the
+    # only one
     monkeypatch.setenv("APP_MAX_CONNECTIONS", "77")
     monkeypatch.setenv("APP_SHUTDOWN_GRACE_S", "9")
+    monkeypatch.setenv("APP_MAX_HEADER_BYTES", "8192")
+    monkeypatch.setenv("APP_KEEP_ALIVE_S", "7")
     get_settings.cache_clear()
     calls: list[dict[str, Any]] = []
     monkeypatch.setattr("uvicorn.run", lambda *a, **k: calls.append(k))
     assert cli.main(["serve", "--no-migrate"]) == 0
     kwargs = calls[0]
-    assert kwargs["http"] == "app.server:GuardedProtocol"
+    assert kwargs["http"] == "h11"
+    assert kwargs["h11_max_incomplete_event_size"] == 8192
+    assert kwargs["timeout_keep_alive"] == 7
     assert kwargs["access_log"] is False
     assert kwargs["limit_concurrency"] == 77
     assert kwargs["timeout_graceful_shutdown"] == 9

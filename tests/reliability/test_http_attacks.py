@@ -1,8 +1,10 @@
-"""The attacks of issue 28 over real sockets against a real ``bodycomp serve``: chunked trailer
-fields (never headers, bounded), a request head in the same read as the previous request's
-body (held to the 16 KiB limit), anonymous slow bodies (refused before they are read, so they
-cannot hold the connection cap), a NUL in a dashboard path (404) and control characters in
-the log (escaped), and ``/metrics`` behind its token.
+"""The attacks of issue 28 over real sockets against a real ``bodycomp serve`` (stock uvicorn,
+decision XXXX): chunked trailer fields (never headers, bounded: 400 once more than 16 KiB of
+them is buffered), chunk extensions and a request head after the previous request's body
+held to the same bound (the proxy refuses them even in one read: test_proxy_limits.py),
+anonymous slow bodies (refused before they are read, so they cannot hold the connection
+cap), a NUL in a dashboard path (404) and control characters in the log (escaped), and
+``/metrics`` behind its token.
 
 They test behaviour only, so that they keep passing against whatever serves the application.
 """
@@ -89,6 +91,30 @@ def _problem(reply: rawhttp.Reply, status: int, type_: str) -> dict[str, Any]:
     return body
 
 
+def _send_in_pieces(sock: socket.socket, data: bytes, piece: int = 1024) -> None:
+    """``data`` in writes of ``piece`` bytes: h11 refuses what is still unfinished once more
+    than 16 KiB of it is buffered (a whole event in one read is parsed whatever its size)."""
+    with contextlib.suppress(BrokenPipeError, ConnectionResetError):
+        for start in range(0, len(data), piece):
+            sock.sendall(data[start : start + piece])
+            time.sleep(0.005)
+
+
+def _in_pieces(port: int, head: bytes, rest: bytes) -> rawhttp.Reply:
+    with rawhttp.connect(port) as sock:
+        started = time.monotonic()
+        sock.sendall(head)
+        _send_in_pieces(sock, rest)
+        return rawhttp.read_reply(sock, started)
+
+
+def _refused_by_uvicorn(reply: rawhttp.Reply) -> None:
+    # uvicorn's own 400: plain text, and the connection closed
+    assert reply.status == 400, reply
+    assert reply.headers["connection"] == "close"
+    assert reply.headers["content-type"].startswith("text/plain")
+
+
 # chunked trailers (item 1)
 
 
@@ -127,7 +153,7 @@ def test_trailer_fields_are_not_request_headers(served: Served) -> None:
     assert rawhttp.exchange(served.port, in_head + _days_body()).status == 422
 
 
-def test_a_trailer_flood_is_a_431_and_does_not_grow_the_server(served: Served) -> None:
+def test_a_trailer_flood_is_a_400_and_does_not_grow_the_server(served: Served) -> None:
     # issue 28: 117 MB of trailer lines in 4.5 s grew a worker from 289 MB to 1,897 MB
     assert served.server.process is not None
     pid = served.server.process.pid
@@ -150,7 +176,7 @@ def test_a_trailer_flood_is_a_431_and_does_not_grow_the_server(served: Served) -
     figures.info(
         "trailer flood: %.1f MiB sent, worker RSS %d -> %d KiB", sent / 2**20, before, after
     )
-    _problem(reply, 431, "/problems/header-too-large")
+    _refused_by_uvicorn(reply)
     # what the socket buffers hold, not the 117 MB the server read before
     assert sent < 16 * 1024 * 1024, f"the server read {sent} bytes of trailers"
     assert after - before < 16 * 1024, (before, after)
@@ -164,8 +190,7 @@ def test_chunk_extensions_are_held_to_the_same_limit(served: Served) -> None:
         f"Authorization: Bearer {served.token}",
     )
     body = b"2;" + b"x" * (64 * 1024) + b"\r\n{}\r\n0\r\n\r\n"
-    reply = rawhttp.exchange(served.port, request + body)
-    _problem(reply, 431, "/problems/header-too-large")
+    _refused_by_uvicorn(_in_pieces(served.port, request, body))
 
 
 def test_a_small_trailer_section_is_served(served: Served) -> None:
@@ -184,8 +209,9 @@ def test_a_small_trailer_section_is_served(served: Served) -> None:
 
 
 @pytest.mark.parametrize("framing", ["content-length", "chunked"])
-def test_a_large_head_after_a_body_in_the_same_read_is_a_431(served: Served, framing: str) -> None:
-    # an authenticated request, so that its body is read and the connection kept
+def test_a_large_head_after_a_body_is_refused(served: Served, framing: str) -> None:
+    # an authenticated request, so that its body is read and the connection kept; then the
+    # body and a 50 KiB head
     auth = f"Authorization: Bearer {served.token}"
     if framing == "chunked":
         first = rawhttp.head("GET", "/v1/subjects", auth, "Transfer-Encoding: chunked")
@@ -195,14 +221,16 @@ def test_a_large_head_after_a_body_in_the_same_read_is_a_431(served: Served, fra
     second = rawhttp.head("GET", "/healthz", "X-A: " + "a" * (50 * 1024))
     with rawhttp.connect(served.port) as sock:
         sock.sendall(first)
-        time.sleep(0.3)  # the head is read alone; then the body and the next head, in one write
-        sock.sendall(body + second)
+        time.sleep(0.3)  # the head is read alone; then the body and the next head
+        _send_in_pieces(sock, body + second)
         replies = [rawhttp.read_reply(sock)]
         if replies[0].status == 200:
             replies.append(rawhttp.read_reply(sock))
-    # the first request is answered, or superseded by the refusal; the second is refused
-    assert [r.status for r in replies] in ([200, 431], [431]), replies
-    _problem(replies[-1], 431, "/problems/header-too-large")
+    # the first request is answered, or superseded by the refusal; the second is refused, or
+    # its connection reset while the client still sends (0)
+    assert [r.status for r in replies] in ([200, 400], [400], [200, 0]), replies
+    if replies[-1].status:
+        _refused_by_uvicorn(replies[-1])
 
 
 def test_pipelined_small_heads_are_all_served(served: Served) -> None:

@@ -104,19 +104,44 @@ def test_a_head_over_16_kib_in_one_read_never_reaches_the_server(served: Served,
     assert _marked_lines(served.server, marker) == []
 
 
-def test_a_large_head_after_a_body_in_the_same_read_is_refused(served: Served) -> None:
+@pytest.mark.parametrize("framing", ["content-length", "chunked"])
+def test_a_large_head_after_a_body_in_the_same_read_is_refused(
+    served: Served, framing: str
+) -> None:
     auth = f"Authorization: Bearer {served.token}"
-    first = rawhttp.head("GET", "/v1/subjects", auth, "Content-Length: 5")
-    second = rawhttp.head("GET", "/healthz", "X-A: " + "a" * (50 * 1024))
+    if framing == "chunked":
+        first = rawhttp.head("GET", "/v1/subjects", auth, "Transfer-Encoding: chunked")
+        body = b"5\r\nhello\r\n0\r\n\r\n"
+    else:
+        first, body = rawhttp.head("GET", "/v1/subjects", auth, "Content-Length: 5"), b"hello"
+    marker = f"m{time.monotonic_ns()}"
+    second = rawhttp.head("GET", "/healthz", f"X-Request-ID: {marker}", "X-A: " + "a" * 50 * 1024)
     with rawhttp.connect(served.port) as sock:
         sock.sendall(first)
         time.sleep(0.3)
         with contextlib.suppress(BrokenPipeError, ConnectionResetError):
-            sock.sendall(b"hello" + second)
+            sock.sendall(body + second)
         replies = [rawhttp.read_reply(sock)]
         if replies[0].status == 200:
             replies.append(rawhttp.read_reply(sock))
+    # the first answered (or not: the refusal may come first); the second refused or reset
     assert [r.status for r in replies] in ([200, 400], [400], [200, 0]), replies
+    assert _marked_lines(served.server, marker) == []
+
+
+def test_chunk_extensions_over_the_buffer_in_one_read_are_refused(served: Served) -> None:
+    marker = f"m{time.monotonic_ns()}"
+    request = rawhttp.head(
+        "POST",
+        "/v1/forecast",
+        "Transfer-Encoding: chunked",
+        f"Authorization: Bearer {served.token}",
+        f"X-Request-ID: {marker}",
+    )
+    body = b"2;" + b"x" * (64 * 1024) + b"\r\n{}\r\n0\r\n\r\n"
+    reply = rawhttp.exchange(served.port, request + body)
+    assert reply.status in (400, 0), reply
+    assert _marked_lines(served.server, marker) == []
 
 
 # the request head's time
