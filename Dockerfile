@@ -71,9 +71,9 @@ HEALTHCHECK --interval=30s --timeout=5s --start-period=30s --retries=3 \
 # exec: `bodycomp serve` becomes PID 1 and receives SIGTERM on `docker stop`: in-flight requests
 # get APP_SHUTDOWN_GRACE_S (20 s), one still open then is answered 503, and the process has gone
 # 5 s later at the latest, so give `docker stop --time 30` (compose sets stop_grace_period).
-# serve also sets the HTTP limits (APP_MAX_HEADER_BYTES, APP_HEADER_TIMEOUT_S,
-# APP_BODY_TIMEOUT_S, APP_MAX_CONNECTIONS per worker) and writes one JSON access line per
-# request (decision 0021): run it, not uvicorn directly.
+# serve also sets uvicorn's limits (APP_MAX_HEADER_BYTES, APP_KEEP_ALIVE_S, APP_BODY_TIMEOUT_S,
+# APP_MAX_CONNECTIONS per worker) and writes one JSON access line per request (decisions 0021
+# and XXXX): run it, not uvicorn directly, and behind deploy/haproxy off a trusted network.
 # Migrations are a one-off step before start (`bodycomp migrate`, compose's migrate service):
 # replicas starting together never race to migrate.
 STOPSIGNAL SIGTERM

@@ -1,4 +1,6 @@
-# PostgreSQL, a one-shot migration, then the API. Configuration comes from .env beside this file:
+# PostgreSQL, a one-shot migration, the API, and HAProxy in front of it (the only published
+# port: the proxy bounds what uvicorn does not, decision XXXX). Configuration comes from .env
+# beside this file:
 #   cp .env.example .env    # then set POSTGRES_PASSWORD (and anything else) in .env
 #   docker compose up -d --build
 # The guide, including the first token and upgrades: docs/deployment.md.
@@ -57,8 +59,28 @@ services:
         condition: service_healthy
       migrate:
         condition: service_completed_successfully
+    # reached through the proxy only: no published port
+    expose:
+      - "8000"
+
+  proxy:
+    build:
+      context: deploy/haproxy
+    image: ${BODYCOMP_PROXY_IMAGE:-bodycomp-proxy:latest}
+    restart: unless-stopped
+    read_only: true
+    environment:
+      BODYCOMP_PROXY_BIND: ":8080"
+      BODYCOMP_UPSTREAM: "api:8000"
+    # SIGUSR1: HAProxy's soft stop, which lets requests in progress finish
+    stop_signal: SIGUSR1
+    stop_grace_period: 35s
+    depends_on:
+      api:
+        condition: service_started
+    # its own health check of the API's /readyz (haproxy.cfg) decides whether it forwards
     ports:
-      - "${BODYCOMP_BIND:-127.0.0.1}:${BODYCOMP_HTTP_PORT:-8000}:8000"
+      - "${BODYCOMP_BIND:-127.0.0.1}:${BODYCOMP_HTTP_PORT:-8000}:8080"
 
 volumes:
   pgdata:

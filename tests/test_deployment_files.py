@@ -4,7 +4,9 @@ longer than the stop can take before it kills."""
 
 from __future__ import annotations
 
+import os
 import re
+import subprocess
 from pathlib import Path
 
 import yaml
@@ -38,3 +40,37 @@ def test_compose_waits_longer_than_the_bounded_stop() -> None:
     assert _seconds(api["stop_grace_period"]) > grace + STOP_MARGIN_S
     command = api.get("command") or []
     assert not any("uvicorn" in part for part in command)  # the image's CMD: bodycomp serve
+
+
+def test_compose_publishes_the_proxy_alone_in_front_of_the_api() -> None:
+    # decision XXXX: what uvicorn does not bound is the proxy's, so clients reach the API
+    # through it only
+    compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+    services = compose["services"]
+    assert "ports" not in services["api"]
+    proxy = services["proxy"]
+    assert proxy["build"]["context"] == "deploy/haproxy"
+    assert proxy["environment"]["BODYCOMP_UPSTREAM"] == "api:8000"
+    (published,) = proxy["ports"]
+    assert published.endswith(":8080")
+    assert proxy["environment"]["BODYCOMP_PROXY_BIND"] == ":8080"
+    dockerfile = (ROOT / "deploy" / "haproxy" / "Dockerfile").read_text()
+    assert "apt-get install -y --no-install-recommends haproxy" in dockerfile  # Debian's
+    assert "COPY haproxy.cfg /etc/haproxy/haproxy.cfg" in dockerfile
+    # the proxy stops softly (SIGUSR1) within compose's wait, which outlasts the API's stop
+    assert proxy["stop_signal"] == "SIGUSR1"
+    assert _seconds(proxy["stop_grace_period"]) >= _seconds(services["api"]["stop_grace_period"])
+
+
+def test_the_proxy_configuration_is_valid() -> None:
+    from tests.reliability.proxy import CONFIG, haproxy_command
+
+    result = subprocess.run(
+        [haproxy_command(), "-c", "-f", str(CONFIG)],
+        env={**os.environ, "BODYCOMP_UPSTREAM": "127.0.0.1:8000"},
+        capture_output=True,
+        text=True,
+        timeout=30,
+        check=False,
+    )
+    assert result.returncode == 0, result.stdout + result.stderr

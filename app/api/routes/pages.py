@@ -65,12 +65,12 @@ PROBLEM_PAGES: dict[str, tuple[str, str]] = {
     ),
     "request-timeout": (
         "Request timeout",
-        "The request's head or body did not arrive within the server's time limit "
-        "(APP_HEADER_TIMEOUT_S, APP_BODY_TIMEOUT_S); send it again at once.",
+        "The request's head or body did not arrive within the time limit (the proxy's "
+        "timeout http-request, APP_BODY_TIMEOUT_S); send it again at once.",
     ),
     "header-too-large": (
         "Request header fields too large",
-        "The request line and headers exceed APP_MAX_HEADER_BYTES (16 KiB by default).",
+        "The request line and headers exceed 16 KiB (APP_MAX_HEADER_BYTES, the proxy's buffer).",
     ),
     "not-found": (
         "Not found",
