@@ -73,7 +73,7 @@ HEALTHCHECK --interval=30s --timeout=5s --start-period=30s --retries=3 \
 # 5 s later at the latest, so give `docker stop --time 30` (compose sets stop_grace_period).
 # serve also sets uvicorn's limits (APP_MAX_HEADER_BYTES, APP_KEEP_ALIVE_S, APP_BODY_TIMEOUT_S,
 # APP_MAX_CONNECTIONS per worker) and writes one JSON access line per request (decisions 0021
-# and XXXX): run it, not uvicorn directly, and behind deploy/haproxy off a trusted network.
+# and 0035): run it, not uvicorn directly, and behind deploy/haproxy off a trusted network.
 # Migrations are a one-off step before start (`bodycomp migrate`, compose's migrate service):
 # replicas starting together never race to migrate.
 STOPSIGNAL SIGTERM

@@ -1,5 +1,5 @@
 # PostgreSQL, a one-shot migration, the API, and HAProxy in front of it (the only published
-# port: the proxy bounds what uvicorn does not, decision XXXX). Configuration comes from .env
+# port: the proxy bounds what uvicorn does not, decision 0035). Configuration comes from .env
 # beside this file:
 #   cp .env.example .env    # then set POSTGRES_PASSWORD (and anything else) in .env
 #   docker compose up -d --build

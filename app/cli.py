@@ -195,7 +195,7 @@ def _serve(args: argparse.Namespace) -> int:
         "level": log_level,
         "propagate": False,
     }
-    # Stock uvicorn with its own settings for the limits it offers (decision XXXX): the h11
+    # Stock uvicorn with its own settings for the limits it offers (decision 0035): the h11
     # parser refuses a request line and headers over max_header_bytes (400), an idle kept-alive
     # connection closes after keep_alive_s, a request beyond max_connections on a worker gets
     # 503, and SIGTERM gives in-flight requests shutdown_grace_s. What uvicorn does not bound

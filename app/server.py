@@ -1,5 +1,5 @@
 """The application as ``bodycomp serve`` runs it in stock uvicorn, and workers that stop in
-bounded time (decisions 0021 and XXXX).
+bounded time (decisions 0021 and 0035).
 
 uvicorn's own settings bound what it offers (``app.cli``: the h11 parser's head size, keep-alive,
 the per-worker connection cap, the graceful shutdown); the proxy in front (deploy/haproxy.cfg)

@@ -34,7 +34,7 @@ class Settings(BaseSettings):
     compute_slots: int = Field(default=2, ge=1, le=64)
     compute_wait_s: float = Field(default=5.0, gt=0, le=600)
     max_body_bytes: int = Field(default=1024 * 1024, ge=1)
-    # The HTTP server's limits (bodycomp serve in stock uvicorn; decisions 0021 and XXXX): the
+    # The HTTP server's limits (bodycomp serve in stock uvicorn; decisions 0021 and 0035): the
     # request line and headers together (uvicorn's h11 parser: 400 above), how long an idle
     # kept-alive connection stays open, the time to send the body once the application reads
     # it, the connections one worker serves at once (a request beyond them is answered 503),

@@ -43,7 +43,7 @@ def test_compose_waits_longer_than_the_bounded_stop() -> None:
 
 
 def test_compose_publishes_the_proxy_alone_in_front_of_the_api() -> None:
-    # decision XXXX: what uvicorn does not bound is the proxy's, so clients reach the API
+    # decision 0035: what uvicorn does not bound is the proxy's, so clients reach the API
     # through it only
     compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
     services = compose["services"]

@@ -1,5 +1,5 @@
 # The proxy in front of the API (docker-compose.yml's proxy service): HAProxy from Debian's
-# packages with deploy/haproxy/haproxy.cfg (decision XXXX).
+# packages with deploy/haproxy/haproxy.cfg (decision 0035).
 ARG BASE_IMAGE=debian:bookworm-slim
 FROM ${BASE_IMAGE}
 RUN apt-get update \

@@ -149,7 +149,7 @@ def test_serve_migrates_then_runs_the_factory(
 def test_serve_runs_stock_uvicorn_with_the_settings_limits(
     database_file: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    # decisions 0021 and XXXX: uvicorn's own limits come from the settings; uvicorn's own
+    # decisions 0021 and 0035: uvicorn's own limits come from the settings; uvicorn's own
     # access line (which records query strings) is off, the application's JSON line is the
     # only one
     monkeypatch.setenv("APP_MAX_CONNECTIONS", "77")

@@ -1,5 +1,5 @@
 """The attacks of issue 28 over real sockets against a real ``bodycomp serve`` (stock uvicorn,
-decision XXXX): chunked trailer fields (never headers, bounded: 400 once more than 16 KiB of
+decision 0035): chunked trailer fields (never headers, bounded: 400 once more than 16 KiB of
 them is buffered), chunk extensions and a request head after the previous request's body
 held to the same bound (the proxy refuses them even in one read: test_proxy_limits.py),
 anonymous slow bodies (refused before they are read, so they cannot hold the connection

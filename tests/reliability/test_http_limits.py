@@ -1,5 +1,5 @@
 """What ``bodycomp serve`` alone enforces with stock uvicorn's settings (decisions 0021 and
-XXXX), over real sockets: the h11 parser's bound on a request head (400 once more than
+0035), over real sockets: the h11 parser's bound on a request head (400 once more than
 16 KiB of an unfinished head is buffered: the server does not grow), an idle kept-alive
 connection closed after APP_KEEP_ALIVE_S, the body's time (408, the application's), the
 per-worker connection cap (503), malformed HTTP (400); and one access line per request, the

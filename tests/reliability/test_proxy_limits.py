@@ -1,5 +1,5 @@
 """What the proxy of the documented deployment enforces (deploy/haproxy/haproxy.cfg; decision
-XXXX), over real sockets against HAProxy started as a process in front of a real
+0035), over real sockets against HAProxy started as a process in front of a real
 ``bodycomp serve``: a request line and headers over 16 KiB refused even when they arrive in
 one read (400), a head sent slowly or not at all (408, or closed) within its time limit, slow
 clients that cannot take the server's connection slots, and the health check on /readyz
