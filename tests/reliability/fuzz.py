@@ -36,6 +36,9 @@ ADMIN_OPERATIONS = "^POST /v1/(principals|tokens)$"
 RUN_TIMEOUT_S = 900
 
 
+TOOL_ERROR = "Runtime Error"  # how the fuzzer's report names a crash of its own
+
+
 @dataclass
 class Figures:
     engine: str
@@ -57,6 +60,19 @@ class Figures:
             and not self.server_errors
             and self.secrets_logged == 0
             and self.cases >= self.min_cases
+        )
+
+    @property
+    def tool_crashed_only(self) -> bool:
+        """Whether the only thing wrong is the fuzzer crashing inside itself (its "Runtime
+        Error", e.g. the interpreter failing to parse a strategy's lambda): no failing check,
+        no server error, so nothing was found about the service."""
+        return (
+            bool(self.errors)
+            and all(e.startswith(TOOL_ERROR) for e in self.errors)
+            and not self.failures
+            and not self.server_errors
+            and self.secrets_logged == 0
         )
 
     def report(self) -> str:
@@ -232,6 +248,15 @@ def main(argv: list[str] | None = None) -> int:
         figures = run_engine(
             engine, max_examples=args.max_examples, seed=args.seed, min_cases=args.min_cases
         )
+        if figures.tool_crashed_only:
+            # a crash inside the fuzzer is no finding, but its run is incomplete: run again
+            # once with the next seed, and judge that run whole
+            harness.say(figures.report() + "\n  the fuzzer crashed inside itself: once more, "
+                        f"seed {args.seed + 1}")  # fmt: skip
+            figures = run_engine(
+                engine, max_examples=args.max_examples, seed=args.seed + 1,
+                min_cases=args.min_cases,
+            )  # fmt: skip
         harness.say(figures.report())
         ok = ok and figures.ok
     harness.say("fuzz: " + ("PASS" if ok else "FAIL"))
