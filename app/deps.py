@@ -23,12 +23,13 @@ from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
+from app.core.advisor import SafetyRails
 from app.core.allocation import Allocator
 from app.db import repository
 from app.db.models import Principal, Subject
 from app.db.session import DatabaseBusy
 from app.errors import Forbidden, NotFound, NotReady, Unauthorized
-from app.services import auth
+from app.services import auth, estimation
 from app.settings import Settings
 from app.turns import NoTurn
 
@@ -150,9 +151,15 @@ async def get_allocator(request: Request) -> Allocator:
     return allocator
 
 
+async def get_rails(settings: Annotated[Settings, Depends(get_settings)]) -> SafetyRails:
+    """The safety limits of this app's settings (every advising route passes them on)."""
+    return estimation.rails_from(settings)
+
+
 SessionDep = Annotated[Session, Depends(get_session)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 AllocatorDep = Annotated[Allocator, Depends(get_allocator)]
+RailsDep = Annotated[SafetyRails, Depends(get_rails)]
 
 
 def get_principal(

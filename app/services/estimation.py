@@ -26,7 +26,7 @@ from app.core.trajectory import CubicReference
 from app.db import models, repository
 from app.db.base import utcnow
 from app.services import instruments
-from app.settings import get_settings
+from app.settings import Settings, get_settings
 
 MODEL_VERSION = "bodycomp-core/1"
 PARAMS = ModelParameters()
@@ -780,13 +780,16 @@ def _change_weights(plan: models.Plan) -> tuple[float, float] | None:
     return (plan.ei_change_weight, plan.delta_change_weight)
 
 
-def safety_rails() -> advisor.SafetyRails:
-    """The safety limits every plan is advised under."""
-    return _rails()
+def rails_from(settings: Settings) -> advisor.SafetyRails:
+    """The safety limits of an app built with ``settings`` (decision 0022)."""
+    return _rails_of(
+        settings.clinical_floor_kcal, settings.max_weekly_loss_fraction, settings.replan_gap_days
+    )
 
 
 def _rails() -> advisor.SafetyRails:
-    """The safety limits from the settings (decision 0022)."""
+    """The safety limits from the process settings: the plan's spec carries them until an app's
+    own are put in at advice time (:func:`advise`)."""
     settings = get_settings()
     return _rails_of(
         settings.clinical_floor_kcal, settings.max_weekly_loss_fraction, settings.replan_gap_days
@@ -875,6 +878,7 @@ def current_recommendation(
     subject: models.Subject,
     allocator: Allocator | None,
     window: Window | None = None,
+    rails: advisor.SafetyRails | None = None,
 ) -> dict[str, Any]:
     """The recommendation for the day after the latest log, in its public shape: the stored
     record if its inputs are unchanged, else a newly issued version. ``window`` is what this
@@ -882,11 +886,15 @@ def current_recommendation(
     lock and commit."""
     if window is None:
         window = _window_from_store(session, subject)
-    return issue(session, subject, advise(subject, allocator, window), window)
+    return issue(session, subject, advise(subject, allocator, window, rails), window)
 
 
 def recommendation_on(
-    session: Session, subject: models.Subject, allocator: Allocator | None, day: int
+    session: Session,
+    subject: models.Subject,
+    allocator: Allocator | None,
+    day: int,
+    rails: advisor.SafetyRails | None = None,
 ) -> dict[str, Any]:
     """The recommendation for ``day``, later than the day after the latest log (decision
     0033): the days between run unlogged, what the subject was last told stands for the day
@@ -902,15 +910,23 @@ def recommendation_on(
     if window.previous_advice is None and told is not None:
         window.previous_advice = (told.energy_intake_kcal, told.activity_delta)
     window.last_logged = advised - 1
-    return issue(session, subject, advise(subject, allocator, window), window)
+    return issue(session, subject, advise(subject, allocator, window, rails), window)
 
 
-def advise(subject: models.Subject, allocator: Allocator | None, window: Window) -> dict[str, Any]:
+def advise(
+    subject: models.Subject,
+    allocator: Allocator | None,
+    window: Window,
+    rails: advisor.SafetyRails | None = None,
+) -> dict[str, Any]:
     """The column values of the recommendation for the day after ``window``'s advised morning,
-    computed without the database (:func:`issue` stores them); LookupError without a plan."""
+    computed without the database (:func:`issue` stores them); LookupError without a plan.
+    ``rails``: the app's safety limits (None: the process settings')."""
     plan, spec = window.plan, window.spec
     if plan is None or spec is None:
         raise LookupError("subject has no plan")
+    if rails is not None:
+        spec = replace(spec, rails=rails)
     last = window.estimates[-1]
     advised = last.day
     prior = window.estimates[-2] if len(window.estimates) > 1 else None
@@ -1035,14 +1051,15 @@ def _fingerprint(
 ) -> str:
     """A hash of everything the advice depends on: the plan version and its reference, the
     model, and the advice inputs (the advised morning, the one before, the controller memory,
-    the latest weigh-in and the inputs applied the day before) and the intake bias."""
+    the latest weigh-in and log and the inputs applied the day before), the intake bias and
+    the safety limits advised under."""
     e = inputs.estimate
     ref = spec.reference
     key = (
         str(plan.id), plan.version, MODEL_VERSION, ref.y0, ref.start_day,
         e.day, e.F, e.L, e.ECF, e.measured_weight,
         inputs.previous_output, inputs.memory, inputs.last_weighed, inputs.previous_inputs,
-        inputs.previous_advice, bias,
+        inputs.previous_advice, bias, spec.rails, inputs.last_logged,
     )  # fmt: skip
     return hashlib.sha256(repr(key).encode()).hexdigest()
 
@@ -1107,20 +1124,24 @@ def day_response_extras(
     day: date,
     allocator: Allocator | None,
     window: Window,
+    rails: advisor.SafetyRails | None = None,
 ) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
     """The stored estimate for ``day`` and the next recommendation, for a day write's response
     (``window``: what the write's replay computed): :func:`advise_if_planned`, then
     :func:`store_day_extras`."""
-    advice = advise_if_planned(subject, allocator, window)
+    advice = advise_if_planned(subject, allocator, window, rails)
     return store_day_extras(session, subject, day, window, advice)
 
 
 def advise_if_planned(
-    subject: models.Subject, allocator: Allocator | None, window: Window
+    subject: models.Subject,
+    allocator: Allocator | None,
+    window: Window,
+    rails: advisor.SafetyRails | None = None,
 ) -> dict[str, Any] | None:
     """:func:`advise`, or None when the subject has no plan yet."""
     try:
-        return advise(subject, allocator, window)
+        return advise(subject, allocator, window, rails)
     except LookupError:
         return None
 

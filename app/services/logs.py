@@ -16,6 +16,7 @@ from typing import Any, Literal
 from sqlalchemy.orm import Session
 
 from app import limits
+from app.core.advisor import SafetyRails
 from app.core.allocation import Allocator
 from app.db import repository
 from app.db.base import utcnow
@@ -145,9 +146,10 @@ def _extras(
     day: date,
     allocator: Allocator | None,
     replayed: estimation.Window,
+    rails: SafetyRails | None = None,
 ) -> tuple[EstimateRead | None, RecommendationRead | None]:
     estimate, recommendation = estimation.day_response_extras(
-        session, subject, day, allocator, replayed
+        session, subject, day, allocator, replayed, rails
     )
     return (
         None if estimate is None else EstimateRead.model_validate(estimate),
@@ -162,10 +164,12 @@ def put_day(
     day: date,
     payload: DayPut,
     allocator: Allocator | None,
+    rails: SafetyRails | None = None,
 ) -> DayWriteResponse:
-    """Upsert one day's log, re-estimate from that day, issue the next recommendation, commit."""
+    """Upsert one day's log, re-estimate from that day, issue the next recommendation, commit.
+    ``rails``: the app's safety limits (None: the process settings')."""
     with write_transaction(session, subject) as plan:
-        computed = _day_write(session, subject, plan, day, payload, allocator)
+        computed = _day_write(session, subject, plan, day, payload, allocator, rails)
         row, estimate, recommendation = _store_day(session, principal, subject, computed)
     return DayWriteResponse(
         day=_day_read(row, None if estimate is None else estimate.get("weight_score_sd")),
@@ -194,6 +198,7 @@ def _day_write(
     day: date,
     payload: DayPut,
     allocator: Allocator | None,
+    rails: SafetyRails | None = None,
 ) -> _DayWrite:
     """Validate the day against the stored window around it, merge it, replay and advise:
     reads only."""
@@ -208,7 +213,7 @@ def _day_write(
     merged = [SimpleNamespace(date=d, **days[d]) for d in sorted(days)]
     known = estimation.KnownLogs(first, last, merged, start_rows)
     replayed = estimation.replay(session, subject, plan, day, known)
-    advice = estimation.advise_if_planned(subject, allocator, replayed)
+    advice = estimation.advise_if_planned(subject, allocator, replayed, rails)
     return _DayWrite(day, days[day], replayed, advice)
 
 
@@ -234,6 +239,7 @@ def put_days(
     payload: DayBatch,
     allocator: Allocator | None,
     key: str | None,
+    rails: SafetyRails | None = None,
 ) -> DayBatchResponse | idempotency.Replay:
     """Upsert many days, all or nothing; re-estimate from the earliest, commit. A retry with
     the same ``key`` answers the stored response."""
@@ -247,7 +253,9 @@ def put_days(
     with write_transaction(session, subject) as plan:
         return idempotency.once(
             session, principal.id, subject.id, key, "days", payload, 200,
-            lambda: _store_days(session, principal, subject, plan, payload, changed, allocator),
+            lambda: _store_days(
+                session, principal, subject, plan, payload, changed, allocator, rails
+            ),
         )  # fmt: skip
 
 
@@ -259,6 +267,7 @@ def _store_days(
     payload: DayBatch,
     changed: dict[date, Loc],
     allocator: Allocator | None,
+    rails: SafetyRails | None = None,
 ) -> DayBatchResponse:
     first, last = min(changed), max(changed)
     span = (first - timedelta(days=1), last + timedelta(days=1))
@@ -276,7 +285,7 @@ def _store_days(
     )  # fmt: skip
     known = estimation.KnownLogs(*span, sorted(rows.values(), key=_date), start_rows)
     replayed = estimation.replay(session, subject, plan, first, known)
-    estimate, recommendation = _extras(session, subject, last, allocator, replayed)
+    estimate, recommendation = _extras(session, subject, last, allocator, replayed, rails)
     return DayBatchResponse(
         days=[_day_read(row, _score(subject, replayed, row.date)) for row in stored],
         estimate=estimate,
@@ -468,6 +477,7 @@ def import_observations(
     payload: ObservationImport,
     allocator: Allocator | None,
     key: str | None,
+    rails: SafetyRails | None = None,
 ) -> ObservationImportResponse | idempotency.Replay:
     """Days and DXA results together (a FHIR Bundle's), all or nothing, in one write
     transaction: each day merged like a PUT, each DXA result stored once (one already stored
@@ -488,7 +498,9 @@ def import_observations(
     with write_transaction(session, subject) as plan:
         return idempotency.once(
             session, principal.id, subject.id, key, "observations", payload, 200,
-            lambda: _store_import(session, principal, subject, plan, payload, changed, allocator),
+            lambda: _store_import(
+                session, principal, subject, plan, payload, changed, allocator, rails
+            ),
         )  # fmt: skip
 
 
@@ -500,6 +512,7 @@ def _store_import(
     payload: ObservationImport,
     changed: dict[date, Loc],
     allocator: Allocator | None,
+    rails: SafetyRails | None = None,
 ) -> ObservationImportResponse:
     stored: list[DayLog] = []
     if changed:
@@ -533,7 +546,7 @@ def _store_import(
             confirmed.append(since)
     dates = [*changed, *(m.date for m in payload.measurements), *confirmed]
     replayed = estimation.replay(session, subject, plan, min(dates))
-    estimate, recommendation = _extras(session, subject, max(dates), allocator, replayed)
+    estimate, recommendation = _extras(session, subject, max(dates), allocator, replayed, rails)
     return ObservationImportResponse(
         days=[_day_read(row, _score(subject, replayed, row.date)) for row in stored],
         measurements=[

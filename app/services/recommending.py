@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import date
 from typing import Any
 
@@ -80,7 +80,11 @@ def reference(
 
 
 def current(
-    session: Session, subject: Subject, allocator: Allocator, on: date | None = None
+    session: Session,
+    subject: Subject,
+    allocator: Allocator,
+    on: date | None = None,
+    rails: advisor.SafetyRails | None = None,
 ) -> RecommendationRead:
     """The recommendation for ``on`` (default: the day after the latest log): the stored record,
     or a new version issued and committed. ``on`` before the day after the latest log is a 422
@@ -103,9 +107,9 @@ def current(
             if on is not None and day > advised:
                 logs.check_date(subject, on, ["query", "date"])
             if day == advised:
-                rec = estimation.current_recommendation(session, subject, allocator)
+                rec = estimation.current_recommendation(session, subject, allocator, rails=rails)
             else:
-                rec = estimation.recommendation_on(session, subject, allocator, day)
+                rec = estimation.recommendation_on(session, subject, allocator, day, rails)
         except LookupError as exc:
             raise NotFound("The subject has no plan.") from exc
     return RecommendationRead.model_validate(rec)
@@ -123,11 +127,15 @@ class ForecastInputs:
 
 
 def forecast(
-    session: Session, subject: Subject, request: SubjectForecastRequest, allocator: Allocator
+    session: Session,
+    subject: Subject,
+    request: SubjectForecastRequest,
+    allocator: Allocator,
+    rails: advisor.SafetyRails | None = None,
 ) -> SubjectForecastResponse:
     """Forecast from the latest estimate, under a schedule or under the plan's controller, on
     the paper's model or Hall's (422 when the subject lacks what Hall's needs)."""
-    return compute_forecast(read_forecast(session, subject, request), allocator)
+    return compute_forecast(read_forecast(session, subject, request), allocator, rails)
 
 
 def read_forecast(
@@ -143,7 +151,9 @@ def read_forecast(
     return ForecastInputs(subject, request, plan, estimates, state)
 
 
-def compute_forecast(inputs: ForecastInputs, allocator: Allocator) -> SubjectForecastResponse:
+def compute_forecast(
+    inputs: ForecastInputs, allocator: Allocator, rails: advisor.SafetyRails | None = None
+) -> SubjectForecastResponse:
     """A subject's forecast from what :func:`read_forecast` read; touches no database."""
     subject, request, plan, estimates, state = (
         inputs.subject, inputs.request, inputs.plan, inputs.estimates, inputs.state
@@ -188,7 +198,10 @@ def compute_forecast(inputs: ForecastInputs, allocator: Allocator) -> SubjectFor
         raise NotFound("The subject has no plan to forecast under.")
     # the plan's intake bounds are in what the subject logs; the body takes in the bias more
     bias = 0.0 if state is None else state.z[3]
-    spec = estimation.eaten_spec(estimation.plan_spec(subject, plan, estimates), bias)
+    spec = estimation.plan_spec(subject, plan, estimates)
+    if rails is not None:
+        spec = replace(spec, rails=rails)
+    spec = estimation.eaten_spec(spec, bias)
     body: advisor.DayPlant[Any] = plant if person is None else person
     states, advice = advisor.project(
         estimation.control_model(subject, plan), body, spec, estimates,

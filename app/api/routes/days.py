@@ -14,6 +14,7 @@ from app.deps import (
     IdempotencyKey,
     OwnedSubjectDep,
     PrincipalDep,
+    RailsDep,
     SessionDep,
     SubjectDep,
     get_principal,
@@ -52,10 +53,11 @@ def put_day(
     principal: PrincipalDep,
     session: SessionDep,
     allocator: AllocatorDep,
+    rails: RailsDep,
 ) -> Response:
     """Sent fields overwrite the stored day, absent ones are kept, so a retry is harmless.
     Re-estimates from that day; answers the day, its estimate and the next recommendation."""
-    answer = logs.put_day(session, principal, subject, day, payload, allocator)
+    answer = logs.put_day(session, principal, subject, day, payload, allocator, rails)
     return model_response(answer)
 
 
@@ -71,10 +73,11 @@ def put_days(
     principal: PrincipalDep,
     session: SessionDep,
     allocator: AllocatorDep,
+    rails: RailsDep,
     idempotency_key: IdempotencyKey = None,
 ) -> Response:
     """Each day is merged like a PUT; one invalid day rejects the whole batch."""
-    answer = logs.put_days(session, principal, subject, payload, allocator, idempotency_key)
+    answer = logs.put_days(session, principal, subject, payload, allocator, idempotency_key, rails)
     if isinstance(answer, Replay):
         return replay_response(answer)
     return model_response(answer)

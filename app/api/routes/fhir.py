@@ -17,6 +17,7 @@ from app.deps import (
     IdempotencyKey,
     OwnedSubjectDep,
     PrincipalDep,
+    RailsDep,
     SessionDep,
     SubjectDep,
     get_principal,
@@ -151,6 +152,7 @@ def import_fhir(
     principal: PrincipalDep,
     session: SessionDep,
     allocator: AllocatorDep,
+    rails: RailsDep,
     idempotency_key: IdempotencyKey = None,
 ) -> Response:
     """Body weights (LOINC 29463-7 or 3141-9) and intakes (9052-2) become days, merged like a
@@ -161,7 +163,7 @@ def import_fhir(
     parsed = fhir.parse_import(body, subject.id, subject.external_id)
     try:
         answer = logs.import_observations(
-            session, principal, subject, parsed.payload, allocator, idempotency_key
+            session, principal, subject, parsed.payload, allocator, idempotency_key, rails
         )
     except ValidationProblem as exc:
         errors = exc.extensions.get("errors", [])

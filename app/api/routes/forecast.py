@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends
 
-from app.deps import COMPUTE_TURN, AllocatorDep, LeaseDep, OwnedSubjectDep, get_principal
+from app.deps import COMPUTE_TURN, AllocatorDep, LeaseDep, OwnedSubjectDep, RailsDep, get_principal
 from app.schemas.forecast import (
     ForecastRequest,
     ForecastResponse,
@@ -45,6 +45,7 @@ def post_subject_forecast(
     subject: OwnedSubjectDep,
     lease: LeaseDep,
     allocator: AllocatorDep,
+    rails: RailsDep,
 ) -> SubjectForecastResponse:
     """Under ``schedule`` when given, else under the plan's controller (the subject assumed to
     follow every recommendation), on the paper's model or, with ``model: "hall"``, on Hall's
@@ -52,4 +53,4 @@ def post_subject_forecast(
     with ``Retry-After`` when the server's compute slots stay busy past a short wait."""
     inputs = recommending.read_forecast(lease.session, subject, payload)
     lease.give_back()
-    return recommending.compute_forecast(inputs, allocator)
+    return recommending.compute_forecast(inputs, allocator, rails)

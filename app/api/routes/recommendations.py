@@ -9,7 +9,7 @@ from fastapi import APIRouter, Depends, Query
 from fastapi.responses import Response
 
 from app.api.listing import CSV_RESPONSE, HistoryDep, csv_response, page_of
-from app.deps import AllocatorDep, PrincipalDep, SessionDep, SubjectDep, get_principal
+from app.deps import AllocatorDep, PrincipalDep, RailsDep, SessionDep, SubjectDep, get_principal
 from app.schemas.common import Page
 from app.schemas.estimate import RecommendationRead, ReferencePoint
 from app.schemas.problem import AUTH, problems
@@ -32,6 +32,7 @@ def get_recommendation(
     subject: SubjectDep,
     session: SessionDep,
     allocator: AllocatorDep,
+    rails: RailsDep,
     on: Annotated[
         date | None,
         Query(
@@ -47,7 +48,7 @@ def get_recommendation(
     """The first read for a date issues and stores the record; later reads return it until a
     new log changes its inputs, which issues a new version. Issued records never change. A
     phone asks with its own date, so advice after a break is dated the day it is for."""
-    return recommending.current(session, subject, allocator, on)
+    return recommending.current(session, subject, allocator, on, rails)
 
 
 @router.get(
