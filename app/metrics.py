@@ -11,12 +11,11 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import get_args
 
 from prometheus_client import CollectorRegistry, Counter, Histogram
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from app.core import advisor
+from app.core import vocabulary
 from app.services import instruments
 
 UNMATCHED = "unmatched"  # a path no route serves (404s): one series, whatever was asked
@@ -27,7 +26,7 @@ BUCKETS = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.
 # baseline of a long history about a second; a solve about a millisecond
 STEP_BUCKETS = (0.0001, 0.00025, 0.0005, *BUCKETS)
 # the statuses a recommendation is issued with: each series exists from the start, at 0
-STATUSES: tuple[str, ...] = get_args(advisor.Status)
+STATUSES: tuple[str, ...] = vocabulary.STATUSES
 
 
 @dataclass(frozen=True)

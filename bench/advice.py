@@ -24,7 +24,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from app.core import advisor
+from app.core import advisor, vocabulary
 from app.core.allocation import Allocator
 from app.core.control import DeltaBounds
 from app.core.hall_plant import HallPlant, HallSubject
@@ -41,7 +41,7 @@ class Patient:
     ei_bar: float
     under: float  # share of the intake left out of the log
     ei_min: float
-    controller: advisor.Controller
+    controller: vocabulary.Controller
     loss: float  # planned loss, share of body mass over the days
     sex: str = "male"
 

@@ -26,10 +26,8 @@ from app.core.errors import ParameterError
 from app.core.model import ControlModel, State, check_physical
 from app.core.observer import StateEstimate
 from app.core.trajectory import CubicReference
+from app.core.vocabulary import Controller, Output, Status
 
-Controller = Literal["tdc", "switching", "allocation_fl", "allocation_smc"]
-Output = Literal["body_mass", "fat_mass"]
-Status = Literal["ok", "saturated", "insufficient_data", "stale"]
 S = TypeVar("S")
 
 

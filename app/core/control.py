@@ -14,6 +14,7 @@ import numpy as np
 
 from app.core.errors import ParameterError
 from app.core.model import ControlModel, FloatArray, State
+from app.core.vocabulary import Output
 
 
 def _finite(name: str, value: float) -> None:
@@ -138,7 +139,6 @@ class AllocationGains:
                 raise ParameterError(name, f"must be >= 0, got {getattr(self, name)!r}")
 
 
-Output = Literal["body_mass", "fat_mass"]
 OUTPUT_ROWS: dict[str, tuple[float, float, float]] = {
     "body_mass": (1.0, 1.0, 1.0),
     "fat_mass": (1.0, 0.0, 0.0),

@@ -18,9 +18,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from app.core.control import Output
 from app.core.errors import ParameterError
 from app.core.model import ControlModel, State
+from app.core.vocabulary import Output
 
 
 @dataclass(frozen=True, slots=True)

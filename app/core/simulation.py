@@ -35,9 +35,8 @@ from app.core.model import ControlModel, FloatArray, Plant, State
 from app.core.observer import Measurement, observer_day
 from app.core.parameters import Baseline, ModelParameters, ObserverGains
 from app.core.trajectory import CubicReference
+from app.core.vocabulary import Controller, Output
 
-Controller = Literal["tdc", "switching", "allocation_fl", "allocation_smc"]
-Output = Literal["body_mass", "fat_mass"]
 PlantName = Literal["paper", "hall"]
 
 

@@ -22,13 +22,12 @@ from sqlalchemy import (
 from sqlalchemy.orm import Mapped, mapped_column, relationship, validates
 
 from app import names
+from app.core.vocabulary import CONTROLLERS, OUTPUTS, STATUSES
 from app.db.base import Base, utcnow
 
 ROLES = ("admin", "clinician", "device")
 SEXES = ("female", "male")
-OUTPUTS = ("body_mass", "fat_mass")
-CONTROLLERS = ("allocation_fl", "allocation_smc", "tdc", "switching")
-RECOMMENDATION_STATUSES = ("ok", "saturated", "insufficient_data", "stale")
+RECOMMENDATION_STATUSES = STATUSES
 # a measurement's standing (decision 0031): accepted and confirmed ones feed the estimates,
 # held and rejected ones do not
 MEASUREMENT_STATUSES = ("accepted", "held", "confirmed", "rejected")

@@ -8,6 +8,7 @@ from typing import Literal
 
 from pydantic import ConfigDict, Field
 
+from app.core.vocabulary import Controller, Status
 from app.schemas.common import ReadModel
 
 WeightFlag = Literal["suspected_fluid_shift", "suspected_wrong_person"]
@@ -155,7 +156,7 @@ class BoundsInForce(ReadModel):
     activity_delta: Interval
 
 
-RecommendationStatus = Literal["ok", "saturated", "insufficient_data", "stale"]
+RecommendationStatus = Status
 # the plan's four bounds, then the safety limits (decision 0022)
 ActiveBound = Literal[
     "ei_min",
@@ -219,7 +220,7 @@ class RecommendationRead(ReadModel):
     physical_activity_kcal: float
     reference_kg: float
     output_kg: float
-    controller: Literal["allocation_fl", "allocation_smc", "tdc", "switching"]
+    controller: Controller
     status: RecommendationStatus
     active_bounds: list[ActiveBound]
     bounds: BoundsInForce | None = None

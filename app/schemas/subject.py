@@ -8,6 +8,7 @@ from typing import Annotated, Any, Literal, Self
 
 from pydantic import ConfigDict, Field, Strict, ValidationInfo, field_validator, model_validator
 
+from app.core.vocabulary import Controller, Output
 from app.limits import EARLIEST_DATE, MAX_HISTORY_DAYS
 from app.schemas.common import (
     ActivityDelta,
@@ -20,8 +21,6 @@ from app.schemas.common import (
     WeightKg,
 )
 
-Output = Literal["body_mass", "fat_mass"]
-Controller = Literal["allocation_fl", "allocation_smc", "tdc", "switching"]
 Sex = Literal["female", "male"]
 ExternalId = Annotated[str, Field(min_length=1, max_length=100, pattern=r"^[\x21-\x7e]+$")]
 HeightCm = Annotated[float, Strict(), Field(ge=50, le=272, description="Height (cm)")]

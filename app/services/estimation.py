@@ -16,7 +16,7 @@ from typing import Any, cast
 
 from sqlalchemy.orm import Session
 
-from app.core import advisor, energy_scale, intake_bias, observer, priors
+from app.core import advisor, energy_scale, intake_bias, observer, priors, vocabulary
 from app.core.allocation import Allocator
 from app.core.control import DeltaBounds
 from app.core.errors import ParameterError
@@ -756,7 +756,7 @@ def _plan_day(subject: models.Subject, plan: models.Plan) -> int:
 
 
 def _output_of(plan: models.Plan, est: observer.StateEstimate) -> float:
-    return advisor.output_of(cast(advisor.Output, plan.output), est)
+    return advisor.output_of(cast(vocabulary.Output, plan.output), est)
 
 
 def spec_of(
@@ -822,8 +822,8 @@ def _spec(
 ) -> advisor.PlanSpec:
     reference = CubicReference(y0, slope, target, 0.0, float(horizon), float(start_day))
     return advisor.PlanSpec(
-        output=cast(advisor.Output, output),
-        controller=cast(advisor.Controller, controller),
+        output=cast(vocabulary.Output, output),
+        controller=cast(vocabulary.Controller, controller),
         reference=reference,
         ei_min=ei_min,
         ei_max=ei_max,
