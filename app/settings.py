@@ -59,6 +59,11 @@ class Settings(BaseSettings):
     # from the first day back and advice for a day this far past the latest log is stale
     # (decision 0033)
     replan_gap_days: int = Field(default=7, ge=1, le=365)
+    # the site's DXA precision error (RMS-SD of repeat scans, kg) that judges a change between
+    # two scans (least significant change = 2.77 x precision; app.core.change, decision on
+    # change and LSC); a request may name its own (?fat_precision_kg=, ?lean_precision_kg=)
+    dxa_fat_precision_kg: float = Field(default=0.45, gt=0, le=5)
+    dxa_lean_precision_kg: float = Field(default=0.55, gt=0, le=5)
 
 
 @lru_cache

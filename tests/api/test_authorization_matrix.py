@@ -3,7 +3,7 @@
 Objects are relative to the first clinician: its subject ("own"), the second clinician's
 ("other") and an id that does not exist ("unknown"). Another owner's subject is always 404,
 never 403 and never data; a role's forbidden route is 403 whatever the object; no token or a
-revoked one is 401. 16 routes x 7 callers x 3 objects = 336 cells per engine.
+revoked one is 401. 19 routes x 7 callers x 3 objects = 399 cells per engine.
 """
 
 from __future__ import annotations
@@ -51,8 +51,10 @@ ROUTES: list[tuple[str, str, str, Any, int, bool | None]] = [
     ("list-days", "GET", "/days", None, 200, False),
     ("post-dxa", "POST", "/measurements", _dxa, 201, True),
     ("list-dxa", "GET", "/measurements", None, 200, False),
+    ("dxa-change", "GET", "/measurements/change", None, 200, False),
     ("device-token", "POST", "/device-tokens", lambda b: {"name": "p"}, 201, False),
     ("estimates", "GET", "/estimates", None, 200, True),
+    ("estimate-change", "GET", "/estimates/change", None, 200, True),
     ("recommendation", "GET", "/recommendation", None, 200, True),
     ("recommendations", "GET", "/recommendations", None, 200, True),
     ("reference", "GET", "/reference", None, 200, True),

@@ -5,12 +5,13 @@ from __future__ import annotations
 from fastapi import APIRouter, Depends
 from fastapi.responses import Response
 
-from app.api.listing import CSV_RESPONSE, HistoryDep, csv_response
+from app.api.listing import CSV_RESPONSE, FromDate, HistoryDep, ToDate, csv_response
 from app.deps import PrincipalDep, SessionDep, SubjectDep, get_principal
+from app.schemas.change import EstimateChangeRead
 from app.schemas.common import Page
 from app.schemas.estimate import EstimateRead
 from app.schemas.problem import AUTH, problems
-from app.services import exports, recommending
+from app.services import changes, exports, recommending
 
 router = APIRouter(
     prefix="/v1/subjects/{subject_id}/estimates",
@@ -41,3 +42,19 @@ def list_estimates(
     return recommending.list_estimates(
         session, subject, query.from_date, query.to_date, query.limit, query.offset
     )
+
+
+@router.get(
+    "/change",
+    summary="Estimated change in fat and lean between two mornings, and since baseline",
+    response_model=EstimateChangeRead,
+    responses=problems(*AUTH, 404, 409, 422),
+)
+def estimate_change(
+    subject: SubjectDep, session: SessionDep, from_: FromDate = None, to: ToDate = None
+) -> EstimateChangeRead:
+    """Between the served estimates of the mornings `from` and `to` (default: the baseline's
+    and the latest), and from the baseline morning to `to`: each compartment's change with its
+    90% interval (the two mornings' errors taken as independent: conservative), the least
+    significant change (1.96 x the change's sd) and a verdict, `not_yet_detectable` below it."""
+    return changes.estimate_change(session, subject, from_, to)

@@ -5,11 +5,12 @@ from __future__ import annotations
 import uuid
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Path, Response, status
+from fastapi import APIRouter, Depends, Path, Query, Response, status
 from fastapi.responses import JSONResponse
 
-from app.api.listing import PageDep
+from app.api.listing import FromDate, PageDep, ToDate
 from app.api.responses import replay_response
+from app.core import change
 from app.deps import (
     AllocatorDep,
     ClinicianDep,
@@ -17,13 +18,15 @@ from app.deps import (
     OwnedSubjectDep,
     PrincipalDep,
     SessionDep,
+    SettingsDep,
     SubjectDep,
     get_principal,
 )
+from app.schemas.change import MeasurementChangeRead
 from app.schemas.common import Page
 from app.schemas.measurement import MeasurementCreate, MeasurementRead
 from app.schemas.problem import AUTH, BODY, problems
-from app.services import logs
+from app.services import changes, logs
 from app.services.idempotency import Replay
 
 router = APIRouter(
@@ -75,6 +78,46 @@ def list_measurements(
 ) -> Page[MeasurementRead]:
     """In date order, one page."""
     return logs.list_measurements(session, subject, page.limit, page.offset)
+
+
+PrecisionKg = Annotated[
+    float | None,
+    Query(
+        gt=0,
+        le=5,
+        description="This request's DXA precision error (RMS-SD, kg); default the "
+        "deployment's (APP_DXA_FAT_PRECISION_KG, APP_DXA_LEAN_PRECISION_KG)",
+    ),
+]
+
+
+@router.get(
+    "/change",
+    summary="Change in fat and lean between two DXA results, and since baseline",
+    response_model=MeasurementChangeRead,
+    responses=problems(*AUTH, 404, 422),
+)
+def measurement_change(
+    subject: OwnedSubjectDep,
+    session: SessionDep,
+    settings: SettingsDep,
+    from_: FromDate = None,
+    to: ToDate = None,
+    fat_precision_kg: PrecisionKg = None,
+    lean_precision_kg: PrecisionKg = None,
+) -> MeasurementChangeRead:
+    """Between the DXA results (accepted or confirmed) on or nearest `from` and `to` (default:
+    the first and the latest), and from the baseline to the later one: each compartment's
+    change with its 90% interval, the least significant change (2.77 x the precision error)
+    and a verdict, `not_yet_detectable` when the change is smaller than it."""
+    precision = change.Precision(
+        settings.dxa_fat_precision_kg if fat_precision_kg is None else fat_precision_kg,
+        settings.dxa_lean_precision_kg if lean_precision_kg is None else lean_precision_kg,
+    )
+    given = fat_precision_kg is not None or lean_precision_kg is not None
+    return changes.measurement_change(
+        session, subject, from_, to, precision, "request" if given else "deployment"
+    )
 
 
 MeasurementId = Annotated[uuid.UUID, Path(description="The measurement's id")]

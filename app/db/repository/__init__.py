@@ -10,8 +10,10 @@ from app.db.repository.audit import (
 )
 from app.db.repository.derived import (
     delete_estimates_from,
+    estimate_dates,
     estimate_memory_rows,
     estimate_rows,
+    estimates_on,
     issue_recommendation,
     issued_input_rows,
     latest_recommendation,
@@ -87,8 +89,10 @@ __all__ = [
     "day_window_rows",
     "day_window_rows_and_start",
     "delete_estimates_from",
+    "estimate_dates",
     "estimate_memory_rows",
     "estimate_rows",
+    "estimates_on",
     "fat_estimate_on_or_before",
     "find_principal",
     "get_day",

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from datetime import date
 from typing import Any
 
-from sqlalchemy import delete, select
+from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
 from app.db.models import Estimate, Recommendation
@@ -155,3 +155,20 @@ def issue_recommendation(
     upsert_estimates(session, estimates)
     version: int | None = _ISSUE[dialect].scalar(connection, params)
     return version
+
+
+def estimate_dates(session: Session, subject_id: uuid.UUID) -> tuple[date | None, date | None]:
+    """The first and the latest morning with a stored estimate (None, None without one)."""
+    query = select(func.min(Estimate.date), func.max(Estimate.date)).where(
+        Estimate.subject_id == subject_id
+    )
+    first, latest = session.execute(query).one()
+    return first, latest
+
+
+def estimates_on(
+    session: Session, subject_id: uuid.UUID, days: Sequence[date]
+) -> dict[date, Estimate]:
+    """The stored estimates of the given mornings, by date (a morning without one is absent)."""
+    query = select(Estimate).where(Estimate.subject_id == subject_id, Estimate.date.in_(days))
+    return {row.date: row for row in session.scalars(query)}
