@@ -267,6 +267,13 @@ class Flow:
             check(self.text(card) != "", f"{card} is empty")
         since = epoch_day(self.browser_today()) - epoch_day(dxa[-1]["date"])
         check(self.text("#est-dxa").startswith(f"{since} days ago"), "the page's latest DXA")
+        change = self.api("/measurements/change")["since_baseline"]
+        check(change is not None and change["fat_mass"] is not None, f"no change {change}")
+        shown = self.text("#chg-baseline")
+        verdict = change["fat_mass"]["verdict"].replace("_", " ")
+        check(shown.startswith(f"{change['start']['date']} to {change['end']['date']}: fat "),
+              f"the change since baseline {shown!r}")  # fmt: skip
+        check(verdict in shown, f"the verdict {verdict!r} not in {shown!r}")
         legend = dict(
             self.js(
                 "return Chart.getChart(document.getElementById('chart-weight'))"

@@ -50,6 +50,14 @@ async function load(state) {
   ]);
   // after the current one, so the list holds it
   const recommendations = await listAll(`${base}/recommendations`, HISTORY_PAGE);
+  // the change since baseline and between the last two DXA results the estimates use
+  const used = counted(measurements);
+  const lastTwo = used.length >= 2 ? `?from=${used[used.length - 2].date}&to=${used[used.length - 1].date}` : "";
+  const [sinceBaseline, betweenLast] = await Promise.all([
+    api(`${base}/measurements/change`).then((c) => c.since_baseline, () => null),
+    lastTwo ? api(`${base}/measurements/change${lastTwo}`).then((c) => c.between, () => null) : null,
+  ]);
+  state.dxaChange = { sinceBaseline, betweenLast };
   // the plan's reference up to the what-if panel's longest forecast (730 days) past the data
   const lastDate = estimates.length ? estimates[estimates.length - 1].date : subject.baseline.date;
   const points = await listAll(`${base}/reference?to=${addDays(lastDate, 731)}`, HISTORY_PAGE);
@@ -235,6 +243,33 @@ function renderEstimate(page, state) {
   ]);
 }
 
+const VERDICT_TEXT = { loss: "loss", gain: "gain", not_yet_detectable: "not yet detectable" };
+
+/** "fat −1.50 kg (90%: −2.55 to −0.45 kg), loss" for one compartment's change, or null. */
+function compartmentChange(label, c) {
+  if (!c) return null;
+  const signed = (v) => `${v > 0 ? "+" : ""}${num(v, 2)}`;
+  const verdict = c.verdict === "not_yet_detectable"
+    ? `not yet detectable (under the least significant change of ${num(c.least_significant_change_kg, 2)} kg)`
+    : VERDICT_TEXT[c.verdict];
+  return el("span", { "data-verdict": c.verdict },
+    `${label} ${signed(c.change_kg)} kg (90%: ${signed(c.low_kg)} to ${signed(c.high_kg)} kg), ${verdict}`);
+}
+
+/** Beside the DXA points: the change since baseline and between the last two DXA results. */
+function renderDxaChange(page, state) {
+  const rows = [
+    ["Since baseline", state.dxaChange?.sinceBaseline, "chg-baseline"],
+    ["Last two DXA", state.dxaChange?.betweenLast, "chg-last"],
+  ].filter(([, change]) => change && (change.fat_mass || change.lean_mass));
+  fillDefinitions(slot(page, "dxa-change"), rows.map(([term, change, id]) => {
+    const parts = [compartmentChange("fat", change.fat_mass), compartmentChange("lean", change.lean_mass)].filter(Boolean);
+    const text = el("span", {}, `${change.start.date} to ${change.end.date}: `);
+    parts.forEach((part, i) => text.append(...(i ? ["; ", part] : [part])));
+    return [term, text, id];
+  }));
+}
+
 function chartOf(page, name, datasets, { yTitle, yOptions = {}, summary }) {
   const figure = page.querySelector(`[data-chart="${name}"]`);
   const chart = draw(figure.querySelector("canvas"), datasets, yTitle, yOptions);
@@ -362,6 +397,7 @@ function render(page, state) {
   renderEstimate(page, state);
   renderBaseline(page, state);
   renderCharts(page, state);
+  renderDxaChange(page, state);
   const dayDate = page.querySelector("#day-date");
   const today = todayIso();
   const next = state.current?.date ?? today;
