@@ -14,8 +14,13 @@ from datetime import date, timedelta
 from typing import Any
 
 import pytest
+from fastapi import FastAPI
 from fastapi.testclient import TestClient
+from sqlalchemy import update
+from sqlalchemy.orm import Session
 
+from app.db.models import Estimate
+from app.settings import Settings
 from tests.support import assert_problem, bearer, error_locs, subject_payload
 
 KG = 1e-3  # the responses' rounding
@@ -122,6 +127,32 @@ def test_a_request_may_name_its_site_precision(
         0.554, abs=KG
     )
     assert precise["between"]["fat_mass"]["verdict"] == "loss"
+
+
+def test_the_deployment_precision_is_a_setting(
+    client: TestClient, app: FastAPI, subject: dict[str, Any], clinician_token: str,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:  # fmt: skip
+    monkeypatch.setenv("APP_DXA_FAT_PRECISION_KG", "0.3")
+    monkeypatch.setenv("APP_DXA_LEAN_PRECISION_KG", "0.7")
+    site = Settings(database_url="sqlite://")
+    assert (site.dxa_fat_precision_kg, site.dxa_lean_precision_kg) == (0.3, 0.7)
+    deployed = app.state.settings
+    app.state.settings = deployed.model_copy(
+        update={"dxa_fat_precision_kg": 0.3, "dxa_lean_precision_kg": 0.7}
+    )
+    try:
+        _dxa(client, clinician_token, subject, 10, 29.0, 45.5)
+        _dxa(client, clinician_token, subject, 20, 28.1, 45.5)
+        body = _change(client, clinician_token, subject).json()
+    finally:
+        app.state.settings = deployed
+    assert body["precision"] == {"fat_mass_kg": 0.3, "lean_mass_kg": 0.7, "source": "deployment"}
+    # LSC 2.77 x 0.3 = 0.831 kg: a 0.9 kg loss is detectable on this site (not at 0.45)
+    assert body["between"]["fat_mass"]["least_significant_change_kg"] == pytest.approx(
+        0.831, abs=KG
+    )
+    assert body["between"]["fat_mass"]["verdict"] == "loss"
 
 
 def test_from_and_to_pick_the_nearest_scans_and_a_fat_only_scan_has_no_lean_change(
@@ -253,6 +284,14 @@ def test_the_estimated_change_is_the_difference_of_two_served_estimates(
     default = _estimate_change(client, clinician_token, subject).json()
     assert default["between"]["start"]["date"] == subject["baseline"]["date"]
     assert default["between"]["end"]["date"] == served[-1]["date"]
+
+
+def test_an_estimate_stored_before_intervals_is_a_conflict(
+    client: TestClient, subject: dict[str, Any], clinician_token: str, db_session: Session
+) -> None:
+    _weigh(client, clinician_token, subject, 3)
+    db_session.execute(update(Estimate).values(fat_mass_low_kg=None, fat_mass_high_kg=None))
+    assert_problem(_estimate_change(client, clinician_token, subject), 409, "/problems/conflict")
 
 
 def test_bad_estimate_dates_are_problems_field_by_field(
