@@ -88,7 +88,12 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         tcp_user_ms=settings.database_tcp_timeout_ms,
         margin_ms=settings.database_wait_margin_ms,
     )
-    engine = build_engine(settings.database_url, echo=settings.database_echo, timeouts=timeouts)
+    engine = build_engine(
+        settings.database_url,
+        echo=settings.database_echo,
+        timeouts=timeouts,
+        pooler=settings.database_pooler,
+    )
     app.state.engine = engine
     app.state.sessionmaker = build_sessionmaker(engine)
     # the turns a request waits for in the event loop (app.deps): a session, a compute slot

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import Literal
 
 from pydantic import AliasChoices, Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -28,6 +29,10 @@ class Settings(BaseSettings):
     # statement, a commit, a ping) before it drops the connection and answers 503 (a stalled
     # peer that keeps the TCP connection alive but forwards nothing)
     database_wait_margin_ms: int = Field(default=2_000, ge=1)
+    # PostgreSQL reached through a pooler: "transaction" for PgBouncer in transaction mode (no
+    # server-side prepared statements, the timeouts sent with each transaction), "none" for a
+    # direct connection
+    database_pooler: Literal["none", "transaction"] = "none"
     # CPU-heavy requests (forecasts) computed at once per process, and how long one waits for
     # its turn (in the event loop, holding no database session) before it answers 503 with
     # Retry-After: a short wait, so a burst of them sheds load instead of queueing for minutes

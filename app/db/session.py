@@ -37,6 +37,7 @@ POOL_SIZE = 6
 POOL_OVERFLOW = 2
 SLOT_TIMEOUT_S = 30.0
 IMMEDIATE = "sqlite_immediate"
+POOLERS = ("none", "transaction")  # APP_DATABASE_POOLER: what stands between us and PostgreSQL
 _WRITER = "bodycomp.writer"  # Session.info key of an SQLite database's writer lock
 
 
@@ -141,10 +142,20 @@ def build_engine(
     timeouts: Timeouts | None = None,
     pool_size: int = POOL_SIZE,
     max_overflow: int = POOL_OVERFLOW,
+    pooler: str | None = None,
 ) -> Engine:
     """The engine for ``url``: on SQLite a new database file created private (0600), the
     pragmas and the BEGIN recipe; on PostgreSQL the connect, statement, lock and TCP
-    timeouts."""
+    timeouts.
+
+    ``pooler`` (default: the ``APP_DATABASE_POOLER`` setting) is ``"transaction"`` when the
+    server is reached through PgBouncer in transaction mode, where each transaction may run on
+    another server connection: psycopg then prepares no statement on the server (it does after
+    a statement's fifth execution on a connection, ``prepare_threshold``; the next transaction
+    would not find it), and the statement and lock timeouts are set in each transaction
+    (``SET LOCAL``) rather than once per connection. ``"none"``, a direct connection, keeps
+    both per connection. The statements of :mod:`app.db.prepared` are compiled in this process
+    only and need nothing of the server's session."""
     # hide_parameters: a database error's message (logged with its traceback) never carries
     # the statement's values, which are health data
     options: dict[str, Any] = {"echo": echo, "hide_parameters": True}
@@ -158,6 +169,7 @@ def build_engine(
         event.listen(engine, "begin", _on_sqlite_begin)
         return engine
     t = timeouts or Timeouts()
+    pooled = _pooled(pooler)
     connect_args: dict[str, Any] = {}
     if url.startswith("postgresql"):
         connect_args = {
@@ -168,14 +180,31 @@ def build_engine(
             "keepalives_interval": 2,
             "keepalives_count": 2,
         }
+        if pooled:
+            if make_url(url).get_driver_name() != "psycopg":
+                raise ValueError("a transaction pooler needs postgresql+psycopg")
+            connect_args["prepare_threshold"] = None  # psycopg: never prepare on the server
     # the pool's own wait for a connection is bounded too (the slots of app.turns come first)
     options["pool_timeout"] = SLOT_TIMEOUT_S
     engine = create_engine(url, pool_pre_ping=True, connect_args=connect_args, **options)
     if engine.dialect.name == "postgresql":
         if engine.dialect.driver == "psycopg":
             event.listen(engine, "do_connect", _deadline_connect(t.deadline_s))
-        event.listen(engine, "connect", _postgres_timeouts(t))
+        if pooled:
+            event.listen(engine, "begin", _transaction_timeouts(t))
+        else:
+            event.listen(engine, "connect", _postgres_timeouts(t))
     return engine
+
+
+def _pooled(pooler: str | None) -> bool:
+    if pooler is None:
+        from app.settings import get_settings
+
+        pooler = get_settings().database_pooler
+    if pooler not in POOLERS:
+        raise ValueError(f"pooler must be one of {', '.join(POOLERS)}, got {pooler!r}")
+    return pooler == "transaction"
 
 
 def _deadline_connect(deadline_s: float) -> Any:
@@ -223,6 +252,20 @@ def _postgres_timeouts(t: Timeouts) -> Any:
         dbapi_connection.commit()
 
     return on_connect
+
+
+def _transaction_timeouts(t: Timeouts) -> Any:
+    """A ``begin`` hook: the timeouts of :func:`_postgres_timeouts` for this transaction only,
+    in one statement, for a server connection that a pooler lends for one transaction."""
+    sql = (
+        f"SELECT set_config('statement_timeout', '{int(t.statement_ms)}', true), "
+        f"set_config('lock_timeout', '{int(t.lock_ms)}', true)"
+    )
+
+    def on_begin(connection: Connection) -> None:
+        connection.exec_driver_sql(sql)
+
+    return on_begin
 
 
 def build_sessionmaker(engine: Engine) -> sessionmaker[Session]:

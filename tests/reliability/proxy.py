@@ -12,6 +12,7 @@ import shutil
 import signal
 import subprocess
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +24,8 @@ from tests.reliability.harness import HOST, ROOT, free_port
 CONFIG = ROOT / "deploy" / "haproxy" / "haproxy.cfg"
 REQUIRE_PROXY_ENV = "BODYCOMP_REQUIRE_PROXY"
 START_TIMEOUT_S = 30.0
+# the servers haproxy.cfg defines, one variable each
+UPSTREAM_ENV = ("BODYCOMP_UPSTREAM", "BODYCOMP_UPSTREAM2", "BODYCOMP_UPSTREAM3")
 
 
 def haproxy_command() -> str:
@@ -42,13 +45,22 @@ def haproxy_command() -> str:
 
 
 class Proxy:
-    """HAProxy with the repository's configuration, forwarding to ``upstream_port``.
+    """HAProxy with the repository's configuration, forwarding to ``upstream_port`` (a port, or
+    up to three: one ``server`` line each, as replicas).
 
     ``head_timeout`` overrides ``timeout http-request`` (10 s in the file) through the
     variable the file reads, so a test need not wait 10 s; everything else is the file's."""
 
-    def __init__(self, upstream_port: int, workdir: Path, head_timeout: str | None = None):
-        self.upstream_port = upstream_port
+    def __init__(
+        self,
+        upstream_port: int | Sequence[int],
+        workdir: Path,
+        head_timeout: str | None = None,
+    ):
+        ports = [upstream_port] if isinstance(upstream_port, int) else list(upstream_port)
+        if not 1 <= len(ports) <= len(UPSTREAM_ENV):
+            raise ValueError(f"1 to {len(UPSTREAM_ENV)} upstream ports, got {len(ports)}")
+        self.upstream_ports = ports
         self.port = free_port()
         self.log_path = workdir / f"proxy-{self.port}.log"
         self.head_timeout = head_timeout
@@ -59,11 +71,10 @@ class Proxy:
         return f"http://{HOST}:{self.port}"
 
     def start(self) -> None:
-        env = {
-            **os.environ,
-            "BODYCOMP_PROXY_BIND": f"{HOST}:{self.port}",
-            "BODYCOMP_UPSTREAM": f"{HOST}:{self.upstream_port}",
-        }
+        env = {k: v for k, v in os.environ.items() if k not in UPSTREAM_ENV}
+        env["BODYCOMP_PROXY_BIND"] = f"{HOST}:{self.port}"
+        for name, port in zip(UPSTREAM_ENV, self.upstream_ports, strict=False):
+            env[name] = f"{HOST}:{port}"
         if self.head_timeout is not None:
             env["BODYCOMP_PROXY_HEAD_TIMEOUT"] = self.head_timeout
         with self.log_path.open("ab") as log:
