@@ -138,6 +138,8 @@ class Figures:
     proxy_retries: dict[str, int] = field(default_factory=dict)
     client_connections: int = 0
     server_connections_max: int = 0
+    secrets_logged: int = 0
+    phases: dict[str, float] = field(default_factory=dict)
     seconds: float = 0.0
 
     @property
@@ -150,6 +152,7 @@ class Figures:
             and len(self.errors) <= self.in_flight_at_kill
             and not self.replay_mismatches
             and self.posts_acked > 0
+            and self.secrets_logged == 0
             and self.replica_in_rotation_s == self.replica_in_rotation_s  # not NaN
         )
 
@@ -181,7 +184,9 @@ class Figures:
             f"through the proxy {self.replica_in_rotation_s:.1f} s after the kill",
             f"connections: {self.client_connections} client connections at most to PgBouncer, "
             f"PostgreSQL connections of the database at most {self.server_connections_max}",
-            f"{self.seconds:.1f} s",
+            f"log lines with a token secret {self.secrets_logged}; {self.seconds:.1f} s ("
+            + ", ".join(f"{name} {s:.1f} s" for name, s in self.phases.items())
+            + ")",
         ]
         lines += [f"  {p}" for p in (check.lost_acked + check.estimate_problems)[:10]]
         lines += [f"  client: {e}" for e in self.client_errors[:10]]
@@ -282,6 +287,7 @@ def run(
                 with ThreadPoolExecutor(max_workers=replicas) as pool:
                     list(pool.map(lambda s: s.start(), servers))
                 proxy.start()
+                figures.phases["start"] = time.monotonic() - started
                 figures.errors, figures.client_errors = _storm(
                     rng, figures, servers, proxy, url, name, clinician, baseline, clients,
                     before_kill_s, after_restart_s,
@@ -291,6 +297,7 @@ def run(
                 for server in servers:
                     server.stop()
             figures.proxy_retries = _proxy_retries(proxy)
+            figures.secrets_logged = sum(server.secrets_in_log() for server in servers)
     figures.seconds = time.monotonic() - started
     return figures
 
@@ -316,6 +323,7 @@ def _storm(
             phones.append(Client(i, sid, token, rng.randrange(1_000_000)))
     storm = ProxiedStorm(proxy.base_url, phones, baseline)
     with harness.direct_engine(url) as db, ConnectionWatch(db, name) as watch:
+        storm_started = time.monotonic()
         storm.start()
         time.sleep(before_kill_s)
         victim = rng.randrange(len(servers))
@@ -336,6 +344,8 @@ def _storm(
             time.sleep(0.05)
         time.sleep(after_restart_s)
         storm.join()
+        figures.phases["storm"] = time.monotonic() - storm_started
+        checks_started = time.monotonic()
         # the first acknowledgment after the kill, of the client that waited longest for one
         figures.clients_recovered_s = max(
             min((t for t in times if t > killed_at), default=float("inf")) - killed_at
@@ -357,6 +367,7 @@ def _storm(
         )
         figures.check = check
         figures.found = check.acked - len(check.lost_acked)
+        figures.phases["checks"] = time.monotonic() - checks_started
     return [what for _, what in storm.seen_errors], [e for c in phones for e in c.errors]
 
 
