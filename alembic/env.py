@@ -9,7 +9,7 @@ from sqlalchemy import Connection, create_engine, pool
 
 from app.db import models  # noqa: F401  (registers every table on Base.metadata)
 from app.db.base import Base
-from app.db.session import create_private_sqlite_file
+from app.db.session import create_private_sqlite_file, pooled_connect_args
 from app.settings import get_settings
 
 config = context.config
@@ -53,7 +53,10 @@ def run_migrations_online() -> None:
             context.run_migrations()
         return
     create_private_sqlite_file(_url())  # SQLite: a new database file is 0600
-    engine = create_engine(_url(), poolclass=pool.NullPool)
+    # behind a transaction pooler (APP_DATABASE_POOLER) nothing is prepared on the server
+    engine = create_engine(
+        _url(), poolclass=pool.NullPool, connect_args=pooled_connect_args(_url())
+    )
     with engine.connect() as connection:
         _configure(connection)
         with context.begin_transaction():

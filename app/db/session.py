@@ -180,10 +180,7 @@ def build_engine(
             "keepalives_interval": 2,
             "keepalives_count": 2,
         }
-        if pooled:
-            if make_url(url).get_driver_name() != "psycopg":
-                raise ValueError("a transaction pooler needs postgresql+psycopg")
-            connect_args["prepare_threshold"] = None  # psycopg: never prepare on the server
+        connect_args.update(pooled_connect_args(url, pooler))
     # the pool's own wait for a connection is bounded too (the slots of app.turns come first)
     options["pool_timeout"] = SLOT_TIMEOUT_S
     engine = create_engine(url, pool_pre_ping=True, connect_args=connect_args, **options)
@@ -195,6 +192,17 @@ def build_engine(
         else:
             event.listen(engine, "connect", _postgres_timeouts(t))
     return engine
+
+
+def pooled_connect_args(url: str, pooler: str | None = None) -> dict[str, Any]:
+    """The connect arguments a PostgreSQL URL needs behind a transaction pooler (``pooler``,
+    default the ``APP_DATABASE_POOLER`` setting): psycopg never prepares on the server. Empty
+    for a direct connection; also used by the migrations' own engine."""
+    if not url.startswith("postgresql") or not _pooled(pooler):
+        return {}
+    if make_url(url).get_driver_name() != "psycopg":
+        raise ValueError("a transaction pooler needs postgresql+psycopg")
+    return {"prepare_threshold": None}
 
 
 def _pooled(pooler: str | None) -> bool:

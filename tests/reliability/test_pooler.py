@@ -16,9 +16,10 @@ from pydantic import ValidationError
 from sqlalchemy import Engine, Integer, literal, select
 from sqlalchemy.exc import DBAPIError
 
+from app.db import migrations
 from app.db.prepared import Prepared
-from app.db.session import Timeouts, build_engine
-from app.settings import Settings
+from app.db.session import Timeouts, build_engine, pooled_connect_args
+from app.settings import Settings, get_settings
 from tests.conftest import postgres_base_url
 from tests.reliability import harness
 from tests.reliability.pooler import Pooler, require_pgbouncer
@@ -89,3 +90,28 @@ def test_the_pooler_setting() -> None:
         Settings(database_pooler="session")
     with pytest.raises(ValueError, match="psycopg"):
         build_engine("postgresql+psycopg2://u@127.0.0.1/x", pooler="transaction")
+
+
+def test_migrations_run_through_a_transaction_pooler(
+    pooled_url: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``bodycomp serve`` and ``create-token`` upgrade a database that is behind: through the
+    pooler their migration engine prepares nothing on the server either."""
+    assert pooled_connect_args(pooled_url, "transaction") == {"prepare_threshold": None}
+    assert pooled_connect_args(pooled_url, "none") == {}
+    assert pooled_connect_args("sqlite:///x.db", "transaction") == {}
+    monkeypatch.setenv("APP_DATABASE_POOLER", "transaction")
+    get_settings.cache_clear()
+    try:
+        migrations.upgrade_head(pooled_url)
+        engine = build_engine(pooled_url)  # the setting's pooler
+        try:
+            with engine.connect() as connection:
+                assert migrations.current_revisions(connection) == migrations.head_revisions()
+                raw = connection.connection.dbapi_connection
+                assert getattr(raw, "prepare_threshold", 0) is None
+            assert _alternate(engine) == [1] * (2 * RUNS)
+        finally:
+            engine.dispose()
+    finally:
+        get_settings.cache_clear()
