@@ -1,7 +1,7 @@
 # PostgreSQL, a one-shot migration, PgBouncer in transaction mode in front of the database, two
 # API replicas that reach it through PgBouncer, and HAProxy in front of them (the only
 # published port: the proxy bounds what uvicorn does not and balances the replicas, decisions
-# 0035 and XXXX). Configuration comes from .env beside this file:
+# 0035 and 0037). Configuration comes from .env beside this file:
 #   cp .env.example .env    # then set POSTGRES_PASSWORD (and anything else) in .env
 #   docker compose up -d --build
 # The guide, including the first token and upgrades: docs/deployment.md.

@@ -67,7 +67,7 @@ def test_compose_publishes_the_proxy_alone_in_front_of_the_api() -> None:
 
 
 def test_compose_replicas_reach_postgres_through_the_pooler() -> None:
-    # decision XXXX: PgBouncer in transaction mode, and the engine set up for it
+    # decision 0037: PgBouncer in transaction mode, and the engine set up for it
     services = yaml.safe_load((ROOT / "docker-compose.yml").read_text())["services"]
     for name in REPLICAS:
         environment = services[name]["environment"]
