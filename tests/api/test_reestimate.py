@@ -36,9 +36,19 @@ DAYS = 40
 COLUMNS = [c.name for c in Estimate.__table__.columns if c.name != "model_version"]
 
 
+OLD = "bodycomp-core/0"  # the model version an earlier release stamped its rows with
+
+
 def _seed(client: TestClient, token: str, days: int = DAYS, lose: float = 0.08) -> str:
     """A subject logging ``days`` mornings through the API (one batch), under-logging intake;
-    its plan's intake bounds wide enough that the advice is rarely at one."""
+    its plan's intake bounds wide enough that the advice is rarely at one. Written by an
+    earlier model: its rows carry :data:`OLD`, so a re-estimation has them to do."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(estimation, "MODEL_VERSION", OLD)
+        return _post_days(client, token, days, lose)
+
+
+def _post_days(client: TestClient, token: str, days: int, lose: float) -> str:
     base_date = today() - timedelta(days=days)
     payload = subject_payload()
     payload["baseline"]["date"] = base_date.isoformat()
@@ -129,7 +139,7 @@ def test_nothing_moves_when_nothing_changed(
     sids = [_seed(client, clinician_token), _seed(client, clinician_token, lose=0.02)]
     before = {sid: _stored(db_session, sid) for sid in sids}
     issued = _recommendations(db_session)
-    assert all(_versions(db_session, sid) == {None} for sid in sids)
+    assert all(_versions(db_session, sid) == {OLD} for sid in sids)
 
     summary = rerun()
     assert summary.statuses == {"reestimated": 2}
@@ -229,7 +239,7 @@ def test_a_rerun_after_an_interruption_does_only_what_was_left(
     for sid in done:
         assert _versions(db_session, sid) == {estimation.MODEL_VERSION}
     for sid in left:  # the third one's transaction was rolled back
-        assert _versions(db_session, sid) == {None}
+        assert _versions(db_session, sid) == {OLD}
         assert _stored(db_session, sid) == stored_before[sid]
     assert [line["subject_id"] for line in _lines(tmp_path / "report.jsonl")] == done
 
@@ -273,7 +283,7 @@ def test_a_dry_run_stores_nothing(
     summary = rerun(dry_run=True)
     assert summary.statuses == {"dry_run": 1}
     assert _stored(db_session, sid) == before
-    assert _versions(db_session, sid) == {None}
+    assert _versions(db_session, sid) == {OLD}
     assert _recommendations(db_session) == issued
     line = _lines(tmp_path / "report.jsonl")[0]
     assert line["fat_mass_kg_before"] == before[-1]["fat_mass_kg"]
@@ -435,3 +445,16 @@ def test_since_selects_the_subjects_written_since_then(
     summary = rerun(reestimation.Selection("since", since=cli._since(today().isoformat())))
     assert summary.statuses == {"reestimated": 1}
     assert summary.selected == 1, sid
+
+
+def test_rows_a_day_write_stores_carry_the_current_model_version(
+    client: TestClient,
+    db_session: Session,
+    clinician_token: str,
+    rerun: Callable[..., reestimation.Summary],
+) -> None:
+    sid = _post_days(client, clinician_token, 10, 0.08)
+    assert _versions(db_session, sid) == {estimation.MODEL_VERSION}
+    summary = rerun()  # nothing a re-estimation of the current model has to do
+    assert summary.selected == 0
+    assert summary.statuses == {}
