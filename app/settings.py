@@ -60,10 +60,9 @@ class Settings(BaseSettings):
     # safety limits of every recommendation (decision 0022), passed to the core as plain values
     clinical_floor_kcal: float = Field(default=1200.0, ge=0, le=3000)
     max_weekly_loss_fraction: float = Field(default=0.01, gt=0, le=0.05)
-    # a stretch of more days than this with nothing logged is a gap: the plan is re-planned
-    # from the first day back and advice for a day this far past the latest log is stale
-    # (decision 0033)
-    replan_gap_days: int = Field(default=7, ge=1, le=365)
+    # advice for a day more than this many days past the latest log is stale: what was last
+    # told is held (decision 0033)
+    stale_log_days: int = Field(default=7, ge=1, le=365)
     # the site's DXA precision error (RMS-SD of repeat scans, kg) that judges a change between
     # two scans (least significant change = 2.77 x precision; app.core.change, decision on
     # change and LSC); a request may name its own (?fat_precision_kg=, ?lean_precision_kg=)

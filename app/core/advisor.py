@@ -59,9 +59,8 @@ class SafetyRails:
     ``insufficient_data`` (inputs held instead of a new command). ``clinical_floor`` (kcal/day)
     is the lowest intake ever advised, whatever the plan's bounds; ``max_weekly_loss`` the
     largest planned loss of body mass per week as a share of the body mass (the allocation
-    controllers never ask for a faster one). ``replan_gap_days``: more days than this with
-    nothing logged are a gap; advice for a day that far past the latest log is ``stale``
-    (inputs held) and the plan restarts from the first day back (decision 0033).
+    controllers never ask for a faster one). ``stale_log_days``: advice for a day more than this
+    many days past the latest log is ``stale``, holding what was last told (decision 0033).
     """
 
     max_ei_step: float = 300.0
@@ -69,7 +68,7 @@ class SafetyRails:
     stale_weight_days: int = 7
     clinical_floor: float = 1200.0
     max_weekly_loss: float = 0.01
-    replan_gap_days: int = 7
+    stale_log_days: int = 7
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.clinical_floor) and self.clinical_floor >= 0):
@@ -84,8 +83,8 @@ class SafetyRails:
             raise ParameterError("max_delta_step", f"must be > 0, got {self.max_delta_step!r}")
         if self.stale_weight_days < 1:
             raise ParameterError("stale_weight_days", "must be >= 1")
-        if self.replan_gap_days < 1:
-            raise ParameterError("replan_gap_days", "must be >= 1")
+        if self.stale_log_days < 1:
+            raise ParameterError("stale_log_days", "must be >= 1")
 
 
 DEFAULT_CHANGE_WEIGHTS: tuple[float, float] = (200.0, 2e6)
@@ -297,7 +296,7 @@ def advise_from(
     e = y - yd
     last_weighed = inputs.last_weighed
     gap = None if inputs.last_logged is None else day - inputs.last_logged - 1
-    if gap is not None and gap > plan.rails.replan_gap_days:
+    if gap is not None and gap > plan.rails.stale_log_days:
         # nothing logged for longer than a gap: what the subject was last told is held
         held_ei, held_delta = inputs.previous_advice or inputs.previous_inputs
         return _held(day, held_ei, held_delta, est, yd, y, plan, "stale")

@@ -783,23 +783,20 @@ def _change_weights(plan: models.Plan) -> tuple[float, float] | None:
 def rails_from(settings: Settings) -> advisor.SafetyRails:
     """The safety limits of an app built with ``settings`` (decision 0022)."""
     return _rails_of(
-        settings.clinical_floor_kcal, settings.max_weekly_loss_fraction, settings.replan_gap_days
+        settings.clinical_floor_kcal, settings.max_weekly_loss_fraction, settings.stale_log_days
     )
 
 
 def _rails() -> advisor.SafetyRails:
     """The safety limits from the process settings: the plan's spec carries them until an app's
     own are put in at advice time (:func:`advise`)."""
-    settings = get_settings()
-    return _rails_of(
-        settings.clinical_floor_kcal, settings.max_weekly_loss_fraction, settings.replan_gap_days
-    )
+    return rails_from(get_settings())
 
 
 @lru_cache(maxsize=16)
-def _rails_of(floor: float, weekly: float, gap_days: int = 7) -> advisor.SafetyRails:
+def _rails_of(floor: float, weekly: float, stale_log_days: int) -> advisor.SafetyRails:
     return advisor.SafetyRails(
-        clinical_floor=floor, max_weekly_loss=weekly, replan_gap_days=gap_days
+        clinical_floor=floor, max_weekly_loss=weekly, stale_log_days=stale_log_days
     )
 
 
@@ -894,16 +891,17 @@ def recommendation_on(
     subject: models.Subject,
     allocator: Allocator | None,
     day: int,
+    advised: int,
     rails: advisor.SafetyRails | None = None,
 ) -> dict[str, Any]:
     """The recommendation for ``day``, later than the day after the latest log (decision
     0033): the days between run unlogged, what the subject was last told stands for the day
     before, and more than the gap limit after the latest log it is ``stale``. The estimates of
-    those days are not stored (the next log changes them). Callers hold the write lock."""
+    those days are not stored (the next log changes them). ``advised``: the day after the
+    latest log (:func:`last_day`). Callers hold the write lock."""
     plan = repository.current_plan(session, subject.id)
     if plan is None:
         raise LookupError("subject has no plan")
-    advised = last_day(session, subject)
     window = replay(session, subject, plan, date_of(subject, advised), through=day)
     window.pending, window.drop_from = [], None
     told = repository.latest_recommendation_before(session, subject.id, date_of(subject, day))

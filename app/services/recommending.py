@@ -95,24 +95,37 @@ def current(
     """
     with write_transaction(session, subject):
         try:
-            advised = estimation.last_day(session, subject)
-            day = advised if on is None else estimation.day_index(subject, on)
-            if day < advised:
-                first = estimation.date_of(subject, advised).isoformat()
-                raise ValidationProblem.single(
-                    ["query", "date"],
-                    f"advice is issued from {first}, the day after the latest log; earlier "
-                    "advice is in GET .../recommendations",
-                )
-            if on is not None and day > advised:
-                logs.check_date(subject, on, ["query", "date"])
-            if day == advised:
+            if on is None:
                 rec = estimation.current_recommendation(session, subject, allocator, rails=rails)
             else:
-                rec = estimation.recommendation_on(session, subject, allocator, day, rails)
+                rec = _recommendation_on(session, subject, allocator, on, rails)
         except LookupError as exc:
             raise NotFound("The subject has no plan.") from exc
     return RecommendationRead.model_validate(rec)
+
+
+def _recommendation_on(
+    session: Session,
+    subject: Subject,
+    allocator: Allocator,
+    on: date,
+    rails: advisor.SafetyRails | None,
+) -> dict[str, Any]:
+    """The recommendation for ``on``: 422 before the day after the latest log, the current
+    one on it, a later day's after it."""
+    advised = estimation.last_day(session, subject)
+    day = estimation.day_index(subject, on)
+    if day == advised:
+        return estimation.current_recommendation(session, subject, allocator, rails=rails)
+    if day < advised:
+        first = estimation.date_of(subject, advised).isoformat()
+        raise ValidationProblem.single(
+            ["query", "date"],
+            f"advice is issued from {first}, the day after the latest log; earlier advice is "
+            "in GET .../recommendations",
+        )
+    logs.check_date(subject, on, ["query", "date"])
+    return estimation.recommendation_on(session, subject, allocator, day, advised, rails)
 
 
 @dataclass(frozen=True, slots=True)

@@ -111,7 +111,7 @@ def test_advice_past_the_gap_limit_is_stale_and_holds_what_was_told(gap: int) ->
     inputs = advice_inputs(plan, unlogged, {day - 1: (3450.0, 2.0)}, (3500.0, 0.0),
                            {day - 1: (3100.0, 4.0)})  # fmt: skip
     a = advise_from(model, plan, replace(inputs, last_logged=3), Allocator())
-    if gap > plan.rails.replan_gap_days:
+    if gap > plan.rails.stale_log_days:
         assert a.status == "stale"
         assert (a.energy_intake, a.delta) == (3100.0, 4.0)  # the advice last told, held
         assert a.active_bounds == ()

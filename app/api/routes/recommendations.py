@@ -40,7 +40,7 @@ def get_recommendation(
             description="The day the advice is for: the client's today (at most tomorrow, server "
             "UTC). Default: the day after the latest log. Earlier than that is a 422; later, the "
             "days between count as "
-            "unlogged, and more than the gap limit (APP_REPLAN_GAP_DAYS, 7) after the latest "
+            "unlogged, and more than the gap limit (APP_STALE_LOG_DAYS, 7) after the latest "
             "log the advice holds what was last told, with status `stale`.",
         ),
     ] = None,

@@ -138,11 +138,6 @@ def last_logged_date(session: Session, subject_id: uuid.UUID) -> date | None:
     return max(found) if found else None
 
 
-def last_day_log_date(session: Session, subject_id: uuid.UUID) -> date | None:
-    """The latest date with a day log (None without any)."""
-    return session.scalar(select(func.max(DayLog.date)).where(DayLog.subject_id == subject_id))
-
-
 def store_day_log(
     session: Session, subject_id: uuid.UUID, day: date, values: dict[str, Any]
 ) -> Any:
