@@ -515,6 +515,8 @@ def _validate(args: argparse.Namespace) -> int:
 
     if args.generator == "out-of-sample":
         return _validate_out_of_sample(args)
+    if args.cadence != "daily":
+        raise CliError("--cadence weekly is for the out-of-sample generator")
     plants: list[population.PlantName] = ["paper", "hall"] if args.plant == "both" else [args.plant]
     patients = population.draw(args.population, args.seed)
     out = args.out or Path("runs") / "population"
@@ -561,7 +563,8 @@ def _validate_out_of_sample(args: argparse.Namespace) -> int:
     for arm in outsample.ARMS:
         started = time.perf_counter()
         progress = _progress(f"{arm} arm")
-        runs[arm] = service_population.run_out_of_sample(patients, arm, args.days, progress)
+        runs[arm] = service_population.run_out_of_sample(patients, arm, args.days, progress,
+                                                         args.cadence)  # fmt: skip
         summaries[arm] = service_population.summary_out_of_sample(runs[arm])
         summaries[arm]["seconds"] = round(time.perf_counter() - started, 1)
         print(file=sys.stderr)
@@ -611,6 +614,9 @@ def _add_core_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
                           "out-of-sample generator is Hall's model)")  # fmt: skip
     validate.add_argument("--days", type=bounded_int(91, 720), default=180, help="days lived")
     validate.add_argument("--seed", type=int, default=0, help="the population's seed")
+    validate.add_argument("--cadence", choices=("daily", "weekly"), default="daily",
+                          help="the plans' advice: daily, or weekly check-ins "
+                          "(out-of-sample generator)")  # fmt: skip
     validate.add_argument("--out", type=Path, default=None,
                           help="output folder (default runs/population or "
                           "runs/out-of-sample)")  # fmt: skip

@@ -26,7 +26,7 @@ from app.core.errors import ParameterError
 from app.core.model import ControlModel, State, check_physical
 from app.core.observer import StateEstimate
 from app.core.trajectory import CubicReference
-from app.core.vocabulary import Controller, Output, Status
+from app.core.vocabulary import Cadence, Controller, Output, Status
 
 S = TypeVar("S")
 
@@ -98,6 +98,14 @@ DEFAULT_TRACKING: float = 0.05
 moves about 5% of the way to the slope the feedback law asks (decision 0022)."""
 
 
+CHECK_IN_DAYS = 7
+"""Weekly cadence: a check-in every this many days from the plan's start."""
+
+DEFAULT_MAINTENANCE_BAND_KG = 1.0
+"""Weekly cadence: the band around a flat reference inside which the targets do not move (about
+the day-to-day swing of a morning weight)."""
+
+
 @dataclass(frozen=True, slots=True)
 class PlanSpec:
     """A plan version in core terms (days count from the subject's baseline, masses in kg)."""
@@ -117,6 +125,11 @@ class PlanSpec:
     change_weights: tuple[float, float] | None = DEFAULT_CHANGE_WEIGHTS
     tracking: float = DEFAULT_TRACKING
     max_lean_fraction_of_loss: float | None = None
+    cadence: Cadence = "daily"
+    """``weekly``: one intake and one activity target a week (:func:`week_holds`)."""
+    maintenance_band: float = DEFAULT_MAINTENANCE_BAND_KG
+    """Weekly cadence: on a flat reference (a maintenance plan, or any plan after its date) the
+    week's targets stay last week's while the output is within this many kg of it."""
 
     def __post_init__(self) -> None:
         if not self.ei_min <= self.ei_max:
@@ -124,11 +137,44 @@ class PlanSpec:
         f = self.max_lean_fraction_of_loss
         if f is not None and not 0.0 < f <= 1.0:
             raise ParameterError("max_lean_fraction_of_loss", f"must be in (0, 1], got {f!r}")
+        if self.cadence == "weekly" and self.controller not in ("allocation_fl", "allocation_smc"):
+            raise ParameterError("cadence", "weekly advice needs an allocation controller")
+        if not (math.isfinite(self.maintenance_band) and self.maintenance_band > 0):
+            raise ParameterError("maintenance_band", "must be > 0")
 
     @property
     def start_day(self) -> int:
         """Day (since the baseline) the plan starts."""
         return int(self.reference.start_day)
+
+    def check_in_day(self, day: int) -> int:
+        """The latest check-in on or before ``day``: the plan's start and every
+        :data:`CHECK_IN_DAYS` after it (``day`` itself before the plan starts)."""
+        if day < self.start_day:
+            return day
+        return day - (day - self.start_day) % CHECK_IN_DAYS
+
+
+def week_holds(plan: PlanSpec, day: int, told_day: int | None) -> bool:
+    """Whether the advice for ``day`` is what was told on ``told_day``: under a weekly cadence,
+    advice told on or after this week's check-in stands for the rest of the week (it changes at
+    most once a week). A week whose check-in day passed with nothing told has its check-in on
+    the first day advice is asked for; the next one is still the plan's weekday."""
+    return (
+        plan.cadence == "weekly"
+        and told_day is not None
+        and day >= plan.start_day
+        and plan.check_in_day(day) <= told_day < day
+    )
+
+
+def weekly_tracking(daily: float) -> float:
+    """The change penalty's tracking for one solve a week that moves the advice as far as seven
+    daily solves at ``daily`` would: each solve moves ``t / (1 + t)`` of the way (decision
+    0022), so ``1 - (1 - s)^7`` a week."""
+    s = daily / (1.0 + daily)
+    week = 1.0 - (1.0 - s) ** CHECK_IN_DAYS
+    return week / (1.0 - week)
 
 
 @dataclass(frozen=True, slots=True)
@@ -188,9 +234,12 @@ class AdviceInputs:
     last_logged: int | None = None
 
 
-def output_of(output: Output, estimate: StateEstimate) -> float:
+def output_of(output: Output, estimate: StateEstimate, cadence: Cadence = "daily") -> float:
     """The controlled output of one morning: the measured weight (the estimate when not
-    weighed), or the estimated fat."""
+    weighed), or the estimated fat. Weekly, the body mass is the estimate's, which weighs the
+    week's weigh-ins together, not the check-in morning's alone."""
+    if output == "body_mass" and cadence == "weekly":
+        return estimate.weight
     if output == "body_mass":
         w = estimate.measured_weight
         return w if w is not None else estimate.F + estimate.L + estimate.ECF
@@ -288,7 +337,8 @@ def advise_from(
     """Advice for the morning of ``inputs.estimate`` from its :class:`AdviceInputs`."""
     est = inputs.estimate
     day = est.day
-    y = output_of(plan.output, est)
+    weekly = plan.cadence == "weekly"
+    y = output_of(plan.output, est, plan.cadence)
     base = model.baseline
     prev_ei, prev_delta = inputs.previous_inputs
     ref = plan.reference
@@ -333,8 +383,16 @@ def advise_from(
         prev_ei, prev_delta = inputs.previous_advice
         delta_box = DeltaBounds(*_railed(plan.delta_bounds.lower, plan.delta_bounds.upper,
                                          prev_delta, plan.rails.max_delta_step))  # fmt: skip
+        band = plan.maintenance_band
+        if weekly and abs(ref.y1 - yd) <= band and abs(e) <= band:
+            # on a maintenance reference and inside its band: last week's targets stand
+            return _held(day, prev_ei, prev_delta, est, yd, y, plan, "ok")
     y_bm = est.measured_weight if est.measured_weight is not None else est.weight
-    integral = memory_after(plan, inputs.memory, day, y)
+    if weekly:
+        y_bm = est.weight
+    # weekly, the feedback answers the error of the check-in, not the sum of the past ones:
+    # a missed week is not made up (no catch-up)
+    integral = 0.0 if weekly else memory_after(plan, inputs.memory, day, y)
     mode: Literal["fl", "smc"] = "fl" if plan.controller == "allocation_fl" else "smc"
     A, b = allocation_demand(model, plan.output, est.x, y_bm, ref.slope(day), e, mode,
                              plan.allocation_gains, integral)  # fmt: skip
@@ -346,7 +404,8 @@ def advise_from(
                               delta_max=delta_box.upper)  # fmt: skip
     smoothing = None
     if plan.change_weights is not None:
-        smoothing = Smoothing((prev_ei, prev_delta), plan.change_weights, plan.tracking)
+        tracking = weekly_tracking(plan.tracking) if weekly else plan.tracking
+        smoothing = Smoothing((prev_ei, prev_delta), plan.change_weights, tracking)
     res = allocator.solve(A, b, (base.EI, 0.0), limits, smoothing, floor)
     bounds = res.active_bounds
     if "ei_min" in bounds and ei_floor > plan_floor(plan, day) and ei_lo == ei_floor:

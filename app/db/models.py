@@ -22,7 +22,7 @@ from sqlalchemy import (
 from sqlalchemy.orm import Mapped, mapped_column, relationship, validates
 
 from app import names
-from app.core.vocabulary import CONTROLLERS, OUTPUTS, STATUSES
+from app.core.vocabulary import CADENCES, CONTROLLERS, OUTPUTS, STATUSES
 from app.db.base import Base, utcnow
 
 ROLES = ("admin", "clinician", "device")
@@ -190,6 +190,11 @@ class Plan(Base):
         CheckConstraint(
             _between("max_lean_fraction_of_loss", 0, 1), name="max_lean_fraction_of_loss"
         ),
+        CheckConstraint(_one_of("cadence", CADENCES), name="cadence"),
+        CheckConstraint(
+            "maintenance_band_kg IS NULL OR (maintenance_band_kg > 0 AND maintenance_band_kg <= 10)",
+            name="maintenance_band_kg",
+        ),
     )
 
     id: Mapped[uuid.UUID] = mapped_column(primary_key=True, default=uuid.uuid4)
@@ -209,6 +214,9 @@ class Plan(Base):
     ei_change_weight: Mapped[float | None] = mapped_column(Double)
     delta_change_weight: Mapped[float | None] = mapped_column(Double)
     max_lean_fraction_of_loss: Mapped[float | None] = mapped_column(Double)
+    # daily or weekly advice (decision 0038) and, weekly, the maintenance band (None: default)
+    cadence: Mapped[str] = mapped_column(String(8), default="daily", server_default="daily")
+    maintenance_band_kg: Mapped[float | None] = mapped_column(Double)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 

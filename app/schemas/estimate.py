@@ -225,6 +225,11 @@ class RecommendationRead(ReadModel):
     active_bounds: list[ActiveBound]
     bounds: BoundsInForce | None = None
     residual_slope_kg_per_day: float | None = None
+    check_in_date: date | None = Field(
+        None,
+        description="Weekly plans: the check-in these targets were set on; they stand until "
+        "the next one (7 days after it from the plan's start). None under a daily plan.",
+    )
     issued_at: datetime
 
 

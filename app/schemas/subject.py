@@ -8,7 +8,7 @@ from typing import Annotated, Any, Literal, Self
 
 from pydantic import ConfigDict, Field, Strict, ValidationInfo, field_validator, model_validator
 
-from app.core.vocabulary import Controller, Output
+from app.core.vocabulary import Cadence, Controller, Output
 from app.limits import EARLIEST_DATE, MAX_HISTORY_DAYS
 from app.schemas.common import (
     ActivityDelta,
@@ -204,6 +204,33 @@ class PlanIn(InputModel):
         "and say so (active bound max_lean_fraction_of_loss)",
         examples=[0.25],
     )
+    cadence: Cadence = Field(
+        default="daily",
+        description="How often the advice may change: `daily` (the default), or `weekly`: one "
+        "intake and one activity target for the coming week, set at a check-in every 7 days "
+        "from the plan's start (the first advice asked for in a week when its check-in day "
+        "passed unlogged) under the same limits, with no catch-up after a missed week. "
+        "Allocation controllers only; switching cadence is a new plan version.",
+        examples=["weekly"],
+    )
+    maintenance_band_kg: Annotated[float, Strict()] | None = Field(
+        default=None,
+        gt=0,
+        le=10,
+        description="Weekly cadence: once the reference is within this many kg of the target "
+        "(a maintenance plan, or any plan near its end), the week's targets stay last week's "
+        "while the output is within this many kg of the reference (default 1.0)",
+        examples=[1.0],
+    )
+
+    @field_validator("cadence")
+    @classmethod
+    def _weekly_needs_allocation(cls, value: Cadence, info: ValidationInfo) -> Cadence:
+        controller = info.data.get("controller")
+        if value == "weekly" and controller not in (None, "allocation_fl", "allocation_smc"):
+            raise ValueError("weekly advice needs an allocation controller (allocation_fl or "
+                             f"allocation_smc), not {controller}")  # fmt: skip
+        return value
 
     @model_validator(mode="after")
     def _both_change_weights_or_neither(self) -> Self:
@@ -343,6 +370,10 @@ class PlanRead(ReadModel):
         description="Largest share of a loss that may be lean mass (None: no goal); the "
         "recommendation names max_lean_fraction_of_loss in active_bounds when it binds",
     )
+    cadence: Cadence = Field(default="daily", description="`daily` or `weekly` advice")
+    maintenance_band_kg: float = Field(
+        default=1.0, description="Weekly cadence: the maintenance band in use (kg)"
+    )
     created_at: datetime
 
 
@@ -380,6 +411,8 @@ class SubjectRead(ReadModel):
                         "ei_change_weight": 200.0,
                         "delta_change_weight": 2e6,
                         "max_lean_fraction_of_loss": None,
+                        "cadence": "daily",
+                        "maintenance_band_kg": 1.0,
                         "created_at": "2026-01-01T08:00:00Z",
                     },
                     "created_at": "2026-01-01T08:00:00Z",

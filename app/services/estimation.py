@@ -374,6 +374,8 @@ class Window:
     previous_advice: tuple[float, float] | None = None
     # the latest day logged when the advised day is later than the day after it (decision 0033)
     last_logged: int | None = None
+    # weekly cadence: the advice told this week, which stands for the advised day (decision 0038)
+    week_told: models.Recommendation | None = None
 
     @property
     def advised_day(self) -> int:
@@ -474,6 +476,7 @@ def replay(
     return Window(
         plan, model, spec, estimates, memories, _previous_inputs(model, state), last_weighed,
         state, rows, drop, uncertainty, previous_advice=advice,
+        week_told=told_this_week(session, subject, plan, spec, advised),
     )  # fmt: skip
 
 
@@ -483,6 +486,23 @@ def advised_on(session: Session, subject: models.Subject, day: int) -> tuple[flo
         return None
     issued = repository.latest_recommendation(session, subject.id, date_of(subject, day))
     return None if issued is None else (issued.energy_intake_kcal, issued.activity_delta)
+
+
+def told_this_week(
+    session: Session,
+    subject: models.Subject,
+    plan: models.Plan | None,
+    spec: advisor.PlanSpec | None,
+    advised: int,
+) -> models.Recommendation | None:
+    """Weekly cadence: the newest advice told before ``advised`` under this plan version, if it
+    was told on or after this week's check-in (:func:`advisor.week_holds`); else None."""
+    if plan is None or spec is None or spec.cadence != "weekly":
+        return None
+    told = repository.latest_recommendation_before(session, subject.id, date_of(subject, advised))
+    if told is None or (told.inputs or {}).get("plan_id") != str(plan.id):
+        return None
+    return told if advisor.week_holds(spec, advised, day_index(subject, told.date)) else None
 
 
 def _previous_inputs(
@@ -740,7 +760,8 @@ def _window_from_store(session: Session, subject: models.Subject) -> Window:
     last_weighed = _last_weighed(session, subject, estimates)
     advice = advised_on(session, subject, advised - 1)
     return Window(plan, model, spec, estimates, memories, previous, last_weighed, state,
-                  previous_advice=advice)  # fmt: skip
+                  previous_advice=advice,
+                  week_told=told_this_week(session, subject, plan, spec, advised))  # fmt: skip
 
 
 def plan_start_day(subject: models.Subject, plan: models.Plan, last: int) -> int:
@@ -768,6 +789,8 @@ def spec_of(
         plan.output, plan.controller, y0, plan.initial_slope_kg_per_day, plan.target_kg,
         horizon, start_day, plan.ei_min, plan.ei_max, plan.delta_min, plan.delta_max,
         _change_weights(plan), plan.max_lean_fraction_of_loss, _rails(),
+        cast(vocabulary.Cadence, plan.cadence or "daily"),
+        plan.maintenance_band_kg or advisor.DEFAULT_MAINTENANCE_BAND_KG,
     )  # fmt: skip
 
 
@@ -816,6 +839,8 @@ def _spec(
     change_weights: tuple[float, float] | None = advisor.DEFAULT_CHANGE_WEIGHTS,
     max_lean_fraction_of_loss: float | None = None,
     rails: advisor.SafetyRails | None = None,
+    cadence: vocabulary.Cadence = "daily",
+    maintenance_band: float = advisor.DEFAULT_MAINTENANCE_BAND_KG,
 ) -> advisor.PlanSpec:
     reference = CubicReference(y0, slope, target, 0.0, float(horizon), float(start_day))
     return advisor.PlanSpec(
@@ -828,6 +853,8 @@ def _spec(
         rails=rails or advisor.SafetyRails(),
         change_weights=change_weights,
         max_lean_fraction_of_loss=max_lean_fraction_of_loss,
+        cadence=cadence,
+        maintenance_band=maintenance_band,
     )
 
 
@@ -927,6 +954,8 @@ def advise(
         spec = replace(spec, rails=rails)
     last = window.estimates[-1]
     advised = last.day
+    if window.week_told is not None:
+        return _week_held(subject, plan, spec, last, window.week_told)
     prior = window.estimates[-2] if len(window.estimates) > 1 else None
     inputs = advisor.AdviceInputs(
         estimate=last,
@@ -981,11 +1010,46 @@ def advise(
             ),
             "intake_bias_kcal": bias,
             "model_energy_intake_kcal": advice.energy_intake,
+            **({"check_in": day.isoformat()} if spec.cadence == "weekly" else {}),
         },
         "model_version": MODEL_VERSION,
         "issued_at": utcnow(),
     }
     return values
+
+
+def _week_held(
+    subject: models.Subject,
+    plan: models.Plan,
+    spec: advisor.PlanSpec,
+    last: observer.StateEstimate,
+    told: models.Recommendation,
+) -> dict[str, Any]:
+    """The column values of a weekly plan's advice for ``last``'s morning: what was told this
+    week (``told``), its targets, status and bounds unchanged; the reference and output of the
+    day. The record stands until the next check-in, whatever is logged meanwhile."""
+    advised = last.day
+    key = (str(plan.id), plan.version, MODEL_VERSION, "week", str(told.id), told.version,
+           advised, spec.rails)  # fmt: skip
+    held = {"id": str(told.id), "date": told.date.isoformat(), "version": told.version}
+    return {
+        "id": uuid.uuid4(),
+        "subject_id": subject.id,
+        "date": date_of(subject, advised),
+        "energy_intake_kcal": told.energy_intake_kcal,
+        "activity_delta": told.activity_delta,
+        "physical_activity_kcal": told.physical_activity_kcal,
+        "reference_kg": spec.reference.value(advised),
+        "output_kg": advisor.output_of(spec.output, last, spec.cadence),
+        "controller": told.controller,
+        "status": told.status,
+        "active_bounds": list(told.active_bounds),
+        "residual_slope_kg_per_day": told.residual_slope_kg_per_day,
+        "inputs_fingerprint": hashlib.sha256(repr(key).encode()).hexdigest(),
+        "inputs": {**told.inputs, "held_from": told.inputs.get("held_from", held)},
+        "model_version": MODEL_VERSION,
+        "issued_at": utcnow(),
+    }
 
 
 def told_intake(spec: advisor.PlanSpec, eaten_kcal: float, bias: float) -> float:
@@ -1111,6 +1175,7 @@ def _recommendation_view(v: dict[str, Any]) -> dict[str, Any]:
         "intake_bias_kcal": v["inputs"].get("intake_bias_kcal"),
         "model_energy_intake_kcal": v["inputs"].get("model_energy_intake_kcal"),
         "residual_slope_kg_per_day": v["residual_slope_kg_per_day"],
+        "check_in_date": v["inputs"].get("check_in"),
         "model_version": v["model_version"],
         "issued_at": v["issued_at"].isoformat(),
     }

@@ -24,6 +24,7 @@ import numpy as np
 
 from app.core import observer, outsample, population
 from app.core.allocation import Allocator
+from app.core.vocabulary import Cadence
 from app.db import migrations, repository
 from app.db.session import build_engine, build_sessionmaker
 from app.schemas.day import DayPut
@@ -114,13 +115,14 @@ def run_out_of_sample(
     arm: outsample.Arm,
     days: int = 180,
     progress: Callable[[int, int], None] | None = None,
+    cadence: Cadence = "daily",
 ) -> list[PatientRun]:
     """Live out-of-sample ``patients`` (:mod:`app.core.outsample`) for ``days`` days in one
     arm: ``"dxa"`` posts a baseline DXA, ``"anthropometric"`` leaves the baseline fat to the
     service (a birth date instead); both post the under-reported food record as the baseline
-    intake and a DXA every 90 days."""
+    intake and a DXA every 90 days. ``cadence``: the plans' (daily or weekly advice)."""
     return _run(patients, lambda p: _out_of_sample_start(p, arm, days), "hall", arm, days,
-                progress)  # fmt: skip
+                progress, cadence)  # fmt: skip
 
 
 def _in_sample_start(patient: population.Patient, plant: population.PlantName) -> _Start:
@@ -147,6 +149,7 @@ def _run(
     arm: str,
     days: int,
     progress: Callable[[int, int], None] | None,
+    cadence: Cadence = "daily",
 ) -> list[PatientRun]:
     out = []
     generator: Generator = (
@@ -163,7 +166,7 @@ def _run(
                 owner_id = principal.id
                 for i, patient in enumerate(patients):
                     run_ = _run_patient(session, owner_id, patient, start(patient), plant, days,
-                                        allocator)  # fmt: skip
+                                        allocator, cadence)  # fmt: skip
                     out.append(replace(run_, arm=arm, generator=generator))
                     if progress is not None:
                         progress(i + 1, len(patients))
@@ -180,6 +183,7 @@ def _run_patient(
     plant: str,
     days: int,
     allocator: Allocator,
+    cadence: Cadence = "daily",
 ) -> PatientRun:
     person = start.person
     base_date = datetime.now(UTC).date() - timedelta(days=days + 1)
@@ -211,6 +215,7 @@ def _run_patient(
                 "target_kg": target,
                 "target_date": (base_date + timedelta(days=days)).isoformat(),
                 "initial_slope_kg_per_day": 0.0,
+                "cadence": cadence,
                 "bounds": {
                     "energy_intake_kcal": {"min": ei_bounds[0], "max": ei_bounds[1]},
                     "activity_delta": {"min": 0.0, "max": DELTA_MAX},
@@ -523,8 +528,9 @@ def _tracking(runs: Sequence[PatientRun]) -> dict[str, float]:
 
 
 def _advice(runs: Sequence[PatientRun]) -> dict[str, Any]:
-    """Days the advice left its bounds, saturated days, and its mean day-to-day change."""
-    out_of_bounds = 0
+    """Days the advice left its bounds, saturated days, its mean day-to-day change, and the
+    weeks (7-day blocks from the plan's start) in which it changed more than once."""
+    out_of_bounds = busy_weeks = n_weeks = 0
     d_ei: list[float] = []
     d_delta: list[float] = []
     for r in runs:
@@ -536,7 +542,14 @@ def _advice(runs: Sequence[PatientRun]) -> dict[str, Any]:
         ))  # fmt: skip
         d_ei += list(np.abs(np.diff(ei)))
         d_delta += list(np.abs(np.diff(delta)))
+        changed = np.concatenate([[False], (np.abs(np.diff(r.advice[:, 0])) > 1e-6)
+                                  | (np.abs(np.diff(r.advice[:, 1])) > 1e-9)])  # fmt: skip
+        weeks = changed[: len(changed) // 7 * 7].reshape(-1, 7).sum(axis=1)
+        busy_weeks += int(np.count_nonzero(weeks > 1))
+        n_weeks += len(weeks)
     return {
+        "weeks": n_weeks,
+        "weeks_changing_more_than_once": busy_weeks,
         "days_out_of_bounds": out_of_bounds,
         "saturated_share": float(np.mean([s == "saturated" for r in runs for s in r.status])),
         "mean_daily_change_kcal": float(np.mean(d_ei)),

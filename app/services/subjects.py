@@ -161,11 +161,18 @@ def view(subject: Subject, plan: Plan) -> SubjectRead:
             ei_change_weight=_weight(plan.ei_change_weight, 0),
             delta_change_weight=_weight(plan.delta_change_weight, 1),
             max_lean_fraction_of_loss=plan.max_lean_fraction_of_loss,
+            cadence=plan.cadence,
+            maintenance_band_kg=_band(plan.maintenance_band_kg),
             created_at=plan.created_at,
         ),
         created_at=subject.created_at,
         updated_at=subject.updated_at,
     )
+
+
+def _band(band_kg: float | None) -> float:
+    """A plan's maintenance band in use (kg): its own, else the default."""
+    return advisor.DEFAULT_MAINTENANCE_BAND_KG if band_kg is None else band_kg
 
 
 def _age_years(birth_date: date, on: date) -> float:
@@ -350,7 +357,8 @@ def _new_plan(
         initial_slope_kg_per_day=slope, ei_min=intake[0], ei_max=intake[1],
         delta_min=delta[0], delta_max=delta[1], ei_change_weight=spec.ei_change_weight,
         delta_change_weight=spec.delta_change_weight,
-        max_lean_fraction_of_loss=spec.max_lean_fraction_of_loss,
+        max_lean_fraction_of_loss=spec.max_lean_fraction_of_loss, cadence=spec.cadence,
+        maintenance_band_kg=spec.maintenance_band_kg,
     )  # fmt: skip
 
 
