@@ -23,9 +23,7 @@ depends_on: str | Sequence[str] | None = None
 
 def upgrade() -> None:
     with op.batch_alter_table("plans") as batch:
-        batch.add_column(
-            sa.Column("cadence", sa.String(8), nullable=False, server_default="daily")
-        )
+        batch.add_column(sa.Column("cadence", sa.String(8), nullable=False, server_default="daily"))
         batch.add_column(sa.Column("maintenance_band_kg", sa.Double(), nullable=True))
         batch.create_check_constraint("ck_plans_cadence", "cadence IN ('daily', 'weekly')")
         batch.create_check_constraint(

@@ -192,7 +192,8 @@ class Plan(Base):
         ),
         CheckConstraint(_one_of("cadence", CADENCES), name="cadence"),
         CheckConstraint(
-            "maintenance_band_kg IS NULL OR (maintenance_band_kg > 0 AND maintenance_band_kg <= 10)",
+            "maintenance_band_kg IS NULL"
+            " OR (maintenance_band_kg > 0 AND maintenance_band_kg <= 10)",
             name="maintenance_band_kg",
         ),
     )

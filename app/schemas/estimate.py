@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import uuid
 from datetime import date, datetime
+from datetime import date as Day
 from typing import Literal
 
 from pydantic import ConfigDict, Field
@@ -225,7 +226,7 @@ class RecommendationRead(ReadModel):
     active_bounds: list[ActiveBound]
     bounds: BoundsInForce | None = None
     residual_slope_kg_per_day: float | None = None
-    check_in_date: date | None = Field(
+    check_in_date: Day | None = Field(
         None,
         description="Weekly plans: the check-in these targets were set on; they stand until "
         "the next one (7 days after it from the plan's start). None under a daily plan.",

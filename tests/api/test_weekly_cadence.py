@@ -52,16 +52,15 @@ def _weight(k: int) -> float:
     return 100.0 - 0.01 * k + (0.4 if k % 2 else -0.4)
 
 
-def test_weekly_advice_changes_only_at_a_check_in(
-    client: TestClient, clinician_token: str
-) -> None:
+def test_weekly_advice_changes_only_at_a_check_in(client: TestClient, clinician_token: str) -> None:
     subject = _subject(client, clinician_token, cadence="weekly")
     assert subject["plan"]["cadence"] == "weekly"
     assert subject["plan"]["maintenance_band_kg"] == 1.0
     told = {k + 1: _put(client, clinician_token, subject, k, _weight(k)) for k in range(1, 22)}
     assert all(told[d]["check_in_date"] is not None for d in told)
     changes = [d for d in range(3, 23) if _targets(told[d]) != _targets(told[d - 1])]
-    assert changes and all(d % 7 == 0 for d in changes), changes
+    assert changes
+    assert all(d % 7 == 0 for d in changes), changes
     # each record names the check-in its targets were set on
     assert told[10]["check_in_date"] == _day(subject, 7).isoformat()
     assert told[7]["check_in_date"] == _day(subject, 7).isoformat()
@@ -72,9 +71,7 @@ def test_weekly_advice_changes_only_at_a_check_in(
     assert len(moved) > len(changes)
 
 
-def test_a_late_log_mid_week_changes_nothing_told(
-    client: TestClient, clinician_token: str
-) -> None:
+def test_a_late_log_mid_week_changes_nothing_told(client: TestClient, clinician_token: str) -> None:
     subject = _subject(client, clinician_token, cadence="weekly")
     for k in range(1, 10):
         before = _put(client, clinician_token, subject, k, _weight(k))

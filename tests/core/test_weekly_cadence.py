@@ -89,11 +89,9 @@ def test_a_weekly_check_in_does_not_make_up_past_errors() -> None:
     alloc = Allocator()
     for cadence, moved in (("daily", True), ("weekly", False)):
         plan = replace(_plan(start=0.0), controller="allocation_smc", cadence=cadence)
-        advice = [
-            advise_from(model, plan, AdviceInputs(est, 100.0, memory, 40, (2000.0, 1.0),
-                                                  (2000.0, 1.0)), alloc)  # fmt: skip
-            for memory in (0.0, -100.0)
-        ]
+        told = (2000.0, 1.0)
+        inputs = [AdviceInputs(est, 100.0, memory, 40, told, told) for memory in (0.0, -100.0)]
+        advice = [advise_from(model, plan, i, alloc) for i in inputs]
         changed = abs(advice[0].energy_intake - advice[1].energy_intake) > 1.0
         assert changed is moved, cadence
 
