@@ -46,6 +46,26 @@ def subject_payload(**changes: Any) -> dict[str, Any]:
     return payload
 
 
+def clinic_subject(client: TestClient, token: str, **plan: Any) -> dict[str, Any]:
+    """A created subject of a clinic's kind: 100 kg logging 2300 kcal, 120 days ago, on a plan
+    to 92 kg over 180 days inside [1200, 2300] kcal and delta [0, 10]; ``plan``: changes to it.
+    Its created record (201)."""
+    payload = subject_payload()
+    start = today() - timedelta(days=120)
+    payload["baseline"].update(date=start.isoformat(), weight_kg=100.0, energy_intake_kcal=2300.0)
+    payload["plan"].update(
+        target_kg=92.0,
+        target_date=(start + timedelta(days=180)).isoformat(),
+        bounds={"energy_intake_kcal": {"min": 1200.0, "max": 2300.0},
+                "activity_delta": {"min": 0.0, "max": 10.0}},
+        **plan,
+    )  # fmt: skip
+    response = client.post("/v1/subjects", json=payload, headers=bearer(token))
+    assert response.status_code == 201, response.text
+    body: dict[str, Any] = response.json()
+    return body
+
+
 def bearer(token: str) -> dict[str, str]:
     return {"Authorization": f"Bearer {token}"}
 

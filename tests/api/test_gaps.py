@@ -8,26 +8,9 @@ from typing import Any
 
 from fastapi.testclient import TestClient
 
-from tests.support import bearer, subject_payload, today
+from tests.support import bearer, clinic_subject, today
 
 GAP = 21
-
-
-def _subject(client: TestClient, token: str) -> dict[str, Any]:
-    payload = subject_payload()
-    start = today() - timedelta(days=120)
-    payload["baseline"].update(date=start.isoformat(), weight_kg=100.0, energy_intake_kcal=2300.0)
-    payload["plan"].update(
-        target_kg=92.0,
-        target_date=(date.fromisoformat(payload["baseline"]["date"]) + timedelta(days=180))
-        .isoformat(),
-        bounds={"energy_intake_kcal": {"min": 1200.0, "max": 2300.0},
-                "activity_delta": {"min": 0.0, "max": 10.0}},
-    )  # fmt: skip
-    response = client.post("/v1/subjects", json=payload, headers=bearer(token))
-    assert response.status_code == 201, response.text
-    body: dict[str, Any] = response.json()
-    return body
 
 
 def _day(subject: dict[str, Any], k: int) -> date:
@@ -44,7 +27,7 @@ def _put(client: TestClient, token: str, subject: dict[str, Any], k: int, weight
 
 def _logged(client: TestClient, token: str, days: int) -> dict[str, Any]:
     """A subject who logged days 1..days, losing a little, then stopped."""
-    subject = _subject(client, token)
+    subject = clinic_subject(client, token)
     for k in range(1, days + 1):
         _put(client, token, subject, k, 100.0 - 0.04 * k)
     return subject

@@ -9,24 +9,7 @@ from typing import Any
 
 from fastapi.testclient import TestClient
 
-from tests.support import bearer, error_locs, subject_payload, today
-
-
-def _subject(client: TestClient, token: str, **plan: Any) -> dict[str, Any]:
-    payload = subject_payload()
-    start = today() - timedelta(days=120)
-    payload["baseline"].update(date=start.isoformat(), weight_kg=100.0, energy_intake_kcal=2300.0)
-    payload["plan"].update(
-        target_kg=92.0,
-        target_date=(start + timedelta(days=180)).isoformat(),
-        bounds={"energy_intake_kcal": {"min": 1200.0, "max": 2300.0},
-                "activity_delta": {"min": 0.0, "max": 10.0}},
-        **plan,
-    )  # fmt: skip
-    response = client.post("/v1/subjects", json=payload, headers=bearer(token))
-    assert response.status_code == 201, response.text
-    body: dict[str, Any] = response.json()
-    return body
+from tests.support import bearer, clinic_subject, error_locs, subject_payload, today
 
 
 def _day(subject: dict[str, Any], k: int) -> date:
@@ -53,7 +36,7 @@ def _weight(k: int) -> float:
 
 
 def test_weekly_advice_changes_only_at_a_check_in(client: TestClient, clinician_token: str) -> None:
-    subject = _subject(client, clinician_token, cadence="weekly")
+    subject = clinic_subject(client, clinician_token, cadence="weekly")
     assert subject["plan"]["cadence"] == "weekly"
     assert subject["plan"]["maintenance_band_kg"] == 1.0
     told = {k + 1: _put(client, clinician_token, subject, k, _weight(k)) for k in range(1, 22)}
@@ -65,14 +48,14 @@ def test_weekly_advice_changes_only_at_a_check_in(client: TestClient, clinician_
     assert told[10]["check_in_date"] == _day(subject, 7).isoformat()
     assert told[7]["check_in_date"] == _day(subject, 7).isoformat()
     # a daily plan given the same logs moves more often
-    daily = _subject(client, clinician_token)
+    daily = clinic_subject(client, clinician_token)
     advice = {k + 1: _put(client, clinician_token, daily, k, _weight(k)) for k in range(1, 22)}
     moved = [d for d in range(3, 23) if _targets(advice[d]) != _targets(advice[d - 1])]
     assert len(moved) > len(changes)
 
 
 def test_a_late_log_mid_week_changes_nothing_told(client: TestClient, clinician_token: str) -> None:
-    subject = _subject(client, clinician_token, cadence="weekly")
+    subject = clinic_subject(client, clinician_token, cadence="weekly")
     for k in range(1, 10):
         before = _put(client, clinician_token, subject, k, _weight(k))
     # day 5 corrected by 3 kg on day 9: the estimates move, this week's advice does not
@@ -91,7 +74,7 @@ def test_a_late_log_mid_week_changes_nothing_told(client: TestClient, clinician_
 def test_a_missed_check_in_happens_on_the_first_day_back(
     client: TestClient, clinician_token: str
 ) -> None:
-    subject = _subject(client, clinician_token, cadence="weekly")
+    subject = clinic_subject(client, clinician_token, cadence="weekly")
     for k in range(1, 6):
         last_week = _put(client, clinician_token, subject, k, _weight(k))
     # nothing logged on days 6-9: the check-in of day 7 passed; advice for day 10 is asked
@@ -122,7 +105,7 @@ def test_weekly_advice_needs_an_allocation_controller(
 
 
 def test_switching_cadence_is_a_plan_version(client: TestClient, clinician_token: str) -> None:
-    subject = _subject(client, clinician_token)
+    subject = clinic_subject(client, clinician_token)
     assert subject["plan"]["cadence"] == "daily"
     url = f"/v1/subjects/{subject['id']}"
     etag = client.get(url, headers=bearer(clinician_token)).headers["etag"]
