@@ -140,10 +140,14 @@ def text_cell(text: str) -> str:
 
 def _flat(prefix: str, value: Any, out: dict[str, Any]) -> None:
     """Text cells (strings: notes, names, enums, dates; lists holding one) pass through
-    :func:`text_cell`; numbers stay numbers, so -0.25 in a numeric column is still -0.25."""
+    :func:`text_cell`; numbers stay numbers, so -0.25 in a numeric column is still -0.25. A
+    list of objects (reasons) is written as their codes."""
     if isinstance(value, dict):
         for key, inner in value.items():
             _flat(f"{prefix}_{key}" if prefix else key, inner, out)
+    elif isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
+        # objects with a code (a recommendation's reasons): their codes, as a list of names
+        _flat(prefix, [str(v.get("code", "")) for v in value], out)
     elif isinstance(value, list):
         joined = ";".join(str(v) for v in value)
         out[prefix] = text_cell(joined) if any(isinstance(v, str) for v in value) else joined

@@ -292,6 +292,13 @@ class ControlModel:
         )
         return ((1.0 - r) * net / p.rho_F, r * net / p.rho_L, dECF)
 
+    def expenditure(self, x: State, y: float, EI: float, delta: float) -> float:
+        """Energy expenditure (kcal/day) at ``x`` under (EI, delta): the intake less the energy
+        balance ``net`` of :meth:`derivative`, beta EI + K + gamma_L L + gamma_F F + delta y."""
+        p = self.params
+        F, L, _ = x
+        return p.beta * EI + self.K + p.gamma_L * L + p.gamma_F * F + delta * y
+
     def f(self, x: Sequence[float], y: float) -> FloatArray:
         """Drift f(x, y) (kg/day), shape (3,), for u = [EI, delta] with ci/ci_b = EI/EI_b."""
         xs = _state(x)

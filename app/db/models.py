@@ -358,6 +358,9 @@ class Recommendation(Base):
     residual_slope_kg_per_day: Mapped[float | None] = mapped_column(Double)
     inputs_fingerprint: Mapped[str] = mapped_column(String(64))
     inputs: Mapped[dict[str, Any]] = mapped_column(JSON)
+    # its reasons, [{"code", "figures"}] (app/core/reasons.py); NULL on records issued before
+    # they were stored (migration 0017)
+    reasons: Mapped[list[dict[str, Any]] | None] = mapped_column(JSON)
     model_version: Mapped[str] = mapped_column(String(40))
     issued_at: Mapped[datetime] = mapped_column(default=utcnow)
 

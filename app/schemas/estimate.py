@@ -8,7 +8,7 @@ from typing import Literal
 
 from pydantic import ConfigDict, Field
 
-from app.core.vocabulary import Controller, Status
+from app.core.vocabulary import Controller, ReasonCode, Status
 from app.schemas.common import ReadModel
 
 WeightFlag = Literal["suspected_fluid_shift", "suspected_wrong_person"]
@@ -169,6 +169,40 @@ ActiveBound = Literal[
 ]
 
 
+class Reason(ReadModel):
+    """One reason for a recommendation: a stable code and the figures behind it."""
+
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {
+                    "code": "intake_correction",
+                    "figures": {
+                        "intake_bias_kcal": 412.0,
+                        "model_energy_intake_kcal": 3556.2,
+                        "energy_intake_kcal": 3144.2,
+                    },
+                }
+            ]
+        }
+    )
+
+    code: ReasonCode = Field(
+        description="What the advice rests on or what held it back. The record's status (ok, "
+        "saturated, insufficient_data, stale); a bound or safety limit that held (ei_min, "
+        "ei_max, delta_min, delta_max, clinical_floor, max_weekly_loss, "
+        "max_lean_fraction_of_loss); the estimate behind it (expenditure, intake_correction, "
+        "distance_to_plan, fat_distance_to_plan); the latest weigh-in's flag "
+        "(suspected_fluid_shift, suspected_wrong_person); gaps in the logs (days_unlogged, "
+        "inputs_assumed). Codes are never renamed."
+    )
+    figures: dict[str, float] = Field(
+        description="The figures behind it, each name ending with its unit: _kg (kg), _kcal "
+        "(kcal/day), _kg_per_day, _sd (standard deviations), _fraction, days; activity_delta "
+        "in kcal/kg/day. Always in these units, whatever the explanation's."
+    )
+
+
 class RecommendationRead(ReadModel):
     """An issued recommendation for ``date`` (the day after the latest log)."""
 
@@ -193,6 +227,28 @@ class RecommendationRead(ReadModel):
                         "activity_delta": {"min": 0.0, "max": 7.01},
                     },
                     "residual_slope_kg_per_day": 0.0,
+                    "reasons": [
+                        {"code": "ok", "figures": {}},
+                        {"code": "expenditure", "figures": {"expenditure_kcal": 3480.6}},
+                        {
+                            "code": "intake_correction",
+                            "figures": {
+                                "intake_bias_kcal": 412.0,
+                                "model_energy_intake_kcal": 3556.2,
+                                "energy_intake_kcal": 3144.2,
+                            },
+                        },
+                        {
+                            "code": "distance_to_plan",
+                            "figures": {
+                                "distance_kg": -0.1,
+                                "output_kg": 92.17,
+                                "reference_kg": 92.27,
+                            },
+                        },
+                    ],
+                    "explanation": "Your log seems to miss about 410 kcal a day, so the "
+                    "target you log is set lower. You are 0.1 kg below your plan today.",
                     "issued_at": "2026-05-02T07:31:12Z",
                 }
             ]
@@ -225,6 +281,19 @@ class RecommendationRead(ReadModel):
     active_bounds: list[ActiveBound]
     bounds: BoundsInForce | None = None
     residual_slope_kg_per_day: float | None = None
+    reasons: list[Reason] = Field(
+        default_factory=list,
+        description="Why the advice is what it is, stored with the record when it was issued: "
+        "its status first, then each bound that held, the estimate behind it, the latest "
+        "weigh-in's flag and gaps in the logs. Empty on a record issued before reasons were "
+        "stored.",
+    )
+    explanation: str = Field(
+        "",
+        description="One or two plain sentences made from reasons when the record is read "
+        "(never stored), in kg and kcal: what held the advice back first, what it rests on "
+        "last. Empty when the record has no reasons.",
+    )
     issued_at: datetime
 
 

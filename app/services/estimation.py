@@ -16,7 +16,16 @@ from typing import Any, cast
 
 from sqlalchemy.orm import Session
 
-from app.core import advisor, energy_scale, intake_bias, observer, priors, vocabulary
+from app.core import (
+    advisor,
+    energy_scale,
+    explanation,
+    intake_bias,
+    observer,
+    priors,
+    reasons,
+    vocabulary,
+)
 from app.core.allocation import Allocator
 from app.core.control import DeltaBounds
 from app.core.errors import ParameterError
@@ -947,11 +956,13 @@ def advise(
                                  allocator)  # fmt: skip
     previous = inputs.previous_inputs
     lo, hi, dlo, dhi = advice.limits
+    told = (told_intake(spec, lo, bias), told_intake(spec, hi, bias), dlo, dhi)
+    energy_intake = told_intake(spec, advice.energy_intake, bias)
     values: dict[str, Any] = {
         "id": uuid.uuid4(),
         "subject_id": subject.id,
         "date": day,
-        "energy_intake_kcal": told_intake(spec, advice.energy_intake, bias),
+        "energy_intake_kcal": energy_intake,
         "activity_delta": advice.delta,
         "physical_activity_kcal": advice.physical_activity,
         "reference_kg": advice.reference,
@@ -976,16 +987,62 @@ def advise(
             else list(inputs.previous_advice),
             "controller_memory": inputs.memory,
             "reference_slope_kg_per_day": spec.reference.slope(advised),
-            "bounds": _bounds_dict(
-                (told_intake(spec, lo, bias), told_intake(spec, hi, bias), dlo, dhi)
-            ),
+            "bounds": _bounds_dict(told),
             "intake_bias_kcal": bias,
             "model_energy_intake_kcal": advice.energy_intake,
         },
+        "reasons": reasons.as_json(
+            reasons.reasons_of(_facts(window, spec, advice, bias, energy_intake, told))
+        ),
         "model_version": MODEL_VERSION,
         "issued_at": utcnow(),
     }
     return values
+
+
+def _facts(
+    window: Window,
+    spec: advisor.PlanSpec,
+    advice: advisor.Advice,
+    bias: float,
+    energy_intake: float,
+    told: tuple[float, float, float, float],
+) -> reasons.Facts:
+    """What the advice for ``window``'s advised morning rests on, for its reasons: the intakes
+    as told (``energy_intake``, the bounds ``told``), the model's expenditure under the advice,
+    the latest weigh-in's flags (when this request's replay scored it) and the gaps."""
+    last = window.estimates[-1]
+    weight = last.measured_weight if last.measured_weight is not None else last.weight
+    weighed = window.last_weighed
+    scored = None if weighed is None else window.uncertainty_on(weighed)
+    score = None if scored is None else scored.get("weight_score_sd")
+    gap = 0 if window.last_logged is None else max(0, last.day - window.last_logged - 1)
+    return reasons.Facts(
+        status=advice.status,
+        active_bounds=advice.active_bounds,
+        output=spec.output,
+        output_kg=advice.output,
+        reference_kg=advice.reference,
+        body_mass_kg=weight,
+        energy_intake_kcal=energy_intake,
+        model_energy_intake_kcal=advice.energy_intake,
+        intake_bias_kcal=None if window.filter_state is None else bias,
+        activity_delta=advice.delta,
+        physical_activity_kcal=advice.physical_activity,
+        limits=told,
+        clinical_floor_kcal=spec.rails.clinical_floor,
+        max_weekly_loss_fraction=spec.rails.max_weekly_loss,
+        max_lean_fraction_of_loss=spec.max_lean_fraction_of_loss,
+        expenditure_kcal=window.model.expenditure(
+            last.x, weight, advice.energy_intake, advice.delta
+        ),
+        residual_slope_kg_per_day=advice.residual_slope,
+        flags=weight_flags(score),
+        weight_score_sd=score,
+        days_since_log=gap,
+        days_since_weigh_in=None if weighed is None else last.day - weighed,
+        inputs_assumed=last.inputs_assumed,
+    )
 
 
 def told_intake(spec: advisor.PlanSpec, eaten_kcal: float, bias: float) -> float:
@@ -1083,7 +1140,7 @@ def _or(value: float | None, default: float) -> float:
 _VIEW_COLUMNS = (
     "id", "date", "version", "energy_intake_kcal", "activity_delta", "physical_activity_kcal",
     "reference_kg", "output_kg", "controller", "status", "active_bounds", "inputs",
-    "residual_slope_kg_per_day", "model_version", "issued_at",
+    "residual_slope_kg_per_day", "reasons", "model_version", "issued_at",
 )  # fmt: skip
 
 
@@ -1111,6 +1168,8 @@ def _recommendation_view(v: dict[str, Any]) -> dict[str, Any]:
         "intake_bias_kcal": v["inputs"].get("intake_bias_kcal"),
         "model_energy_intake_kcal": v["inputs"].get("model_energy_intake_kcal"),
         "residual_slope_kg_per_day": v["residual_slope_kg_per_day"],
+        "reasons": v["reasons"] or [],
+        "explanation": explanation.explain(reasons.from_json(v["reasons"])),
         "model_version": v["model_version"],
         "issued_at": v["issued_at"].isoformat(),
     }

@@ -262,8 +262,8 @@ class Flow:
             check(x in by_day, f"no reference point on {rec['date']}")
             gap = abs(by_day[x] - rec["reference_kg"])
             check(gap < REFERENCE_ATOL_KG, f"reference on {rec['date']} off by {gap:g} kg")
-        for card in ("#rec-intake", "#rec-activity", "#rec-status", "#rec-bounds", "#est-weight",
-                     "#est-bias", "#est-adherence"):  # fmt: skip
+        for card in ("#rec-intake", "#rec-activity", "#rec-status", "#rec-reasons", "#rec-bounds",
+                     "#est-weight", "#est-bias", "#est-adherence"):  # fmt: skip
             check(self.text(card) != "", f"{card} is empty")
         since = epoch_day(self.browser_today()) - epoch_day(dxa[-1]["date"])
         check(self.text("#est-dxa").startswith(f"{since} days ago"), "the page's latest DXA")

@@ -207,10 +207,20 @@ function renderRecommendation(page, state) {
     ["Activity δ", `${num(rec.activity_delta, 2)} kcal/kg/day (${num(rec.physical_activity_kcal, 0)} kcal/day)`, "rec-activity"],
     [`Plan output (${OUTPUT_LABEL[state.subject.plan.output]})`, `${num(rec.output_kg, 2)} kg, reference ${num(rec.reference_kg, 2)} kg`],
     ["Status", statusBadge(rec.status), "rec-status"],
+    ["Why", reasonsOf(rec), "rec-reasons"],
     ["Active bounds", active, "rec-bounds"],
     ["Plan bounds", planBounds],
     ["Issued", `${rec.issued_at.replace("T", " ").slice(0, 16)} UTC, version ${rec.version ?? 1} (${rec.controller})`],
   ]);
+}
+
+/** The record's explanation (sentences the API makes from its reasons) and the reason codes. */
+function reasonsOf(rec) {
+  const reasons = rec.reasons ?? [];
+  if (!reasons.length) return "not recorded for this version";
+  return el("div", {},
+    el("p", { className: "explanation" }, rec.explanation),
+    el("ul", { className: "plain codes" }, ...reasons.map((r) => el("li", { "data-reason": r.code }, el("code", {}, r.code)))));
 }
 
 /** " (90%: low–high unit)", or nothing for a row stored before intervals existed. */

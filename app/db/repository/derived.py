@@ -143,9 +143,13 @@ def issue_recommendation(
     RETURNING``); records are never updated.
 
     ``estimates``, rows for :func:`upsert_estimates`, are stored either way: on PostgreSQL in
-    the same statement (up to ``MAX_ESTIMATES_WITH_ISSUE`` rows), otherwise just before."""
+    the same statement (up to ``MAX_ESTIMATES_WITH_ISSUE`` rows), otherwise just before.
+    ``values`` without ``reasons`` stores the record without them."""
     connection = session.connection()
-    params = {**values, "sid": values["subject_id"], "day": values["date"], "version": None}
+    params = {
+        "reasons": None,  # a record without reasons (as before migration 0017)
+        **values, "sid": values["subject_id"], "day": values["date"], "version": None,
+    }  # fmt: skip
     dialect = connection.dialect.name
     if estimates and dialect == "postgresql" and len(estimates) <= MAX_ESTIMATES_WITH_ISSUE:
         for i, row in enumerate(_versioned(estimates)):
