@@ -112,7 +112,9 @@ def _floor(f: Mapping[str, float], u: Units) -> str:
 
 
 def _weekly(f: Mapping[str, float], u: Units) -> str:
-    return f"Weight loss is capped at {u.mass_text(f['max_weekly_loss_kg'])} a week to keep it safe."
+    return (
+        f"Weight loss is capped at {u.mass_text(f['max_weekly_loss_kg'])} a week to keep it safe."
+    )
 
 
 def _lean(f: Mapping[str, float], u: Units) -> str:

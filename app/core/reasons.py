@@ -35,7 +35,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 from app.core.errors import ParameterError
 from app.core.vocabulary import REASON_CODES, Output, ReasonCode, Status
@@ -157,7 +157,7 @@ def reasons_of(facts: Facts) -> tuple[Reason, ...]:
         )
     )
     score = {} if facts.weight_score_sd is None else {"weight_score_sd": facts.weight_score_sd}
-    out.extend(Reason(flag, score) for flag in facts.flags if flag in _FLAG_CODES)  # type: ignore[arg-type]
+    out.extend(Reason(cast(ReasonCode, f), score) for f in facts.flags if f in _FLAG_CODES)
     if facts.days_since_log > 0 and facts.status != "stale":
         out.append(Reason("days_unlogged", {"days": float(facts.days_since_log)}))
     if facts.inputs_assumed:
@@ -176,13 +176,15 @@ def _status(facts: Facts) -> Reason:
     return Reason("ok")
 
 
-def _bound(facts: Facts, name: str) -> Reason:
+def _bound(facts: Facts, bound: str) -> Reason:
+    """The reason of the bound named ``bound`` (one of ``_BOUND_CODES``)."""
+    name = cast(ReasonCode, bound)
     ei_lo, ei_hi, d_lo, d_hi = facts.limits
     if name in ("ei_min", "ei_max"):
-        return Reason(name, {"energy_intake_kcal": ei_lo if name == "ei_min" else ei_hi})  # type: ignore[arg-type]
+        return Reason(name, {"energy_intake_kcal": ei_lo if name == "ei_min" else ei_hi})
     if name in ("delta_min", "delta_max"):
         delta = d_lo if name == "delta_min" else d_hi
-        return Reason(  # type: ignore[arg-type]
+        return Reason(
             name, {"activity_delta": delta, "physical_activity_kcal": delta * facts.body_mass_kg}
         )
     if name == "clinical_floor":
