@@ -53,7 +53,7 @@ from tests.property.test_day_writes import (
 RECOMMENDATION_COLUMNS = (
     "date", "energy_intake_kcal", "activity_delta", "physical_activity_kcal", "reference_kg",
     "output_kg", "controller", "status", "active_bounds", "residual_slope_kg_per_day",
-    "model_version",
+    "reasons", "model_version",
 )  # fmt: skip
 PUBLIC_IGNORED = ("id", "version", "issued_at")
 
