@@ -198,20 +198,21 @@ SENTENCES: dict[ReasonCode, Template] = {
 PRIORITY: tuple[ReasonCode, ...] = tuple(SENTENCES)
 """The order in which reasons are told: what holds the advice back first, what it rests on
 last."""
+_RANK = {code: i for i, code in enumerate(PRIORITY)}
+_DEFAULT_UNITS = Units()
 
 
 def sentence(reason: Reason, units: Units | None = None) -> str | None:
     """The sentence of one reason in ``units`` (default kg, kcal), or None when it has nothing
     worth telling (a bias within the noise of a log)."""
-    return SENTENCES[reason.code](reason.figures, units or Units())
+    return SENTENCES[reason.code](reason.figures, units or _DEFAULT_UNITS)
 
 
 def explain(reasons: Sequence[Reason], units: Units | None = None) -> str:
     """One or two sentences from ``reasons``: those of the first in :data:`PRIORITY` order that
     have one. Empty for a record without reasons."""
-    rank = {code: i for i, code in enumerate(PRIORITY)}
     told: list[str] = []
-    for reason in sorted(reasons, key=lambda r: rank[r.code]):
+    for reason in sorted(reasons, key=lambda r: _RANK[r.code]):
         text = sentence(reason, units)
         if text is not None:
             told.append(text)

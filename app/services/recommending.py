@@ -10,7 +10,7 @@ from typing import Any
 from sqlalchemy.orm import Session
 
 from app import limits
-from app.core import advisor, hall_plant, intake_bias, model
+from app.core import advisor, explanation, hall_plant, intake_bias, model, reasons
 from app.core.allocation import Allocator
 from app.db import repository
 from app.db.models import Plan, Subject
@@ -102,6 +102,13 @@ def current(
         except LookupError as exc:
             raise NotFound("The subject has no plan.") from exc
     return RecommendationRead.model_validate(rec)
+
+
+def explained(rec: RecommendationRead, units: explanation.Units) -> RecommendationRead:
+    """``rec`` with its explanation made in ``units`` (a subject's or a request's choice); its
+    reasons' figures stay in kg and kcal."""
+    stored = tuple(reasons.Reason(r.code, r.figures) for r in rec.reasons)
+    return rec.model_copy(update={"explanation": explanation.explain(stored, units)})
 
 
 def _recommendation_on(

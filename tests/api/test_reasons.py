@@ -20,6 +20,7 @@ from app.core import explanation, reasons
 from app.core.vocabulary import REASON_CODES
 from app.db import models
 from app.schemas.estimate import RecommendationRead
+from app.services import recommending
 from tests.support import bearer, subject_payload
 
 
@@ -140,9 +141,7 @@ def test_a_bound_that_held_is_a_reason_with_its_figure(
                energy_intake_kcal=2300.0, activity_delta=0.0)["recommendation"]  # fmt: skip
     assert {"max_lean_fraction_of_loss", "ei_max", "delta_min"} <= set(rec["active_bounds"])
     assert _codes(rec)[1 : 1 + len(rec["active_bounds"])] == rec["active_bounds"]
-    assert _figures(rec, "max_lean_fraction_of_loss") == {
-        "max_lean_fraction_of_loss_fraction": 0.1
-    }
+    assert _figures(rec, "max_lean_fraction_of_loss") == {"max_lean_fraction_of_loss_fraction": 0.1}
     assert _figures(rec, "ei_max") == {"energy_intake_kcal": 2300.0}
     assert _figures(rec, "delta_min") == {"activity_delta": 0.0, "physical_activity_kcal": 0.0}
     assert rec["explanation"] == (
@@ -245,3 +244,16 @@ def test_the_schema_documents_the_reasons_and_its_example_is_generated() -> None
     (example,) = schema["examples"]
     stored = reasons.from_json(example["reasons"])
     assert explanation.explain(stored) == example["explanation"]
+
+
+def test_the_explanation_is_made_in_the_units_asked(
+    client: TestClient, clinician_token: str
+) -> None:
+    _, body = _logged(client, clinician_token)
+    rec = RecommendationRead.model_validate(body["recommendation"])
+    bias = _figures(body["recommendation"], "intake_correction")["intake_bias_kcal"]
+    in_kj = recommending.explained(rec, explanation.Units("lb", "kJ"))
+    assert in_kj.reasons == rec.reasons
+    assert f"{round(bias * 4.184 / 50) * 50:,.0f} kJ" in in_kj.explanation
+    assert "kcal" not in in_kj.explanation
+    assert recommending.explained(rec, explanation.Units()).explanation == rec.explanation
