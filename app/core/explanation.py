@@ -152,7 +152,7 @@ def _expenditure(f: Mapping[str, float], u: Units) -> str:
 
 
 def _fluid(f: Mapping[str, float], u: Units) -> str:
-    return "Your last weigh-in jumped, most likely from water, so it counts for less today."
+    return "Your last weigh-in jumped, most likely from water, so it counts for less."
 
 
 def _wrong_person(f: Mapping[str, float], u: Units) -> str:
