@@ -1,7 +1,7 @@
 """A plan's cadence: daily or weekly advice.
 
 Revision ID: 0020
-Revises: 0016
+Revises: 0017
 Create Date: 2026-12-29
 
 Issue 32, item 2 (decision 0038): ``plans.cadence`` (``daily``, the default every existing plan
@@ -16,7 +16,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision: str = "0020"
-down_revision: str | None = "0016"
+down_revision: str | None = "0017"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
