@@ -47,6 +47,10 @@ def test_weekly_advice_changes_only_at_a_check_in(client: TestClient, clinician_
     # each record names the check-in its targets were set on
     assert told[10]["check_in_date"] == _day(subject, 7).isoformat()
     assert told[7]["check_in_date"] == _day(subject, 7).isoformat()
+    # and the check-in's reasons: why the week's targets are what they are
+    assert told[7]["reasons"]
+    assert told[10]["reasons"] == told[7]["reasons"]
+    assert told[10]["explanation"] == told[7]["explanation"]
     # a daily plan given the same logs moves more often
     daily = clinic_subject(client, clinician_token)
     advice = {k + 1: _put(client, clinician_token, daily, k, _weight(k)) for k in range(1, 22)}
