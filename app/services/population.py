@@ -517,14 +517,41 @@ def summary_out_of_sample(runs: Sequence[PatientRun]) -> dict[str, Any]:
     }
 
 
-def _tracking(runs: Sequence[PatientRun]) -> dict[str, float]:
-    """True body mass at the plan's date minus the target: mean, mean |.|, share within 1.5 kg."""
+LIMITED_WEEKS = 8  # the plan's last weeks, over which a patient's advice is judged limited
+LIMITED_SHARE = 0.25  # at a limit on more than this share of them: the plan was not feasible
+SAFETY_LIMITS = frozenset({"clinical_floor", "max_weekly_loss", "max_lean_fraction_of_loss"})
+
+
+def _tracking(runs: Sequence[PatientRun]) -> dict[str, Any]:
+    """True body mass at the plan's date minus the target: mean, mean |.|, share within 1.5 kg,
+    the worst patient; and the same among the feasible patients: those whose advice was at a
+    limit on at most a quarter of the plan's last 8 weeks. At a limit: the allocator could not
+    meet the demand inside the bounds (``saturated``), or a safety limit held the demand itself
+    (the clinical floor, the weekly loss cap, the lean guardrail); a patient held there could
+    not have been asked for more, so the plan's date was out of reach. One input at its bound
+    with the other free is not a limit."""
     err = np.array([r.truth[-1].sum() - r.target_kg for r in runs])
+    limited = np.array([_limited_share(r) for r in runs])
+    feasible = limited <= LIMITED_SHARE
+    worst = int(np.argmax(np.abs(err)))
     return {
         "mean": float(np.mean(err)),
         "mean_abs": float(np.mean(np.abs(err))),
         "within_1_5_share": float(np.mean(np.abs(err) <= 1.5)),
+        "worst_kg": float(err[worst]),
+        "worst_index": int(runs[worst].patient.index),
+        "feasible": int(np.count_nonzero(feasible)),
+        "feasible_within_1_5": int(np.count_nonzero(feasible & (np.abs(err) <= 1.5))),
+        "median_share_at_a_limit": float(np.median(limited)),
     }
+
+
+def _limited_share(run: PatientRun) -> float:
+    """The share of the plan's last weeks on which the advice was at a limit."""
+    days = LIMITED_WEEKS * 7
+    at_limit = [s == "saturated" or not SAFETY_LIMITS.isdisjoint(b) for s, b in
+                zip(run.status[-days:], run.active_bounds[-days:], strict=True)]  # fmt: skip
+    return float(np.mean(at_limit)) if at_limit else 0.0
 
 
 def _advice(runs: Sequence[PatientRun]) -> dict[str, Any]:
@@ -657,9 +684,13 @@ def summary_text_out_of_sample(summaries: dict[str, dict[str, Any]], out: Path) 
             f"  adherence: served {_f(adh['mean_served'], '.2f')}, true "
             f"{_f(adh['mean_true'], '.2f')}, mean |error| {_f(adh['mean_abs_error'], '.2f')}",
             f"  weight at the plan's date - target: mean {plan['mean']:+.2f} kg, within 1.5 kg "
-            f"{plan['within_1_5_share']:.0%}",
+            f"{plan['within_1_5_share']:.0%}, worst {plan['worst_kg']:+.2f} kg "
+            f"(#{plan['worst_index']}); feasible (at a limit on <= 25% of the last 8 weeks; "
+            f"median {plan['median_share_at_a_limit']:.0%}): {plan['feasible_within_1_5']} of "
+            f"{plan['feasible']} within 1.5 kg",
             f"  advice: {adv['days_out_of_bounds']} days out of bounds, saturated "
-            f"{adv['saturated_share']:.0%}, mean daily change "
+            f"{adv['saturated_share']:.0%}, changed more than once in "
+            f"{adv['weeks_changing_more_than_once']} of {adv['weeks']} weeks, mean daily change "
             f"{adv['mean_daily_change_kcal']:.0f} kcal and {adv['mean_daily_change_delta']:.2f} "
             "delta",
             f"  on the body: {safe['weeks_losing_over_1_2_percent']} of {safe['weeks']} weeks "

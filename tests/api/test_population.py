@@ -93,7 +93,10 @@ def test_validate_out_of_sample_reports_every_figure_per_arm(tmp_path: Path) -> 
         )
         assert 0.0 < s["adherence"]["mean_true"] < 1.2
         assert 0.0 < s["adherence"]["mean_served"] < 1.5
-        assert 0.0 <= s["weight_at_plan_date_minus_target_kg"]["within_1_5_share"] <= 1.0
+        plan = s["weight_at_plan_date_minus_target_kg"]
+        assert 0.0 <= plan["within_1_5_share"] <= 1.0
+        assert abs(plan["worst_kg"]) >= plan["mean_abs"] - 1e-9
+        assert 0 <= plan["feasible_within_1_5"] <= plan["feasible"] <= s["patients"]
         assert s["advice"]["days_out_of_bounds"] == 0
         assert s["advice"]["mean_daily_change_kcal"] >= 0.0
         assert s["nan_count"] == 0
@@ -105,3 +108,29 @@ def test_validate_out_of_sample_reports_every_figure_per_arm(tmp_path: Path) -> 
     names = ("coverage", "coverage-per-patient", "fat-rms", "bias-error", "tracking", "patient")
     for name in names:
         assert (out / f"{name}.png").stat().st_size > 1000
+
+
+def test_validate_weekly_check_ins_change_the_advice_once_a_week_at_most(tmp_path: Path) -> None:
+    out = tmp_path / "weekly"
+    args = ["validate", "--generator", "out-of-sample", "--population", "1", "--days", "91",
+            "--cadence", "weekly", "--no-plots", "--out", str(out)]  # fmt: skip
+    assert cli.main(args) == 0
+    for s in json.loads((out / "metrics.json").read_text())["arms"].values():
+        assert s["advice"]["weeks"] == 13
+        assert s["advice"]["weeks_changing_more_than_once"] == 0
+        assert s["safety"]["days_told_below_floor"] == 0
+
+
+def test_a_patient_held_at_a_safety_limit_is_not_counted_feasible() -> None:
+    from types import SimpleNamespace
+
+    from app.services.population import _limited_share
+
+    days = 56
+    free = SimpleNamespace(status=["ok"] * days, active_bounds=[["delta_min"]] * days)
+    assert _limited_share(free) == 0.0  # one input at its bound, the other free
+    capped = SimpleNamespace(status=["ok"] * days,
+                             active_bounds=[["max_weekly_loss"]] * 20 + [[]] * 36)  # fmt: skip
+    assert _limited_share(capped) == 20 / 56
+    stuck = SimpleNamespace(status=["saturated"] * 10 + ["ok"] * 60, active_bounds=[[]] * 70)
+    assert _limited_share(stuck) == 0.0  # only the last 8 weeks count
