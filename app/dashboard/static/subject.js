@@ -104,7 +104,7 @@ function renderHeader(page, state) {
   const b = plan.bounds;
   slot(page, "plan").textContent =
     `Plan version ${plan.version}: ${OUTPUT_LABEL[plan.output]} to ${num(plan.target_kg, 1)} kg ` +
-    `by ${plan.target_date} (${plan.controller}); intake ${num(b.energy_intake_kcal.min, 0)}–` +
+    `by ${plan.target_date} (${plan.controller}${plan.cadence === "weekly" ? ", weekly check-ins" : ""}); intake ${num(b.energy_intake_kcal.min, 0)}–` +
     `${num(b.energy_intake_kcal.max, 0)} kcal/day, δ ${num(b.activity_delta.min, 1)}–` +
     `${num(b.activity_delta.max, 1)}. Baseline ${subject.baseline.date}.`;
   const { lastLog, missingDays } = missingLogs(state.days, subject.baseline.date, todayIso());
@@ -209,6 +209,7 @@ function renderRecommendation(page, state) {
     ["Status", statusBadge(rec.status), "rec-status"],
     ["Active bounds", active, "rec-bounds"],
     ["Plan bounds", planBounds],
+    ...(rec.check_in_date ? [["Weekly targets", `set at the check-in of ${rec.check_in_date}; they stand until the next one`, "rec-check-in"]] : []),
     ["Issued", `${rec.issued_at.replace("T", " ").slice(0, 16)} UTC, version ${rec.version ?? 1} (${rec.controller})`],
   ]);
 }
