@@ -19,7 +19,8 @@ from fastapi import Depends, Query, Request
 from fastapi.responses import Response
 from pydantic import BaseModel
 
-from app.schemas.common import IsoDate, Page
+from app.core import units as core_units
+from app.schemas.common import IsoDate, Page, in_units, units_context
 
 # the most items one page of a subject's history holds (days, DXA results, estimates,
 # recommendations, reference points); a CSV export is not paged
@@ -153,16 +154,23 @@ def _flat(prefix: str, value: Any, out: dict[str, Any]) -> None:
         out[prefix] = value
 
 
-def csv_response(items: Sequence[BaseModel], model: type[BaseModel], filename: str) -> Response:
+def csv_response(
+    items: Sequence[BaseModel],
+    model: type[BaseModel],
+    filename: str,
+    units: core_units.Units = core_units.SI,
+) -> Response:
     """``items`` as CSV with a header row: nested fields flattened (``bounds_activity_delta_min``),
-    lists joined by ``;``, null as an empty cell; numbers as the JSON form writes them; a text
-    cell that a spreadsheet would run as a formula prefixed with ``'`` (:func:`text_cell`)."""
+    lists joined by ``;``, null as an empty cell; numbers as the JSON form writes them, in
+    ``units`` under their names in them (``weight_lb``); a text cell that a spreadsheet would
+    run as a formula prefixed with ``'`` (:func:`text_cell`)."""
     rows = []
+    context = units_context(units)
     for item in items:
         row: dict[str, Any] = {}
-        _flat("", item.model_dump(mode="json"), row)
+        _flat("", item.model_dump(mode="json", context=context), row)
         rows.append(row)
-    columns = list(rows[0]) if rows else list(model.model_fields)
+    columns = list(rows[0]) if rows else list(in_units(dict.fromkeys(model.model_fields), units))
     for row in rows[1:]:  # a nested object null in the first row: its columns come later
         columns.extend(c for c in row if c not in columns)
     buffer = io.StringIO()

@@ -22,6 +22,7 @@ from sqlalchemy import (
 from sqlalchemy.orm import Mapped, mapped_column, relationship, validates
 
 from app import names
+from app.core.units import ENERGY_UNITS, MASS_UNITS
 from app.core.vocabulary import CONTROLLERS, OUTPUTS, STATUSES
 from app.db.base import Base, utcnow
 
@@ -109,6 +110,8 @@ class Subject(Base):
     __tablename__ = "subjects"
     __table_args__ = (
         CheckConstraint(_one_of("sex", SEXES), name="sex"),
+        CheckConstraint(_one_of("mass_unit", MASS_UNITS), name="mass_unit"),
+        CheckConstraint(_one_of("energy_unit", ENERGY_UNITS), name="energy_unit"),
         CheckConstraint(_between("height_cm", 50, 272), name="height_cm"),
         CheckConstraint(_between("baseline_weight_kg", 20, 400, False), name="baseline_weight"),
         CheckConstraint(
@@ -164,6 +167,9 @@ class Subject(Base):
     maintenance_sd_kcal: Mapped[float | None] = mapped_column(Double)
     intake_bias_prior_kcal: Mapped[float | None] = mapped_column(Double)
     intake_bias_prior_sd_kcal: Mapped[float | None] = mapped_column(Double)
+    # the units the subject's figures are shown in by default (migration 0019); stored SI
+    mass_unit: Mapped[str] = mapped_column(String(4), default="kg", server_default="kg")
+    energy_unit: Mapped[str] = mapped_column(String(4), default="kcal", server_default="kcal")
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(default=utcnow)
     deleted_at: Mapped[datetime | None]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 from datetime import date
 from typing import Annotated, Any, Generic, TypeVar
 
@@ -12,12 +13,15 @@ from pydantic import (
     BeforeValidator,
     ConfigDict,
     Field,
+    SerializationInfo,
     SerializerFunctionWrapHandler,
     Strict,
     model_serializer,
+    model_validator,
 )
 
 from app import limits
+from app.core import units as core_units
 
 _ISO_DATE = re.compile(r"\d{4}-\d{2}-\d{2}")
 
@@ -75,19 +79,58 @@ def _not_after_today(value: date) -> date:
     return value
 
 
+def si_named(data: Any, fields: Mapping[str, Any]) -> Any:
+    """A request object with its figures in other units (``weight_lb``, ``energy_intake_kj``)
+    renamed to the SI fields of the model (``weight_kg``) and converted; the unnamed members
+    of an object in other units (``min`` of ``energy_intake_kj``) are converted with it. A
+    value that is not a number is passed on as is for the field's own validation; its error
+    names the field the client sent (app.errors). Both names of one figure are an error."""
+    if not isinstance(data, dict) or not any(
+        isinstance(k, str) and core_units.si_name(k) for k in data
+    ):
+        return data
+    out: dict[Any, Any] = {}
+    for key, value in data.items():
+        found = core_units.si_name(key) if isinstance(key, str) else None
+        if found is None or found[0] not in fields:
+            out.setdefault(key, value)
+            continue
+        si, kind, given = found
+        if si in data:
+            raise ValueError(f"give {si} or {key}, not both")
+        out[si] = _to_si(value, kind, given)
+    return out
+
+
+def _to_si(value: Any, kind: core_units.Kind, given: core_units.Units) -> Any:
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        return core_units.to_si(float(value), kind, given)
+    if isinstance(value, dict):
+        return {
+            k: v if isinstance(k, str) and core_units.parse_name(k) else _to_si(v, kind, given)
+            for k, v in value.items()
+        }
+    return value
+
+
 class InputModel(BaseModel):
-    """Request bodies: unknown fields, NaN and infinities are errors."""
+    """Request bodies: unknown fields, NaN and infinities are errors. A figure may come in
+    other units under its other name (``weight_lb`` for ``weight_kg``): see :func:`si_named`."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, str_strip_whitespace=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _in_si(cls, data: Any) -> Any:
+        return si_named(data, cls.model_fields)
 
 
 # Decimals a response keeps, by the field name's unit (decision 0024): the model's numbers
 # carry solver and integrator noise (3399.9999999987526 kcal, 7.99e-11 delta) far below what
 # a scale, a food log or a DXA scan resolves.
+# Masses, slopes and energies keep their unit's decimals (app.core.units), in either unit.
 DECIMALS_BY_SUFFIX = (
-    ("_kg_per_day", 4),
-    ("_kcal", 1),
-    ("_kg", 3),
+    *core_units.suffix_decimals(),
     ("activity_delta", 3),
     ("_g", 1),
     ("_cm", 1),
@@ -123,7 +166,7 @@ class RoundedModel(BaseModel):
     # no return annotation: pydantic would take it for the serialised schema (an "any" in
     # place of every response's fields in OpenAPI)
     @model_serializer(mode="wrap")
-    def _rounded(self, handler: SerializerFunctionWrapHandler):  # type: ignore[no-untyped-def]
+    def _rounded(self, handler: SerializerFunctionWrapHandler, info: SerializationInfo):  # type: ignore[no-untyped-def]
         data = handler(self)
         if isinstance(data, dict):
             for name, places in _unit_fields(type(self)):
@@ -132,7 +175,58 @@ class RoundedModel(BaseModel):
                     data[name] = round(value, places) + 0.0 if places is not None else value
                 elif value is not None:
                     data[name] = rounded(name, value)
+            units = units_of(info.context)
+            if units is not None:
+                return in_units(data, units)
         return data
+
+
+UNITS_CONTEXT = "units"
+
+
+def units_context(units: core_units.Units) -> dict[str, Any] | None:
+    """The serialisation context that shows a response in ``units`` (None: SI)."""
+    return None if units.is_si else {UNITS_CONTEXT: units}
+
+
+def units_of(context: Any) -> core_units.Units | None:
+    """The units a serialisation context asks for; None for SI."""
+    if isinstance(context, dict):
+        units = context.get(UNITS_CONTEXT)
+        if isinstance(units, core_units.Units) and not units.is_si:
+            return units
+    return None
+
+
+def in_units(data: dict[str, Any], units: core_units.Units) -> dict[str, Any]:
+    """A serialised response (SI names, SI decimals) in ``units``: every member named with an
+    SI unit renamed (``weight_kg`` -> ``weight_lb``) and converted (app.core.units.shown),
+    nested objects and lists too; an unnamed member (``min``) takes its parent's unit. Members
+    already in other units, or in none, are left as they are, so a tree converted once is
+    not converted again. Used by every response, replay and CSV export in other units."""
+    return {_name_in(k, units): _value_in(k, v, units, None) for k, v in data.items()}
+
+
+def _name_in(name: str, units: core_units.Units) -> str:
+    parsed = core_units.parse_name(name)
+    if parsed is None or core_units.si_name(name) is not None:
+        return name
+    return core_units.renamed(parsed[0], parsed[1], units)
+
+
+def _value_in(
+    name: str, value: Any, units: core_units.Units, inherited: core_units.Kind | None
+) -> Any:
+    parsed = core_units.parse_name(name)
+    # a name in SI converts; one in other units is converted already; none: the parent's unit
+    kind = inherited if parsed is None else None if core_units.si_name(name) else parsed[1]
+    if isinstance(value, float | int) and not isinstance(value, bool):
+        return value if kind is None else core_units.shown(float(value), kind, units)
+    if isinstance(value, list):
+        return [_value_in(name, v, units, kind) for v in value]
+    if isinstance(value, dict):
+        return {_name_in(k, units): _value_in(k, v, units, kind) for k, v in value.items()}
+    return value
 
 
 _UNIT_FIELDS: dict[type[BaseModel], tuple[tuple[str, int | None], ...]] = {}

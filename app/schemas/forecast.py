@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, Self
+from typing import Annotated, Any, Literal, Self
 
 from pydantic import BaseModel, ConfigDict, Field, Strict, model_validator
 
 from app.limits import MAX_FORECAST_DAYS, MAX_SUBJECT_FORECAST_DAYS
-from app.schemas.common import RoundedModel, WholeNumber
+from app.schemas.common import RoundedModel, WholeNumber, si_named
 
 # Strict: JSON numbers only (an int is a number); never strings or booleans
 Kg = Annotated[float, Strict(), Field(gt=0, le=400)]
@@ -17,6 +17,11 @@ Delta = Annotated[float, Strict(), Field(ge=0, le=100)]
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _in_si(cls, data: Any) -> Any:
+        return si_named(data, cls.model_fields)  # weight_lb, energy_intake_kj (app.core.units)
 
 
 class ForecastBaseline(_Strict):

@@ -8,6 +8,7 @@ from typing import Annotated, Any, Literal, Self
 
 from pydantic import ConfigDict, Field, Strict, ValidationInfo, field_validator, model_validator
 
+from app.core.units import EnergyUnit, MassUnit
 from app.core.vocabulary import Controller, Output
 from app.limits import EARLIEST_DATE, MAX_HISTORY_DAYS
 from app.schemas.common import (
@@ -215,6 +216,30 @@ class PlanIn(InputModel):
         return self
 
 
+_UNITS_TEXT = (
+    "The units the subject's figures are shown in when a request names none (the `units` "
+    "query parameter): masses in kg or lb, energies in kcal or kJ; stored figures stay kg "
+    "and kcal (decision: units at the edge)"
+)
+
+
+class PreferredUnits(InputModel):
+    """The subject's units: on create an absent member is SI (kg, kcal); on a patch an absent
+    member is kept."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{"mass": "lb", "energy": "kJ"}]})
+
+    mass: MassUnit = Field("kg", description="Masses and mass slopes: kg or lb")
+    energy: EnergyUnit = Field("kcal", description="Energies (kcal/day or kJ/day): kcal or kJ")
+
+
+class PreferredUnitsRead(ReadModel):
+    model_config = ConfigDict(json_schema_extra={"examples": [{"mass": "kg", "energy": "kcal"}]})
+
+    mass: MassUnit = Field(description="Masses and mass slopes: kg or lb")
+    energy: EnergyUnit = Field(description="Energies (kcal/day or kJ/day): kcal or kJ")
+
+
 class SubjectCreate(InputModel):
     model_config = ConfigDict(
         json_schema_extra={
@@ -235,6 +260,7 @@ class SubjectCreate(InputModel):
     sex: Sex
     birth_date: BirthDate | None = None
     height_cm: HeightCm | None = None
+    preferred_units: PreferredUnits | None = Field(default=None, description=_UNITS_TEXT)
     baseline: BaselineIn
     plan: PlanIn
 
@@ -248,6 +274,7 @@ class SubjectUpdate(InputModel):
     sex: Sex | None = None
     birth_date: BirthDate | None = None
     height_cm: HeightCm | None = None
+    preferred_units: PreferredUnits | None = Field(default=None, description=_UNITS_TEXT)
     plan: PlanIn | None = None
 
     @model_validator(mode="after")
@@ -256,6 +283,8 @@ class SubjectUpdate(InputModel):
             raise ValueError("at least one field is required")
         if "sex" in self.model_fields_set and self.sex is None:
             raise ValueError("sex cannot be cleared")
+        if "preferred_units" in self.model_fields_set and self.preferred_units is None:
+            raise ValueError("preferred_units cannot be cleared (send kg and kcal)")
         if "plan" in self.model_fields_set and self.plan is None:
             raise ValueError("plan cannot be cleared")
         return self
@@ -356,6 +385,7 @@ class SubjectRead(ReadModel):
                     "sex": "male",
                     "birth_date": "1980-03-14",
                     "height_cm": 180.0,
+                    "preferred_units": {"mass": "kg", "energy": "kcal"},
                     "baseline": {
                         **BASELINE_EXAMPLE,
                         "lean_derived": False,
@@ -394,6 +424,7 @@ class SubjectRead(ReadModel):
     sex: Sex
     birth_date: date | None
     height_cm: float | None
+    preferred_units: PreferredUnitsRead = Field(description=_UNITS_TEXT)
     baseline: BaselineRead
     plan: PlanRead
     created_at: datetime

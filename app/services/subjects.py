@@ -33,6 +33,8 @@ from app.schemas.subject import (
     FigureSource,
     PlanIn,
     PlanRead,
+    PreferredUnits,
+    PreferredUnitsRead,
     Range,
     SubjectCreate,
     SubjectRead,
@@ -131,6 +133,7 @@ def view(subject: Subject, plan: Plan) -> SubjectRead:
         sex=subject.sex,
         birth_date=subject.birth_date,
         height_cm=subject.height_cm,
+        preferred_units=PreferredUnitsRead(mass=subject.mass_unit, energy=subject.energy_unit),
         baseline=BaselineRead(
             date=subject.baseline_date,
             weight_kg=subject.baseline_weight_kg,
@@ -416,6 +419,7 @@ def _store_subject(
         baseline_resting_energy_kcal=b.resting_energy_kcal,
         maintenance_kcal=scale.maintenance, maintenance_sd_kcal=scale.maintenance_sd,
         intake_bias_prior_kcal=scale.bias, intake_bias_prior_sd_kcal=scale.bias_sd,
+        **_units_columns(payload.preferred_units),
     )  # fmt: skip
     session.add(subject)
     session.flush()
@@ -425,6 +429,11 @@ def _store_subject(
     session.flush()
     repository.add_audit(session, owner.id, "subject.create", subject.id, {"plan_version": 1})
     return subject, plan
+
+
+def _units_columns(units: PreferredUnits | None) -> dict[str, str]:
+    given = units or PreferredUnits()
+    return {"mass_unit": given.mass, "energy_unit": given.energy}
 
 
 def read_subject(session: Session, subject: Subject) -> tuple[SubjectRead, str]:
@@ -469,6 +478,12 @@ def update_subject(
             subject.birth_date = payload.birth_date
         if "height_cm" in fields:
             subject.height_cm = payload.height_cm
+        if payload.preferred_units is not None:  # the members sent; the others are kept
+            sent = payload.preferred_units.model_fields_set
+            if "mass" in sent:
+                subject.mass_unit = payload.preferred_units.mass
+            if "energy" in sent:
+                subject.energy_unit = payload.preferred_units.energy
         if payload.sex is not None:
             subject.sex = payload.sex
         detail: dict[str, object] = {"fields": sorted(fields)}

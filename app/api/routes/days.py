@@ -8,7 +8,7 @@ from fastapi import APIRouter, Depends, Path
 from fastapi.responses import Response
 
 from app.api.listing import CSV_RESPONSE, HistoryDep, csv_response
-from app.api.responses import model_response, replay_response
+from app.api.units import UnitsDep, units_replay, units_response
 from app.deps import (
     AllocatorDep,
     IdempotencyKey,
@@ -54,11 +54,13 @@ def put_day(
     session: SessionDep,
     allocator: AllocatorDep,
     rails: RailsDep,
+    units: UnitsDep,
 ) -> Response:
     """Sent fields overwrite the stored day, absent ones are kept, so a retry is harmless.
-    Re-estimates from that day; answers the day, its estimate and the next recommendation."""
+    Re-estimates from that day; answers the day, its estimate and the next recommendation.
+    A figure may be sent in other units under its other name (``weight_lb``)."""
     answer = logs.put_day(session, principal, subject, day, payload, allocator, rails)
-    return model_response(answer)
+    return units_response(answer, units.for_subject(subject))
 
 
 @router.post(
@@ -74,13 +76,14 @@ def put_days(
     session: SessionDep,
     allocator: AllocatorDep,
     rails: RailsDep,
+    units: UnitsDep,
     idempotency_key: IdempotencyKey = None,
 ) -> Response:
     """Each day is merged like a PUT; one invalid day rejects the whole batch."""
     answer = logs.put_days(session, principal, subject, payload, allocator, idempotency_key, rails)
     if isinstance(answer, Replay):
-        return replay_response(answer)
-    return model_response(answer)
+        return units_replay(answer, units.for_subject(subject))
+    return units_response(answer, units.for_subject(subject))
 
 
 @router.get(
@@ -90,8 +93,12 @@ def put_days(
     responses={**CSV_RESPONSE, **problems(*AUTH, 404, 422)},
 )
 def list_days(
-    subject: OwnedSubjectDep, principal: PrincipalDep, session: SessionDep, query: HistoryDep
-) -> Page[DayRead] | Response:
+    subject: OwnedSubjectDep,
+    principal: PrincipalDep,
+    session: SessionDep,
+    query: HistoryDep,
+    units: UnitsDep,
+) -> Response:
     """In date order, optionally within [from, to]; one page, or every day as CSV (an export,
     audited as ``export.csv``)."""
     if query.csv:
@@ -100,7 +107,8 @@ def list_days(
             session, principal, subject, "export.csv", query.from_date, query.to_date,
             list="days",
         )  # fmt: skip
-        return csv_response(every.items, DayRead, "days.csv")
-    return logs.list_days(
+        return csv_response(every.items, DayRead, "days.csv", units.for_subject(subject))
+    page = logs.list_days(
         session, subject, query.from_date, query.to_date, query.limit, query.offset
     )
+    return units_response(page, units.for_subject(subject))

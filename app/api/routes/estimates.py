@@ -6,6 +6,7 @@ from fastapi import APIRouter, Depends
 from fastapi.responses import Response
 
 from app.api.listing import CSV_RESPONSE, FromDate, HistoryDep, ToDate, csv_response
+from app.api.units import UnitsDep, units_response
 from app.deps import PrincipalDep, SessionDep, SubjectDep, get_principal
 from app.schemas.change import EstimateChangeRead
 from app.schemas.common import Page
@@ -27,8 +28,12 @@ router = APIRouter(
     responses={**CSV_RESPONSE, **problems(*AUTH, 404, 422)},
 )
 def list_estimates(
-    subject: SubjectDep, principal: PrincipalDep, session: SessionDep, query: HistoryDep
-) -> Page[EstimateRead] | Response:
+    subject: SubjectDep,
+    principal: PrincipalDep,
+    session: SessionDep,
+    query: HistoryDep,
+    units: UnitsDep,
+) -> Response:
     """One estimate per morning from the baseline to the day after the latest log, in date
     order; ``inputs_assumed`` marks mornings reached with inputs that were not logged. One
     page, or every estimate in [from, to] as CSV (an export, audited as ``export.csv``)."""
@@ -38,10 +43,11 @@ def list_estimates(
             session, principal, subject, "export.csv", query.from_date, query.to_date,
             list="estimates",
         )  # fmt: skip
-        return csv_response(every.items, EstimateRead, "estimates.csv")
-    return recommending.list_estimates(
+        return csv_response(every.items, EstimateRead, "estimates.csv", units.for_subject(subject))
+    page = recommending.list_estimates(
         session, subject, query.from_date, query.to_date, query.limit, query.offset
     )
+    return units_response(page, units.for_subject(subject))
 
 
 @router.get(
@@ -51,10 +57,15 @@ def list_estimates(
     responses=problems(*AUTH, 404, 409, 422),
 )
 def estimate_change(
-    subject: SubjectDep, session: SessionDep, from_: FromDate = None, to: ToDate = None
-) -> EstimateChangeRead:
+    subject: SubjectDep,
+    session: SessionDep,
+    units: UnitsDep,
+    from_: FromDate = None,
+    to: ToDate = None,
+) -> Response:
     """Between the served estimates of the mornings `from` and `to` (default: the baseline's
     and the latest), and from the baseline morning to `to`: each compartment's change with its
     90% interval (the two mornings' errors taken as independent: conservative), the least
     significant change (1.96 x the change's sd) and a verdict, `not_yet_detectable` below it."""
-    return changes.estimate_change(session, subject, from_, to)
+    answer = changes.estimate_change(session, subject, from_, to)
+    return units_response(answer, units.for_subject(subject))

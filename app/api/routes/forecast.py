@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, Depends
+from fastapi.responses import Response
 
+from app.api.units import UnitsDep, units_response
 from app.deps import COMPUTE_TURN, AllocatorDep, LeaseDep, OwnedSubjectDep, RailsDep, get_principal
 from app.schemas.forecast import (
     ForecastRequest,
@@ -25,13 +27,13 @@ router = APIRouter(tags=["forecast"], dependencies=[COMPUTE_TURN, Depends(get_pr
     response_model=ForecastResponse,
     responses=problems(401, *BODY, 503),
 )
-def post_forecast(payload: ForecastRequest, lease: LeaseDep) -> ForecastResponse:
+def post_forecast(payload: ForecastRequest, lease: LeaseDep, units: UnitsDep) -> Response:
     """Simulates the three-compartment model (or, with ``model: "hall"``, Hall's adult model)
     from the baseline for ``days`` days; the response has ``days + 1`` entries per series (day 0
     is the baseline). 503 with ``Retry-After`` when the server's compute slots stay busy past
     a short wait (forecasts are computed a few at a time per process)."""
     lease.give_back()  # the caller is known: nothing more to read
-    return forecasting.forecast(payload)
+    return units_response(forecasting.forecast(payload), units.resolve())
 
 
 @router.post(
@@ -46,11 +48,13 @@ def post_subject_forecast(
     lease: LeaseDep,
     allocator: AllocatorDep,
     rails: RailsDep,
-) -> SubjectForecastResponse:
+    units: UnitsDep,
+) -> Response:
     """Under ``schedule`` when given, else under the plan's controller (the subject assumed to
     follow every recommendation), on the paper's model or, with ``model: "hall"``, on Hall's
     adult model built from the subject's sex, birth date and height. Nothing is stored. 503
     with ``Retry-After`` when the server's compute slots stay busy past a short wait."""
     inputs = recommending.read_forecast(lease.session, subject, payload)
+    shown = units.for_subject(subject)
     lease.give_back()
-    return recommending.compute_forecast(inputs, allocator, rails)
+    return units_response(recommending.compute_forecast(inputs, allocator, rails), shown)

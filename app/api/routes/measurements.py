@@ -6,10 +6,9 @@ import uuid
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, Path, Query, Response, status
-from fastapi.responses import JSONResponse
 
 from app.api.listing import FromDate, PageDep, ToDate
-from app.api.responses import replay_response
+from app.api.units import UnitsDep, units_replay, units_response
 from app.core import change
 from app.deps import (
     AllocatorDep,
@@ -49,9 +48,9 @@ def create_measurement(
     principal: PrincipalDep,
     session: SessionDep,
     allocator: AllocatorDep,
-    response: Response,
+    units: UnitsDep,
     idempotency_key: IdempotencyKey = None,
-) -> MeasurementRead | JSONResponse:
+) -> Response:
     """One result per date; send an Idempotency-Key so a retry cannot store it twice.
     Re-estimates from the measurement's date."""
 
@@ -62,9 +61,10 @@ def create_measurement(
         session, principal, subject, payload, allocator, idempotency_key, created_headers
     )
     if isinstance(created, Replay):
-        return replay_response(created)
-    response.headers.update(created_headers(created))
-    return created
+        return units_replay(created, units.for_subject(subject))
+    return units_response(
+        created, units.for_subject(subject), status.HTTP_201_CREATED, created_headers(created)
+    )
 
 
 @router.get(
@@ -74,10 +74,11 @@ def create_measurement(
     responses=problems(*AUTH, 404, 422),
 )
 def list_measurements(
-    subject: OwnedSubjectDep, session: SessionDep, page: PageDep
-) -> Page[MeasurementRead]:
+    subject: OwnedSubjectDep, session: SessionDep, page: PageDep, units: UnitsDep
+) -> Response:
     """In date order, one page."""
-    return logs.list_measurements(session, subject, page.limit, page.offset)
+    listed = logs.list_measurements(session, subject, page.limit, page.offset)
+    return units_response(listed, units.for_subject(subject))
 
 
 PrecisionKg = Annotated[
@@ -101,11 +102,12 @@ def measurement_change(
     subject: OwnedSubjectDep,
     session: SessionDep,
     settings: SettingsDep,
+    units: UnitsDep,
     from_: FromDate = None,
     to: ToDate = None,
     fat_precision_kg: PrecisionKg = None,
     lean_precision_kg: PrecisionKg = None,
-) -> MeasurementChangeRead:
+) -> Response:
     """Between the DXA results (accepted or confirmed) on or nearest `from` and `to` (default:
     the first and the latest), and from the baseline to the later one: each compartment's
     change with its 90% interval, the least significant change (2.77 x the precision error)
@@ -115,9 +117,10 @@ def measurement_change(
         settings.dxa_lean_precision_kg if lean_precision_kg is None else lean_precision_kg,
     )
     given = fat_precision_kg is not None or lean_precision_kg is not None
-    return changes.measurement_change(
+    answer = changes.measurement_change(
         session, subject, from_, to, precision, "request" if given else "deployment"
     )
+    return units_response(answer, units.for_subject(subject))
 
 
 MeasurementId = Annotated[uuid.UUID, Path(description="The measurement's id")]
@@ -134,11 +137,13 @@ def confirm_measurement(
     subject: OwnedSubjectDep,
     clinician: ClinicianDep,
     session: SessionDep,
-) -> MeasurementRead:
+    units: UnitsDep,
+) -> Response:
     """A held result (far from what the estimator expected) becomes confirmed: the estimates
     use it from then on, re-estimated from its date. Confirming again (or an accepted result)
     changes nothing; a rejected one is 409."""
-    return logs.decide_measurement(session, clinician, subject, measurement_id, "confirmed")
+    decided = logs.decide_measurement(session, clinician, subject, measurement_id, "confirmed")
+    return units_response(decided, units.for_subject(subject))
 
 
 @router.post(
@@ -152,7 +157,9 @@ def reject_measurement(
     subject: OwnedSubjectDep,
     clinician: ClinicianDep,
     session: SessionDep,
-) -> MeasurementRead:
+    units: UnitsDep,
+) -> Response:
     """A held result becomes rejected: it stays stored and listed, and out of the estimates.
     Rejecting again changes nothing; an accepted or confirmed one is 409."""
-    return logs.decide_measurement(session, clinician, subject, measurement_id, "rejected")
+    decided = logs.decide_measurement(session, clinician, subject, measurement_id, "rejected")
+    return units_response(decided, units.for_subject(subject))

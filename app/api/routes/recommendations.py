@@ -9,6 +9,7 @@ from fastapi import APIRouter, Depends, Query
 from fastapi.responses import Response
 
 from app.api.listing import CSV_RESPONSE, HistoryDep, csv_response, page_of
+from app.api.units import UnitsDep, units_response
 from app.deps import AllocatorDep, PrincipalDep, RailsDep, SessionDep, SubjectDep, get_principal
 from app.schemas.common import Page
 from app.schemas.estimate import RecommendationRead, ReferencePoint
@@ -33,6 +34,7 @@ def get_recommendation(
     session: SessionDep,
     allocator: AllocatorDep,
     rails: RailsDep,
+    units: UnitsDep,
     on: Annotated[
         date | None,
         Query(
@@ -44,11 +46,12 @@ def get_recommendation(
             "log the advice holds what was last told, with status `stale`.",
         ),
     ] = None,
-) -> RecommendationRead:
+) -> Response:
     """The first read for a date issues and stores the record; later reads return it until a
     new log changes its inputs, which issues a new version. Issued records never change. A
     phone asks with its own date, so advice after a break is dated the day it is for."""
-    return recommending.current(session, subject, allocator, on, rails)
+    advice = recommending.current(session, subject, allocator, on, rails)
+    return units_response(advice, units.for_subject(subject))
 
 
 @router.get(
@@ -58,8 +61,12 @@ def get_recommendation(
     responses={**CSV_RESPONSE, **problems(*AUTH, 404, 422)},
 )
 def list_recommendations(
-    subject: SubjectDep, principal: PrincipalDep, session: SessionDep, query: HistoryDep
-) -> Page[RecommendationRead] | Response:
+    subject: SubjectDep,
+    principal: PrincipalDep,
+    session: SessionDep,
+    query: HistoryDep,
+    units: UnitsDep,
+) -> Response:
     """In date and version order; one page, or every record in [from, to] as CSV (an export,
     audited as ``export.csv``)."""
     if query.csv:
@@ -68,10 +75,13 @@ def list_recommendations(
             session, principal, subject, "export.csv", query.from_date, query.to_date,
             list="recommendations",
         )  # fmt: skip
-        return csv_response(every.items, RecommendationRead, "recommendations.csv")
-    return recommending.list_recommendations(
+        return csv_response(
+            every.items, RecommendationRead, "recommendations.csv", units.for_subject(subject)
+        )
+    page = recommending.list_recommendations(
         session, subject, query.from_date, query.to_date, query.limit, query.offset
     )
+    return units_response(page, units.for_subject(subject))
 
 
 @router.get(
@@ -81,12 +91,12 @@ def list_recommendations(
     responses={**CSV_RESPONSE, **problems(*AUTH, 404, 422)},
 )
 def list_reference(
-    subject: SubjectDep, session: SessionDep, query: HistoryDep
-) -> Page[ReferencePoint] | Response:
+    subject: SubjectDep, session: SessionDep, query: HistoryDep, units: UnitsDep
+) -> Response:
     """The cubic reference of the current plan version (held at the target after its date),
     by default from the plan's start to its target date; ``day`` counts from the baseline.
     One page, or every point as CSV."""
     points = recommending.reference(session, subject, query.from_date, query.to_date)
     if query.csv:
-        return csv_response(points, ReferencePoint, "reference.csv")
-    return page_of(points, query.limit, query.offset)
+        return csv_response(points, ReferencePoint, "reference.csv", units.for_subject(subject))
+    return units_response(page_of(points, query.limit, query.offset), units.for_subject(subject))

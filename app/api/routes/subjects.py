@@ -5,10 +5,9 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, Header, Query, Response, status
-from fastapi.responses import JSONResponse
 
 from app.api.listing import PageDep
-from app.api.responses import replay_response
+from app.api.units import UnitsDep, units_replay, units_response
 from app.deps import (
     ClinicianDep,
     IdempotencyKey,
@@ -63,16 +62,18 @@ def create_subject(
     payload: SubjectCreate,
     session: SessionDep,
     clinician: ClinicianDep,
-    response: Response,
+    units: UnitsDep,
     idempotency_key: IdempotencyKey = None,
-) -> SubjectRead | JSONResponse:
-    """Missing lean mass / ECF are derived from the weight and marked as derived."""
+) -> Response:
+    """Missing lean mass / ECF are derived from the weight and marked as derived. The answer
+    is in the new subject's preferred units unless ``units`` names others."""
     answer = subjects.create_subject(session, clinician, payload, idempotency_key, _created)
     if isinstance(answer, Replay):
-        return replay_response(answer)
+        preferred = answer.body.get("preferred_units") if isinstance(answer.body, dict) else None
+        return units_replay(answer, units.resolve(**(preferred or {})))
     created, tag = answer
-    response.headers.update(_created(created, tag))
-    return created
+    chosen = units.resolve(created.preferred_units.mass, created.preferred_units.energy)
+    return units_response(created, chosen, 201, _created(created, tag))
 
 
 def _created(view: SubjectRead, tag: str) -> dict[str, str]:
@@ -90,6 +91,7 @@ def list_subjects(
     session: SessionDep,
     clinician: ClinicianDep,
     settings: SettingsDep,
+    units: UnitsDep,
     limit: Annotated[
         int, Query(ge=1, le=PAGE_SIZE_LIMIT, description="Subjects per page (at most 100)")
     ] = 50,
@@ -99,11 +101,13 @@ def list_subjects(
     external_id: Annotated[
         ExternalId | None, Query(description="Only the subject with this external id")
     ] = None,
-) -> Page[SubjectRead]:
+) -> Response:
     """Oldest first; ``limit`` is capped at 100; ``external_id`` finds the one subject a
-    clinic's own record number names (an empty page when none has it)."""
+    clinic's own record number names (an empty page when none has it). One page is in one
+    set of units: ``units``, else kg and kcal (each subject's ``preferred_units`` is shown)."""
     page_size = min(limit, settings.page_size_max)
-    return subjects.list_subjects(session, clinician, page_size, offset, external_id)
+    page = subjects.list_subjects(session, clinician, page_size, offset, external_id)
+    return units_response(page, units.resolve())
 
 
 @router.get(
@@ -129,15 +133,14 @@ def list_audit(
 def read_subject(
     subject: OwnedSubjectDep,
     session: SessionDep,
-    response: Response,
+    units: UnitsDep,
     if_none_match: IfNoneMatch = None,
-) -> SubjectRead | Response:
-    """The ETag header is what a later PATCH sends back in If-Match."""
+) -> Response:
+    """The ETag header is what a later PATCH sends back in If-Match (whatever ``units``)."""
     view, tag = subjects.read_subject(session, subject)
     if subjects.not_modified(if_none_match, tag):
         return Response(status_code=status.HTTP_304_NOT_MODIFIED, headers={"ETag": tag})
-    response.headers["ETag"] = tag
-    return view
+    return units_response(view, units.for_subject(subject), headers={"ETag": tag})
 
 
 @router.patch(
@@ -151,14 +154,14 @@ def update_subject(
     subject: OwnedSubjectDep,
     clinician: ClinicianDep,
     session: SessionDep,
-    response: Response,
+    units: UnitsDep,
     if_match: IfMatch = None,
-) -> SubjectRead:
+) -> Response:
     """Send If-Match with the ETag you read (required with a plan: 428 without it); a stale
-    one is 412. Plan history is kept."""
+    one is 412. Plan history is kept. The answer is in the subject's (new) preferred units
+    unless ``units`` names others."""
     view, tag = subjects.update_subject(session, clinician, subject, payload, if_match)
-    response.headers["ETag"] = tag
-    return view
+    return units_response(view, units.for_subject(subject), headers={"ETag": tag})
 
 
 @router.delete(
