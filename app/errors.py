@@ -6,9 +6,11 @@ the occurrence. Core errors know nothing about HTTP: ``CORE_PROBLEMS`` maps each
 
 from __future__ import annotations
 
+import json
 import logging
 import re
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from fastapi import FastAPI, Request
@@ -20,6 +22,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app.core import errors as core_errors
+from app.core import units as core_units
 from app.db.session import DatabaseBusy, SubjectGone
 from app.db.storage import StorageFull, is_storage_full
 
@@ -271,17 +274,151 @@ def _safe_loc(loc: Any) -> list[str | int]:
     ]
 
 
+# pydantic's range errors, said again with the limit in the unit the client used
+_RANGE_WORDS = {
+    "greater_than": ("greater than", "gt", False),
+    "greater_than_equal": ("greater than or equal to", "ge", False),
+    "less_than": ("less than", "lt", True),
+    "less_than_equal": ("less than or equal to", "le", True),
+}
+_FIGURE = re.compile(r"(-?\d+(?:\.\d+)?) ?(kg|kcal)\b")
+
+
+@dataclass(frozen=True, slots=True)
+class _Sent:
+    """Where an error is in the body as the client sent it, and the unit of that figure."""
+
+    loc: list[str | int]
+    units: core_units.Units | None
+    kind: core_units.Kind | None
+    siblings: Mapping[str, str]  # SI name -> the name the client sent it under, in its object
+
+
+def _as_sent(loc: Sequence[str | int], body: Any) -> _Sent | None:
+    """``loc`` (SI names) as the client named it: a figure sent as ``weight_lb`` is located
+    at ``weight_lb``, with its unit; members of an object sent in other units (``min`` of
+    ``energy_intake_kj``) take that unit. None when nothing was sent in other units."""
+    if not loc or loc[0] != "body" or not isinstance(body, dict | list):
+        return None
+    out: list[str | int] = ["body"]
+    node: Any = body
+    units: core_units.Units | None = None
+    kind: core_units.Kind | None = None
+    siblings: dict[str, str] = {}
+    renamed = False
+    for part in loc[1:]:
+        name: str | int = part
+        if isinstance(node, dict):
+            siblings = {}
+            for key in node:
+                found = core_units.si_name(key) if isinstance(key, str) else None
+                if found is not None:
+                    siblings[found[0]] = key
+            if isinstance(part, str) and part not in node and part in siblings:
+                name = siblings[part]
+                found = core_units.si_name(name)
+                assert found is not None
+                _, kind, units = found
+                renamed = True
+            node = node.get(name)
+        elif isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node):
+            node = node[part]
+        else:
+            node = None
+        out.append(name)
+    if not renamed and not siblings:
+        return None
+    return _Sent(out, units, kind, siblings)
+
+
+def _message_as_sent(msg: str, sent: _Sent, error: Mapping[str, Any] | None = None) -> str:
+    """``msg`` with the figure's limit in its unit, and SI names of figures the client sent in
+    other units (``must be below weight_kg (99 kg)``) named as sent, with their figures."""
+    units, kind = sent.units, sent.kind
+    words = _RANGE_WORDS.get(str((error or {}).get("type")))
+    limit = ((error or {}).get("ctx") or {}).get(words[1]) if words else None
+    if words and units is not None and kind is not None and isinstance(limit, int | float):
+        shown = core_units.limit_in(float(limit), kind, units, upper=words[2])
+        return f"Input should be {words[0]} {shown:g} {units.unit(kind)}"
+    for si, name in sent.siblings.items():
+        msg = re.sub(rf"\b{re.escape(si)}\b", name, msg)
+    others = [core_units.si_name(n) for n in sent.siblings.values()]
+    mass = next((u for _, k, u in filter(None, others) if k != "energy"), None)
+    energy = next((u for _, k, u in filter(None, others) if k == "energy"), None)
+    if units is not None:
+        mass, energy = (units, energy) if kind != "energy" else (mass, units)
+
+    def figure(match: re.Match[str]) -> str:
+        value, unit = float(match.group(1)), match.group(2)
+        target = energy if unit == "kcal" else mass
+        if target is None:
+            return match.group(0)
+        kind_of: core_units.Kind = "energy" if unit == "kcal" else "mass"
+        return f"{core_units.shown(value, kind_of, target):g} {target.unit(kind_of)}"
+
+    return _FIGURE.sub(figure, msg)
+
+
+def errors_as_sent(
+    items: Sequence[Mapping[str, Any]], body: Any, raw: Sequence[Mapping[str, Any]] | None = None
+) -> list[dict[str, Any]]:
+    """Problem ``errors`` naming the fields and units the client sent (``weight_lb``, a limit
+    in lb): the body is validated and stored in SI (app.core.units), the client reads its own
+    names back. ``raw`` are pydantic's errors behind ``items``, for their range limits."""
+    out: list[dict[str, Any]] = []
+    for i, item in enumerate(items):
+        loc = item.get("loc")
+        sent = _as_sent(loc, body) if isinstance(loc, list) else None
+        if sent is None:
+            out.append(dict(item))
+            continue
+        error = raw[i] if raw is not None and i < len(raw) else None
+        out.append(
+            {**item, "loc": sent.loc, "msg": _message_as_sent(str(item["msg"]), sent, error)}
+        )
+    return out
+
+
+def _may_name_units(raw: bytes) -> bool:
+    return b"_lb" in raw or b"_kj" in raw
+
+
 async def app_error_handler(request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, AppError)
+    extensions = exc.extensions
+    detail = exc.detail
+    errors = extensions.get("errors")
+    if isinstance(errors, list) and errors:
+        body = await _json_body(request)
+        if body is not None:
+            named = errors_as_sent(errors, body)
+            if named != errors:
+                extensions = {**extensions, "errors": named}
+                field = extensions.get("field")
+                if isinstance(field, str):
+                    extensions["field"] = str(named[0]["loc"][-1])
+                detail = _summarise(named) if isinstance(exc, ValidationProblem) else detail
     return problem_response(
         request,
         type_=exc.type,
         title=exc.title,
         status=exc.status,
-        detail=exc.detail,
+        detail=detail,
         headers=exc.headers,
-        **exc.extensions,
+        **extensions,
     )
+
+
+async def _json_body(request: Request) -> Any:
+    """The request's JSON body when it may name figures in other units (read once by the
+    route already: cached), else None."""
+    if request.method not in ("POST", "PUT", "PATCH"):
+        return None
+    try:
+        raw = await request.body()
+        return json.loads(raw) if _may_name_units(raw) else None
+    except (RuntimeError, ValueError):
+        return None
 
 
 def clean_message(msg: str) -> str:
@@ -327,6 +464,7 @@ async def validation_error_handler(request: Request, exc: Exception) -> JSONResp
             status=415,
             detail=f"Send the body as application/json, not {media}.",
         )
+    raw = exc.errors()
     items = [
         _json_error(error, exc.body)
         if error.get("type") == "json_invalid"
@@ -334,8 +472,10 @@ async def validation_error_handler(request: Request, exc: Exception) -> JSONResp
             "loc": _safe_loc(error.get("loc", ())),
             "msg": clean_message(str(error.get("msg", "invalid value"))),
         }
-        for error in exc.errors()
+        for error in raw
     ]
+    if isinstance(exc.body, dict | list):
+        items = errors_as_sent(items, exc.body, raw)
     return problem_response(
         request,
         type_=ValidationProblem.type,

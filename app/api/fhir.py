@@ -20,6 +20,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
+from app.core import units as core_units
 from app.errors import ValidationProblem, clean_message
 from app.schemas.day import DayBatchItem, DayRead
 from app.schemas.estimate import EstimateRead
@@ -64,6 +65,23 @@ def _concept(coding: Coding) -> dict[str, Any]:
 
 def _quantity(value: float, unit: str, digits: int) -> dict[str, Any]:
     return {"value": round(value, digits), "unit": unit, "system": UCUM, "code": unit}
+
+
+# UCUM codes of the units a figure is exported in (the human-readable unit beside each)
+_UCUM_MASS = {"kg": ("kg", "kg"), "lb": ("lb", "[lb_av]")}
+_UCUM_ENERGY_PER_DAY = {"kcal": ("kcal/d", "kcal/d"), "kJ": ("kJ/d", "kJ/d")}
+
+
+def _mass(value_kg: float, units: core_units.Units) -> dict[str, Any]:
+    unit, code = _UCUM_MASS[units.mass]
+    value = core_units.shown(value_kg, "mass", units)
+    return {"value": value, "unit": unit, "system": UCUM, "code": code}
+
+
+def _energy_per_day(value_kcal: float, units: core_units.Units) -> dict[str, Any]:
+    unit, code = _UCUM_ENERGY_PER_DAY[units.energy]
+    value = core_units.shown(value_kcal, "energy", units)
+    return {"value": value, "unit": unit, "system": UCUM, "code": code}
 
 
 @dataclass
@@ -124,13 +142,15 @@ def export_bundle(
     estimates: Sequence[EstimateRead],
     now: datetime | None = None,
     links: Sequence[tuple[str, str]] = (),
+    units: core_units.Units = core_units.SI,
 ) -> dict[str, Any]:
     """A ``collection`` Bundle: the Patient, then per day the measured weight, the intake and
     the activity coefficient, the DXA results (fat mass, lean mass, fat percentage of the day's
     weight; ``preliminary`` while held, ``cancelled`` when rejected) and the observer's estimates
     of fat, lean and ECF (``method`` observer-estimate, ``derivedFrom`` the day's weight and the
     DXA result the estimates use). ``links`` are (relation, url) pairs: a
-    page's ``self`` and, unless it is the last, ``next`` (as a searchset's paging links)."""
+    page's ``self`` and, unless it is the last, ``next`` (as a searchset's paging links).
+    Masses and intakes are in ``units`` (UCUM kg or [lb_av], kcal/d or kJ/d)."""
     out = _Bundle(subject.id)
     patient: dict[str, Any] = {"resourceType": "Patient", "gender": subject.sex}
     if subject.external_id:
@@ -143,13 +163,13 @@ def export_bundle(
         on = d.date.isoformat()
         if d.weight_kg is not None:
             url = out.observation(
-                f"weight/{on}", BODY_WEIGHT, d.date, _quantity(d.weight_kg, "kg", 3),
+                f"weight/{on}", BODY_WEIGHT, d.date, _mass(d.weight_kg, units),
                 category=VITAL_SIGNS,
             )  # fmt: skip
             weights[d.date] = (url, d.weight_kg)
         if d.energy_intake_kcal is not None:
             out.observation(
-                f"intake/{on}", ENERGY_INTAKE, d.date, _quantity(d.energy_intake_kcal, "kcal/d", 1)
+                f"intake/{on}", ENERGY_INTAKE, d.date, _energy_per_day(d.energy_intake_kcal, units)
             )
         if d.activity_delta is not None:
             out.observation(
@@ -162,14 +182,14 @@ def export_bundle(
         # a held result is preliminary, a rejected one cancelled: neither feeds an estimate
         status = _DXA_STATUS.get(m.status, "final")
         fat = out.observation(
-            f"dxa/{on}/fat", BODY_FAT_MASS, m.date, _quantity(m.fat_mass_kg, "kg", 3),
+            f"dxa/{on}/fat", BODY_FAT_MASS, m.date, _mass(m.fat_mass_kg, units),
             method=DXA_METHOD_TEXT, status=status,
         )  # fmt: skip
         if status == "final":
             dxa[m.date] = fat
         if m.lean_mass_kg is not None:
             out.observation(
-                f"dxa/{on}/lean", LEAN_MASS, m.date, _quantity(m.lean_mass_kg, "kg", 3),
+                f"dxa/{on}/lean", LEAN_MASS, m.date, _mass(m.lean_mass_kg, units),
                 method=DXA_METHOD_TEXT, status=status,
             )  # fmt: skip
         if m.date in weights:
@@ -188,7 +208,7 @@ def export_bundle(
             ("ecf", ECF_MASS, e.ecf_kg),
         ):
             out.observation(
-                f"estimate/{on}/{part}", code, e.date, _quantity(value, "kg", 3),
+                f"estimate/{on}/{part}", code, e.date, _mass(value, units),
                 method=OBSERVER_ESTIMATE, derived_from=sources,
             )  # fmt: skip
     stamp = (now or datetime.now(UTC)).isoformat(timespec="seconds")
@@ -202,8 +222,10 @@ def export_bundle(
 # import
 
 # what one unit of each UCUM code is in the service's unit (kg, kcal/day)
-_MASS_UNITS = {"kg": 1.0, "g": 0.001, "[lb_av]": 0.45359237}
-_INTAKE_UNITS = {"kcal/d": 1.0, "kcal": 1.0, "kJ/d": 1 / 4.184, "kJ": 1 / 4.184}
+_MASS_UNITS = {"kg": 1.0, "g": 0.001, "[lb_av]": core_units.KG_PER_LB}
+_INTAKE_UNITS = {
+    "kcal/d": 1.0, "kcal": 1.0, "kJ/d": 1 / core_units.KJ_PER_KCAL, "kJ": 1 / core_units.KJ_PER_KCAL
+}  # fmt: skip
 _IMPORTED: dict[tuple[str, str], tuple[str, dict[str, float]]] = {
     (BODY_WEIGHT[0], BODY_WEIGHT[1]): ("weight_kg", _MASS_UNITS),
     (BODY_WEIGHT_MEASURED[0], BODY_WEIGHT_MEASURED[1]): ("weight_kg", _MASS_UNITS),

@@ -10,7 +10,7 @@ from fastapi.responses import Response
 
 from app.api import fhir
 from app.api.listing import DateWindowDep
-from app.api.responses import model_response, replay_response
+from app.api.units import UnitsDep, units_replay, units_response
 from app.deps import (
     AllocatorDep,
     ClinicianDep,
@@ -104,6 +104,7 @@ def export_fhir(
     clinician: ClinicianDep,
     session: SessionDep,
     window: DateWindowDep,
+    units: UnitsDep,
     dates: PageDates = FHIR_PAGE_DEFAULT,
 ) -> Response:
     """The Patient, the logged weights (LOINC 29463-7), intakes (9052-2) and activity, the DXA
@@ -113,8 +114,10 @@ def export_fhir(
 
     One page holds the first ``_count`` dates of the window that have any of them (each
     page carries the Patient and imports back on its own); its ``next`` link asks for the rest
-    (``from`` the next such date). The subject's clinician only: a device may not read the
-    subject, its days or its DXA results elsewhere either. Each page read is audited."""
+    (``from`` the next such date). Masses in kg or [lb_av] and intakes in kcal/d or kJ/d:
+    ``units``, else the subject's preferred units. The subject's clinician only: a device may
+    not read the subject, its days or its DXA results elsewhere either.
+    Each page read is audited."""
     page = exports.history_page(
         session, clinician, subject, window.from_date, window.to_date, dates
     )
@@ -128,7 +131,7 @@ def export_fhir(
         links.append(("next", str(following)))
         headers["Link"] = f'<{following}>; rel="next"'
     bundle = fhir.export_bundle(subject, page.days, page.measurements, page.estimates,
-                                links=links)  # fmt: skip
+                                links=links, units=units.for_subject(subject))  # fmt: skip
     body = json.dumps(bundle, separators=(",", ":"))
     return Response(body, media_type=fhir.FHIR_JSON, headers=headers)
 
@@ -153,6 +156,7 @@ def import_fhir(
     session: SessionDep,
     allocator: AllocatorDep,
     rails: RailsDep,
+    units: UnitsDep,
     idempotency_key: IdempotencyKey = None,
 ) -> Response:
     """Body weights (LOINC 29463-7 or 3141-9) and intakes (9052-2) become days, merged like a
@@ -169,5 +173,5 @@ def import_fhir(
         errors = exc.extensions.get("errors", [])
         raise ValidationProblem([(parsed.locate(e["loc"]), e["msg"]) for e in errors]) from exc
     if isinstance(answer, Replay):
-        return replay_response(answer)
-    return model_response(answer)
+        return units_replay(answer, units.for_subject(subject))
+    return units_response(answer, units.for_subject(subject))
