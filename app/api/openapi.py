@@ -11,9 +11,12 @@ schema that embeds it, or, for a page, from its item's.
 from __future__ import annotations
 
 import copy
+import re
 from typing import Any
 
 from fastapi.routing import APIRoute
+
+from app.core import units as core_units
 
 FIELD_DOCS: dict[str, str] = {
     "active_bounds": "The bounds the recommendation sits on (ei_min, ei_max, delta_min, "
@@ -270,7 +273,106 @@ def refine(schema: dict[str, Any]) -> dict[str, Any]:
         if name in components and not components[name].get("examples"):
             components[name]["examples"] = [example]
     _derive_examples(components)
+    for body in list(components.values()):
+        _other_units(body, components)
     return schema
+
+
+# the SI unit named in a description, per kind (``Body mass (kg)``)
+_UNIT_WORD = {
+    "mass": re.compile(r"\bkg\b(?!/kg)"),
+    "mass_rate": re.compile(r"\bkg/day\b"),
+    "energy": re.compile(r"\bkcal\b"),
+}
+_LIMITS = (("minimum", False), ("exclusiveMinimum", False), ("maximum", True),
+           ("exclusiveMaximum", True))  # fmt: skip
+
+
+def _other_units(body: dict[str, Any], components: dict[str, Any]) -> None:
+    """Beside every property named with an SI unit (``weight_kg``), the same figure in the
+    other unit (``weight_lb``, its limits converted): a request may send either, a response
+    holds the one its units name (the ``units`` query parameter, else the subject's preferred
+    units). A required figure is required under one of its names: neither is listed in
+    ``required``, the pair is described."""
+    props: dict[str, Any] = body.get("properties", {})
+    required: list[str] = body.get("required", [])
+    for name in list(props):
+        parsed = core_units.parse_name(name)
+        if parsed is None or core_units.si_name(name) is not None:
+            continue
+        for other, units in core_units.other_names(name).items():
+            if other in props:
+                continue
+            unit = units.unit(parsed[1])
+            prop = _converted(copy.deepcopy(props[name]), parsed[1], units, components)
+            prop.pop("title", None)
+            what = _UNIT_WORD[parsed[1]].sub(unit, props[name].get("description", ""))
+            prop["description"] = (
+                f"{name} in {unit}: sent by a client that writes {unit}, and in a response "
+                f"whose units are {unit} (instead of {name})" + (f". {what}" if what else "")
+            )
+            props[other] = prop
+            if name in required:
+                required.remove(name)
+                props[name]["description"] = (
+                    props[name].get("description", "").rstrip(".") + f". Required: this or {other}"
+                )
+    if "required" in body and not required:
+        del body["required"]
+
+
+def _converted(
+    prop: dict[str, Any],
+    kind: core_units.Kind,
+    units: core_units.Units,
+    components: dict[str, Any],
+) -> Any:
+    """A property's schema (limits, default, examples, descriptions; nested in anyOf and items)
+    in ``units``. An object it refers to whose members have no unit of their own (``min``,
+    ``max``) refers to a copy in ``units`` (``IntakeRange_kJ``)."""
+    ref = prop.get("$ref")
+    if isinstance(ref, str):
+        name = ref.rsplit("/", 1)[-1]
+        unit = units.unit(kind).replace("/", "_per_")
+        target = f"{name}_{unit}"
+        if target not in components and name in components:
+            copied = copy.deepcopy(components[name])
+            for inner in copied.get("properties", {}).values():
+                _converted(inner, kind, units, components)
+            if copied == components[name]:  # nothing in it has a unit (FigureSource)
+                return prop
+            copied["examples"] = [
+                {k: _shown(v, kind, units) for k, v in example.items()}
+                for example in copied.get("examples", [])
+                if isinstance(example, dict)
+            ]
+            copied["title"] = target
+            components[target] = copied
+        if target in components:
+            prop["$ref"] = f"{ref.rsplit('/', 1)[0]}/{target}"
+        return prop
+    if isinstance(prop.get("description"), str):
+        prop["description"] = _UNIT_WORD[kind].sub(units.unit(kind), prop["description"])
+    for key, upper in _LIMITS:
+        if isinstance(prop.get(key), int | float):
+            prop[key] = core_units.limit_in(float(prop[key]), kind, units, upper=upper)
+    for key in ("default",):
+        if isinstance(prop.get(key), int | float) and not isinstance(prop[key], bool):
+            prop[key] = core_units.shown(float(prop[key]), kind, units)
+    if isinstance(prop.get("examples"), list):
+        prop["examples"] = [_shown(v, kind, units) for v in prop["examples"]]
+    for inner in prop.get("anyOf", []):
+        if isinstance(inner, dict):
+            _converted(inner, kind, units, components)
+    if isinstance(prop.get("items"), dict):
+        _converted(prop["items"], kind, units, components)
+    return prop
+
+
+def _shown(value: Any, kind: core_units.Kind, units: core_units.Units) -> Any:
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        return core_units.shown(float(value), kind, units)
+    return value
 
 
 def _ref_name(prop: dict[str, Any]) -> str | None:
