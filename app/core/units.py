@@ -10,7 +10,8 @@ other units is the same name with the other suffix (``weight_lb``, ``energy_inta
 
 Each unit keeps its own decimals (``DECIMALS``): a figure in another unit is the SI figure,
 rounded to its SI decimals, converted, then rounded to the other unit's, so every path that
-shows it (a response, a replay, a CSV cell) shows the same digits.
+shows it (a response, a replay, a CSV cell) shows the same digits, and a figure a client sent in
+pounds or kilojoules, with at most those decimals, reads back as it was sent.
 """
 
 from __future__ import annotations
@@ -71,13 +72,16 @@ _SUFFIXES: tuple[tuple[Kind, str, str], ...] = (
 )
 _SI_UNIT: dict[Kind, str] = {"mass": "kg", "mass_rate": "kg", "energy": "kcal"}
 
-# decimals a figure keeps, per unit: a gram (about 1/450 lb) for masses, 0.1 kcal or 1 kJ
-# (0.24 kcal) for energies, 0.1 g/day for slopes; finer than any scale, food log or DXA scan
+# Decimals a figure keeps, per unit: 1 g or 0.01 lb (4.5 g) for masses, 0.1 kcal or 1 kJ for
+# energies, 0.1 g/day or 0.001 lb/day for slopes; finer than any scale, food log or DXA scan.
+# The other units' are chosen so a figure sent with them reads back unchanged through the
+# stored figure shown in SI: half an SI step (0.0005 kg = 0.0011 lb; 0.05 kcal = 0.21 kJ;
+# 0.00005 kg/day = 0.00011 lb/day) is under half of theirs.
 DECIMALS: dict[str, int] = {
     "kg": 3,
-    "lb": 3,
+    "lb": 2,
     "kg/day": 4,
-    "lb/day": 4,
+    "lb/day": 3,
     "kcal": 1,
     "kJ": 0,
 }
@@ -173,8 +177,8 @@ def shown(value: float, kind: Kind, units: Units) -> float:
 
 def limit_in(value: float, kind: Kind, units: Units, *, upper: bool) -> float:
     """A range limit (SI) in ``units``, rounded inwards to the unit's decimals, so a value at the
-    limit as shown is inside the SI limit (400 kg is at most 881.849 lb, 20 kg at least
-    44.093 lb)."""
+    limit as shown is inside the SI limit (400 kg is at most 881.84 lb, 20 kg at least
+    44.1 lb)."""
     scale = 10.0 ** DECIMALS[units.unit(kind)]
     converted = from_si(value, kind, units) * scale
     nearest = round(converted)
