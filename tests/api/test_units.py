@@ -69,7 +69,8 @@ class Walk:
                     self.pair(value, other[name], f"{where}.{name}", own or _kept(key, suffix))
             assert set(other) == expected, f"{where}: {sorted(set(other) ^ expected)}"
         elif isinstance(si, list):
-            assert isinstance(other, list) and len(other) == len(si), where
+            assert isinstance(other, list), where
+            assert len(other) == len(si), where
             for i, (a, b) in enumerate(zip(si, other, strict=True)):
                 self.pair(a, b, f"{where}[{i}]", suffix)
         elif isinstance(si, int | float) and not isinstance(si, bool) and suffix is not None:
@@ -79,7 +80,8 @@ class Walk:
 
     def figure(self, si: float, other: Any, suffix: str, where: str) -> None:
         _, per, si_places, places = SUFFIXES[suffix]
-        assert isinstance(other, int | float) and not isinstance(other, bool), where
+        assert isinstance(other, int | float), where
+        assert not isinstance(other, bool), where
         assert round(other, places) == other, f"{where}: {other} has more than {places} decimals"
         # both figures are rounded: the SI one to its decimals, the other to its own
         slack = 0.5 * 10**-si_places / per + 0.5 * 10**-places + 1e-9
@@ -133,9 +135,7 @@ def _day(subject: dict[str, Any], offset: int) -> str:
 
 
 @pytest.fixture
-def history(
-    client: TestClient, clinician_token: str, subject: dict[str, Any]
-) -> Iterator[dict[str, Any]]:
+def history(client: TestClient, clinician_token: str, subject: dict[str, Any]) -> dict[str, Any]:
     auth = bearer(clinician_token)
     base = f"/v1/subjects/{subject['id']}"
     days = [
@@ -153,7 +153,7 @@ def history(
         f"{base}/measurements", json=dxa, headers={**auth, "Idempotency-Key": "dxa-1"}
     )
     assert scan.status_code == 201, scan.text
-    yield {"auth": auth, "base": base, "days": days, "dxa": dxa, "subject": subject}
+    return {"auth": auth, "base": base, "days": days, "dxa": dxa, "subject": subject}
 
 
 def _get(client: TestClient, url: str, auth: dict[str, str], **params: str) -> Any:
@@ -285,9 +285,7 @@ def _csv_other(column: str) -> str:
     return re.sub(rf"{suffix}(?=(_min|_max)?$)", SUFFIXES[suffix][0], column)
 
 
-def test_the_fhir_export_is_in_ucum_lb_and_kj(
-    client: TestClient, history: dict[str, Any]
-) -> None:
+def test_the_fhir_export_is_in_ucum_lb_and_kj(client: TestClient, history: dict[str, Any]) -> None:
     auth, base = history["auth"], history["base"]
     si = _get(client, f"{base}/fhir", auth)
     other = _get(client, f"{base}/fhir", auth, **BOTH)
@@ -303,10 +301,12 @@ def test_the_fhir_export_is_in_ucum_lb_and_kj(
             assert converted == quantity
             continue
         code, suffix = codes[quantity["code"]]
-        assert converted["code"] == code and converted["system"] == "http://unitsofmeasure.org"
+        assert converted["code"] == code
+        assert converted["system"] == "http://unitsofmeasure.org"
         Walk().figure(quantity["value"], converted["value"], suffix, entry["fullUrl"])
         compared[code] = compared.get(code, 0) + 1
-    assert compared["[lb_av]"] > 20 and compared["kJ/d"] >= 10, compared
+    assert compared["[lb_av]"] > 20, compared
+    assert compared["kJ/d"] >= 10, compared
 
 
 # the subject's preferred units
@@ -321,7 +321,8 @@ def test_a_subject_in_lb_and_kj_is_shown_in_them_unless_a_request_names_others(
     assert created.status_code == 201, created.text
     body = created.json()
     assert body["preferred_units"] == {"mass": "lb", "energy": "kJ"}
-    assert body["baseline"]["weight_lb"] == 220.46 and "weight_kg" not in body["baseline"]
+    assert body["baseline"]["weight_lb"] == 220.46
+    assert "weight_kg" not in body["baseline"]
     assert body["baseline"]["energy_intake_kj"] == 14644.0
     url = f"/v1/subjects/{body['id']}"
     assert _get(client, url, auth)["plan"]["target_lb"] == 154.32
@@ -491,7 +492,8 @@ def test_a_weight_jump_in_lb_is_told_in_lb(client: TestClient, history: dict[str
     problem = assert_problem(response, 422, VALIDATION)
     error = problem["errors"][0]
     assert error["loc"] == ["body", "weight_lb"], problem
-    assert "11.02 lb" in error["msg"] and " kg" not in error["msg"], error
+    assert "11.02 lb" in error["msg"], error
+    assert " kg" not in error["msg"], error
     assert _days_stored(client, base, auth) == before
 
 
@@ -560,10 +562,12 @@ def test_openapi_documents_both_names_of_every_figure(client: TestClient) -> Non
     assert day["energy_intake_kj"]["anyOf"][0]["maximum"] == 62760.0
     estimate = schemas["EstimateRead"]
     assert "weight_kg" not in estimate.get("required", [])
-    assert "weight_lb" in estimate["properties"] and "fat_mass_high_lb" in estimate["properties"]
+    assert "weight_lb" in estimate["properties"]
+    assert "fat_mass_high_lb" in estimate["properties"]
     assert "residual_slope_lb_per_day" in schemas["RecommendationRead"]["properties"]
     bounds = schemas["PlanBounds"]["properties"]["energy_intake_kj"]["anyOf"][0]["$ref"]
     assert schemas[bounds.rsplit("/", 1)[-1]]["properties"]["max"]["maximum"] == 62760.0
     parameters = document["paths"]["/v1/subjects/{subject_id}/days"]["get"]["parameters"]
     units = next(p for p in parameters if p["name"] == "units")
-    assert "lb" in units["description"] and "preferred_units" in units["description"]
+    assert "lb" in units["description"]
+    assert "preferred_units" in units["description"]
