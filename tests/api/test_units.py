@@ -15,6 +15,7 @@ import io
 import re
 from collections.abc import Iterator
 from datetime import date, timedelta
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -571,3 +572,22 @@ def test_openapi_documents_both_names_of_every_figure(client: TestClient) -> Non
     units = next(p for p in parameters if p["name"] == "units")
     assert "lb" in units["description"]
     assert "preferred_units" in units["description"]
+
+
+def test_the_dashboard_reads_every_figure_by_its_name_in_the_subjects_units() -> None:
+    """Its figures come in the subject's preferred units, named with them (units.js ``fig``):
+    a figure read as ``x.weight_kg`` would be missing for a subject in pounds. The one place
+    that computes in kg and kcal (δ of a day logged in kcal) reads an SI copy and says so."""
+    static = Path(__file__).resolve().parents[2] / "app" / "dashboard" / "static"
+    raw = re.compile(r"\.[a-z][a-z_]*_(?:kg|kcal)\b")
+    found = [
+        f"{path.name}:{number}: {line.strip()}"
+        for path in sorted(static.glob("*.js"))
+        for number, line in enumerate(path.read_text().splitlines(), 1)
+        if raw.search(line) and "in kg and kcal" not in line
+    ]
+    assert not found, found
+    units_js = (static / "units.js").read_text()
+    assert '"_lb"' in units_js
+    assert '"_kj"' in units_js
+    assert "0.4535" not in units_js  # names, not factors: the API converts

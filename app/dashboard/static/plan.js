@@ -1,6 +1,7 @@
 // The plan's reference trajectory (served by the API, computed by the core) and the
 // per-subject summary for the list.
 import { daysBetween, dayNumber } from "./format.js";
+import { fig, massUnit } from "./units.js";
 
 export const OUTPUT_LABEL = { body_mass: "body mass", fat_mass: "fat mass" };
 
@@ -10,7 +11,7 @@ export const OUTPUT_LABEL = { body_mass: "body mass", fat_mass: "fat mass" };
  */
 export function planReference(subject, points) {
   if (!points.length) return null;
-  const byDay = new Map(points.map((p) => [p.day, p.reference_kg]));
+  const byDay = new Map(points.map((p) => [p.day, fig(p, "reference_kg")]));
   const first = points[0].day;
   const last = points[points.length - 1].day;
   return {
@@ -40,7 +41,8 @@ export function latestDxa(measurements, today) {
 
 // What makes a subject need a clinician's look in a clinic day (the list sorts by it).
 export const STALE_LOG_DAYS = 2;
-export const OFF_PLAN_KG = 1.0;
+// off plan: more than 1 kg from the reference (2.2 lb for a subject in pounds)
+export const OFF_PLAN = { kg: 1.0, lb: 2.2 };
 export const DXA_DUE_DAYS = 90;
 
 /** The reasons a subject needs attention, most pressing first: ``[{key, text}]``. */
@@ -52,8 +54,9 @@ export function attention(summary) {
   if (summary.status && summary.status !== "ok") {
     reasons.push({ key: "status", text: summary.status.replace("_", " ") });
   }
-  if (summary.distanceKg !== null && Math.abs(summary.distanceKg) > OFF_PLAN_KG) {
-    reasons.push({ key: "off-plan", text: `off plan by ${Math.abs(summary.distanceKg).toFixed(1)} kg` });
+  const unit = massUnit(summary.units);
+  if (summary.distance !== null && Math.abs(summary.distance) > OFF_PLAN[unit]) {
+    reasons.push({ key: "off-plan", text: `off plan by ${Math.abs(summary.distance).toFixed(1)} ${unit}` });
   }
   if (summary.heldDxa > 0) {
     reasons.push({ key: "held", text: "DXA awaiting confirmation" });
@@ -66,14 +69,20 @@ export function attention(summary) {
 
 /**
  * The subject list's row: latest weigh-in, distance to plan, the latest DXA, status, the days
- * before ``today`` without a log, and the reasons it needs attention.
+ * before ``today`` without a log, and the reasons it needs attention; figures in the subject's
+ * preferred units (``units``), as the API answers them.
  */
 export function summarize({ subject, recommendation, days, measurements, today }) {
-  const weighed = days.filter((d) => d.weight_kg !== null);
+  const units = subject.preferred_units;
+  const weighed = days.filter((d) => fig(d, "weight_kg", units) !== null);
   const dxa = latestDxa(measurements, today);
   const summary = {
-    latestWeight: weighed.length ? weighed[weighed.length - 1] : null,
-    distanceKg: recommendation ? recommendation.output_kg - recommendation.reference_kg : null,
+    units,
+    latestWeight: weighed.length ? fig(weighed[weighed.length - 1], "weight_kg", units) : null,
+    latestWeightDate: weighed.length ? weighed[weighed.length - 1].date : null,
+    distance: recommendation
+      ? fig(recommendation, "output_kg", units) - fig(recommendation, "reference_kg", units)
+      : null,
     output: subject.plan.output,
     lastDxaDate: dxa.date,
     daysSinceDxa: dxa.days,

@@ -5,11 +5,12 @@ import { announce, el, fillDefinitions, fromTemplate, slot, statusBadge } from "
 import { addDays, dayNumber, dxaText, isoDateError, num, plural, todayIso } from "./format.js";
 import { busy, clearErrors, readFields, setFieldError, showProblem } from "./forms.js";
 import { OUTPUT_LABEL, STALE_LOG_DAYS, counted, latestDxa, missingLogs, planReference } from "./plan.js";
+import { energyUnit, fig, massUnit, named, units, useUnits } from "./units.js";
 import { setupWhatIf } from "./whatif.js";
 
 const BOUND_TEXT = {
-  ei_min: ["energy intake", "lower", "energy_intake_kcal", "min", 0, "kcal/day"],
-  ei_max: ["energy intake", "upper", "energy_intake_kcal", "max", 0, "kcal/day"],
+  ei_min: ["energy intake", "lower", "energy_intake_kcal", "min", 0, "energy"],
+  ei_max: ["energy intake", "upper", "energy_intake_kcal", "max", 0, "energy"],
   delta_min: ["activity δ", "lower", "activity_delta", "min", 2, ""],
   delta_max: ["activity δ", "upper", "activity_delta", "max", 2, ""],
 };
@@ -30,16 +31,21 @@ const EQUATION_TEXT = {
   "silva-ecf": "Silva et al., from sex, age, height and weight",
 };
 const BASELINE_FIGURES = [
-  ["fat_mass_kg", "Fat mass", "base-fat", 1, "kg"],
-  ["lean_mass_kg", "Lean mass", "base-lean", 1, "kg"],
-  ["ecf_kg", "Extracellular fluid", "base-ecf", 1, "kg"],
-  ["energy_intake_kcal", "Energy intake", "base-intake", 0, "kcal/day"],
+  ["fat_mass_kg", "Fat mass", "base-fat", 1, "mass"],
+  ["lean_mass_kg", "Lean mass", "base-lean", 1, "mass"],
+  ["ecf_kg", "Extracellular fluid", "base-ecf", 1, "mass"],
+  ["energy_intake_kcal", "Energy intake", "base-intake", 0, "energy"],
 ];
+// a unit named by kind in the tables above, in the subject's units
+const UNIT_OF = { mass: massUnit, energy: energyUnit };
+const unitText = (kind) => (UNIT_OF[kind] ? UNIT_OF[kind]() : kind);
 
 async function load(state) {
   const base = `/v1/subjects/${state.id}`;
-  const [subject, days, measurements, estimates, current] = await Promise.all([
-    api(base),
+  // the subject first: its preferred units name the figures of everything else
+  const subject = await api(base);
+  useUnits(subject.preferred_units);
+  const [days, measurements, estimates, current] = await Promise.all([
     listAll(`${base}/days`, HISTORY_PAGE),
     listAll(`${base}/measurements`, HISTORY_PAGE),
     listAll(`${base}/estimates`, HISTORY_PAGE),
@@ -62,6 +68,12 @@ async function load(state) {
   const lastDate = estimates.length ? estimates[estimates.length - 1].date : subject.baseline.date;
   const points = await listAll(`${base}/reference?to=${addDays(lastDate, 731)}`, HISTORY_PAGE);
   Object.assign(state, { subject, days, measurements, estimates, recommendations });
+  // δ of a day logged as kcal is computed in kg and kcal: read those days so when not in them
+  const si = named("weight_kg") === "weight_kg" && named("physical_activity_kcal") === "physical_activity_kcal";
+  const byPa = days.some((d) => fig(d, "physical_activity_kcal") !== null);
+  const inSi = (path) => listAll(`${path}?units=kg,kcal`, HISTORY_PAGE);
+  [state.siDays, state.siEstimates] = si || !byPa ? [days, estimates]
+    : await Promise.all([inSi(`${base}/days`), inSi(`${base}/estimates`)]);
   state.current = current.error ? null : current;
   state.currentError = current.error ?? null;
   state.reference = planReference(subject, points);
@@ -103,9 +115,9 @@ function renderHeader(page, state) {
   document.title = `${title} · bodycomp`;
   const b = plan.bounds;
   slot(page, "plan").textContent =
-    `Plan version ${plan.version}: ${OUTPUT_LABEL[plan.output]} to ${num(plan.target_kg, 1)} kg ` +
-    `by ${plan.target_date} (${plan.controller}); intake ${num(b.energy_intake_kcal.min, 0)}–` +
-    `${num(b.energy_intake_kcal.max, 0)} kcal/day, δ ${num(b.activity_delta.min, 1)}–` +
+    `Plan version ${plan.version}: ${OUTPUT_LABEL[plan.output]} to ${num(fig(plan, "target_kg"), 1)} ${massUnit()} ` +
+    `by ${plan.target_date} (${plan.controller}); intake ${num(fig(b, "energy_intake_kcal").min, 0)}–` +
+    `${num(fig(b, "energy_intake_kcal").max, 0)} ${energyUnit()}, δ ${num(b.activity_delta.min, 1)}–` +
     `${num(b.activity_delta.max, 1)}. Baseline ${subject.baseline.date}.`;
   const { lastLog, missingDays } = missingLogs(state.days, subject.baseline.date, todayIso());
   const stale = slot(page, "stale");
@@ -129,10 +141,10 @@ function renderBaseline(page, state) {
   const sources = baseline.sources ?? {};
   fillDefinitions(slot(page, "baseline"), [
     ["Date", baseline.date],
-    ["Weight", `${num(baseline.weight_kg, 1)} kg, measured`],
+    ["Weight", `${num(fig(baseline, "weight_kg"), 1)} ${massUnit()}, measured`],
     ...BASELINE_FIGURES.map(([key, label, id, digits, unit]) => {
-      const source = sources[key];
-      const text = `${num(baseline[key], digits)} ${unit}, ${sourceText(source, baseline.physical_activity_level)}`;
+      const source = sources[named(key)];
+      const text = `${num(fig(baseline, key), digits)} ${unitText(unit)}, ${sourceText(source, baseline.physical_activity_level)}`;
       return [label, el("span", { "data-source": source?.source ?? "measured" }, text), id];
     }),
   ]);
@@ -150,7 +162,7 @@ function renderHeld(page, state) {
     const button = el("button", { type: "button", "data-action": "confirm-dxa", "data-measurement": m.id }, "Confirm");
     button.addEventListener("click", () => confirmDxa(page, state, m, button));
     return el("p", { "data-held": m.id },
-      `DXA of ${m.date} (fat ${num(m.fat_mass_kg, 1)} kg) awaiting confirmation: ${m.status_reason ?? "held"}. `, button);
+      `DXA of ${m.date} (fat ${num(fig(m, "fat_mass_kg"), 1)} ${massUnit()}) awaiting confirmation: ${m.status_reason ?? "held"}. `, button);
   }));
 }
 
@@ -194,18 +206,18 @@ function renderRecommendation(page, state) {
       }
       const [what, side, key, end, digits, unit] = BOUND_TEXT[name] ?? [name, ""];
       // the value in force that day (the plan's bound narrowed by the daily-step rails)
-      const value = rec.bounds && key ? ` at ${num(rec.bounds[key][end], digits)} ${unit}`.trimEnd() : "";
+      const value = rec.bounds && key ? ` at ${num(fig(rec.bounds, key)[end], digits)} ${unitText(unit)}`.trimEnd() : "";
       return el("li", { "data-bound": name }, `${what}: ${side} bound active${value}`);
     }))
     : "none";
-  const planBounds = `intake ${num(bounds.energy_intake_kcal.min, 0)}–${num(bounds.energy_intake_kcal.max, 0)} kcal/day, ` +
+  const planBounds = `intake ${num(fig(bounds, "energy_intake_kcal").min, 0)}–${num(fig(bounds, "energy_intake_kcal").max, 0)} ${energyUnit()}, ` +
     `δ ${num(bounds.activity_delta.min, 1)}–${num(bounds.activity_delta.max, 1)}`;
   fillDefinitions(dl, [
     ["For", rec.date, "rec-date"],
-    ["Energy intake", `${num(rec.energy_intake_kcal, 0)} kcal/day` + (rec.intake_bias_kcal === null || rec.intake_bias_kcal === undefined ? ""
-      : ` as the subject will log it (the body needs ${num(rec.model_energy_intake_kcal, 0)}; estimated bias ${num(rec.intake_bias_kcal, 0)} kcal/day folded in)`), "rec-intake"],
-    ["Activity δ", `${num(rec.activity_delta, 2)} kcal/kg/day (${num(rec.physical_activity_kcal, 0)} kcal/day)`, "rec-activity"],
-    [`Plan output (${OUTPUT_LABEL[state.subject.plan.output]})`, `${num(rec.output_kg, 2)} kg, reference ${num(rec.reference_kg, 2)} kg`],
+    ["Energy intake", `${num(fig(rec, "energy_intake_kcal"), 0)} ${energyUnit()}` + (fig(rec, "intake_bias_kcal") === null || fig(rec, "intake_bias_kcal") === undefined ? ""
+      : ` as the subject will log it (the body needs ${num(fig(rec, "model_energy_intake_kcal"), 0)}; estimated bias ${num(fig(rec, "intake_bias_kcal"), 0)} ${energyUnit()} folded in)`), "rec-intake"],
+    ["Activity δ", `${num(rec.activity_delta, 2)} kcal/kg/day (${num(fig(rec, "physical_activity_kcal"), 0)} ${energyUnit()})`, "rec-activity"],
+    [`Plan output (${OUTPUT_LABEL[state.subject.plan.output]})`, `${num(fig(rec, "output_kg"), 2)} ${massUnit()}, reference ${num(fig(rec, "reference_kg"), 2)} ${massUnit()}`],
     ["Status", statusBadge(rec.status), "rec-status"],
     ["Active bounds", active, "rec-bounds"],
     ["Plan bounds", planBounds],
@@ -214,7 +226,7 @@ function renderRecommendation(page, state) {
 }
 
 /** " (90%: low–high unit)", or nothing for a row stored before intervals existed. */
-function interval(low, high, digits = 2, unit = "kg") {
+function interval(low, high, digits = 2, unit = massUnit()) {
   if (low === null || low === undefined || high === null || high === undefined) return "";
   return ` (90%: ${num(low, digits)}–${num(high, digits)} ${unit})`;
 }
@@ -228,12 +240,12 @@ function renderEstimate(page, state) {
   }
   fillDefinitions(dl, [
     ["Morning of", last.date, "est-date"],
-    ["Weight", `${num(last.weight_kg, 2)} kg` + (last.measured_weight_kg === null ? "" : ` (measured ${num(last.measured_weight_kg, 2)} kg)`), "est-weight"],
-    ["Fat mass", `${num(last.fat_mass_kg, 2)} kg` + interval(last.fat_mass_low_kg, last.fat_mass_high_kg), "est-fat"],
-    ["Lean mass", `${num(last.lean_mass_kg, 2)} kg` + interval(last.lean_mass_low_kg, last.lean_mass_high_kg), "est-lean"],
-    ["Extracellular fluid", `${num(last.ecf_kg, 2)} kg` + interval(last.ecf_low_kg, last.ecf_high_kg), "est-ecf"],
-    ["Intake bias", last.intake_bias_kcal === null || last.intake_bias_kcal === undefined ? "not estimated yet"
-      : `${num(last.intake_bias_kcal, 0)} kcal/day eaten beyond the log` + interval(last.intake_bias_low_kcal, last.intake_bias_high_kcal, 0, "kcal/day")
+    ["Weight", `${num(fig(last, "weight_kg"), 2)} ${massUnit()}` + (fig(last, "measured_weight_kg") === null ? "" : ` (measured ${num(fig(last, "measured_weight_kg"), 2)} ${massUnit()})`), "est-weight"],
+    ["Fat mass", `${num(fig(last, "fat_mass_kg"), 2)} ${massUnit()}` + interval(fig(last, "fat_mass_low_kg"), fig(last, "fat_mass_high_kg")), "est-fat"],
+    ["Lean mass", `${num(fig(last, "lean_mass_kg"), 2)} ${massUnit()}` + interval(fig(last, "lean_mass_low_kg"), fig(last, "lean_mass_high_kg")), "est-lean"],
+    ["Extracellular fluid", `${num(fig(last, "ecf_kg"), 2)} ${massUnit()}` + interval(fig(last, "ecf_low_kg"), fig(last, "ecf_high_kg")), "est-ecf"],
+    ["Intake bias", fig(last, "intake_bias_kcal") === null || fig(last, "intake_bias_kcal") === undefined ? "not estimated yet"
+      : `${num(fig(last, "intake_bias_kcal"), 0)} ${energyUnit()} eaten beyond the log` + interval(fig(last, "intake_bias_low_kcal"), fig(last, "intake_bias_high_kcal"), 0, energyUnit())
         + (last.adherence === null || last.adherence === undefined ? ""
           : `: the logs run about ${num(Math.abs(100 * (1 - last.adherence)), 0)}% ${last.adherence <= 1 ? "below" : "above"} what the weight implies`), "est-bias"],
     ["Adherence (14 days)", last.adherence === null || last.adherence === undefined ? "no days yet"
@@ -250,10 +262,10 @@ function compartmentChange(label, c) {
   if (!c) return null;
   const signed = (v) => `${v > 0 ? "+" : ""}${num(v, 2)}`;
   const verdict = c.verdict === "not_yet_detectable"
-    ? `not yet detectable (under the least significant change of ${num(c.least_significant_change_kg, 2)} kg)`
+    ? `not yet detectable (under the least significant change of ${num(fig(c, "least_significant_change_kg"), 2)} ${massUnit()})`
     : VERDICT_TEXT[c.verdict];
   return el("span", { "data-verdict": c.verdict },
-    `${label} ${signed(c.change_kg)} kg (90%: ${signed(c.low_kg)} to ${signed(c.high_kg)} kg), ${verdict}`);
+    `${label} ${signed(fig(c, "change_kg"))} ${massUnit()} (90%: ${signed(fig(c, "low_kg"))} to ${signed(fig(c, "high_kg"))} ${massUnit()}), ${verdict}`);
 }
 
 /** Beside the DXA points: the change since baseline and between the last two DXA results. */
@@ -288,9 +300,9 @@ function visibleFrom(state, lastX) {
 
 /** The band of an estimate field pair over the mornings that have it. */
 function bandOf(label, estimates, lowKey, highKey, color) {
-  const rows = estimates.filter((e) => e[lowKey] !== null && e[lowKey] !== undefined);
+  const rows = estimates.filter((e) => fig(e, lowKey) !== null && fig(e, lowKey) !== undefined);
   if (!rows.length) return [];
-  return band(label, rows.map((e) => point(e.date, e[lowKey])), rows.map((e) => point(e.date, e[highKey])), color);
+  return band(label, rows.map((e) => point(e.date, fig(e, lowKey))), rows.map((e) => point(e.date, fig(e, highKey))), color);
 }
 
 function renderCharts(page, state) {
@@ -308,66 +320,67 @@ function renderCharts(page, state) {
   const last = estimates[estimates.length - 1];
   const lastRef = ref[ref.length - 1];
 
-  const weighed = days.filter((d) => d.weight_kg !== null);
+  const weighed = days.filter((d) => fig(d, "weight_kg") !== null);
   const weightSets = [
-    line("Estimated weight", estimates.map((e) => point(e.date, e.weight_kg)), COLORS.estimated, { borderWidth: 1.5 }),
+    line("Estimated weight", estimates.map((e) => point(e.date, fig(e, "weight_kg"))), COLORS.estimated, { borderWidth: 1.5 }),
     ...bandOf("Weight", estimates, "weight_low_kg", "weight_high_kg", COLORS.estimated),
-    dots("Measured weight", weighed.map((d) => point(d.date, d.weight_kg)), COLORS.measured, { pointRadius: 3.5, backgroundColor: "rgba(17,24,39,0.35)", borderColor: COLORS.measured }),
+    dots("Measured weight", weighed.map((d) => point(d.date, fig(d, "weight_kg"))), COLORS.measured, { pointRadius: 3.5, backgroundColor: "rgba(17,24,39,0.35)", borderColor: COLORS.measured }),
   ];
   // the reference first, so it is drawn on top: its dashes stay visible on the estimate
   if (output === "body_mass") weightSets.unshift(refLine);
   const lastWeighed = weighed[weighed.length - 1];
   chartOf(page, "weight", weightSets, {
-    yTitle: "kg",
-    summary: (lastWeighed ? `Measured ${num(lastWeighed.weight_kg, 2)} kg on ${lastWeighed.date}. ` : "") +
-      (last ? `Estimated ${num(last.weight_kg, 2)} kg on ${last.date}. ` : "") +
-      (output === "body_mass" && lastRef ? `Reference ${num(lastRef.y, 2)} kg.` : ""),
+    yTitle: massUnit(),
+    summary: (lastWeighed ? `Measured ${num(fig(lastWeighed, "weight_kg"), 2)} ${massUnit()} on ${lastWeighed.date}. ` : "") +
+      (last ? `Estimated ${num(fig(last, "weight_kg"), 2)} ${massUnit()} on ${last.date}. ` : "") +
+      (output === "body_mass" && lastRef ? `Reference ${num(lastRef.y, 2)} ${massUnit()}.` : ""),
   });
 
-  const withLean = measurements.filter((m) => m.lean_mass_kg !== null);
+  const withLean = measurements.filter((m) => fig(m, "lean_mass_kg") !== null);
   const compSets = [
-    line("Fat mass (estimated)", estimates.map((e) => point(e.date, e.fat_mass_kg)), COLORS.fat),
-    line("Lean mass (estimated)", estimates.map((e) => point(e.date, e.lean_mass_kg)), COLORS.lean, { borderDash: [8, 3] }),
-    line("ECF (estimated)", estimates.map((e) => point(e.date, e.ecf_kg)), COLORS.ecf, { borderDash: [2, 2] }),
+    line("Fat mass (estimated)", estimates.map((e) => point(e.date, fig(e, "fat_mass_kg"))), COLORS.fat),
+    line("Lean mass (estimated)", estimates.map((e) => point(e.date, fig(e, "lean_mass_kg"))), COLORS.lean, { borderDash: [8, 3] }),
+    line("ECF (estimated)", estimates.map((e) => point(e.date, fig(e, "ecf_kg"))), COLORS.ecf, { borderDash: [2, 2] }),
     ...bandOf("Fat", estimates, "fat_mass_low_kg", "fat_mass_high_kg", COLORS.fat),
     ...bandOf("Lean", estimates, "lean_mass_low_kg", "lean_mass_high_kg", COLORS.lean),
     ...bandOf("ECF", estimates, "ecf_low_kg", "ecf_high_kg", COLORS.ecf),
-    dots("DXA fat mass", measurements.map((m) => point(m.date, m.fat_mass_kg)), COLORS.fat, { pointStyle: "rectRot", pointRadius: 7, borderColor: "#111827", borderWidth: 2 }),
+    dots("DXA fat mass", measurements.map((m) => point(m.date, fig(m, "fat_mass_kg"))), COLORS.fat, { pointStyle: "rectRot", pointRadius: 7, borderColor: "#111827", borderWidth: 2 }),
   ];
   if (withLean.length) {
-    compSets.push(dots("DXA lean mass", withLean.map((m) => point(m.date, m.lean_mass_kg)), COLORS.lean, { pointStyle: "rect", pointRadius: 6, borderColor: "#111827", borderWidth: 2 }));
+    compSets.push(dots("DXA lean mass", withLean.map((m) => point(m.date, fig(m, "lean_mass_kg"))), COLORS.lean, { pointStyle: "rect", pointRadius: 6, borderColor: "#111827", borderWidth: 2 }));
   }
   if (output === "fat_mass") compSets.unshift(refLine);
   const lastDxa = measurements[measurements.length - 1];
   chartOf(page, "composition", compSets, {
-    yTitle: "kg",
-    summary: (last ? `Latest estimate (${last.date}): fat ${num(last.fat_mass_kg, 2)} kg, lean ${num(last.lean_mass_kg, 2)} kg, ECF ${num(last.ecf_kg, 2)} kg. ` : "") +
-      (lastDxa ? `${measurements.length} DXA result(s), the latest ${num(lastDxa.fat_mass_kg, 2)} kg fat on ${lastDxa.date}.` : "No DXA result yet."),
+    yTitle: massUnit(),
+    summary: (last ? `Latest estimate (${last.date}): fat ${num(fig(last, "fat_mass_kg"), 2)} ${massUnit()}, lean ${num(fig(last, "lean_mass_kg"), 2)} ${massUnit()}, ECF ${num(fig(last, "ecf_kg"), 2)} ${massUnit()}. ` : "") +
+      (lastDxa ? `${measurements.length} DXA result(s), the latest ${num(fig(lastDxa, "fat_mass_kg"), 2)} ${massUnit()} fat on ${lastDxa.date}.` : "No DXA result yet."),
   });
 
   const recs = issued(state).filter((r) => dayNumber(r.date) >= from);
   const firstX = Math.max(dayNumber(subject.baseline.date), from);
   const lastX = Math.max(last ? dayNumber(last.date) : firstX, ...recs.map((r) => dayNumber(r.date)));
   const bounds = subject.plan.bounds;
-  const intakeLogged = days.filter((d) => d.energy_intake_kcal !== null);
+  const intakeLogged = days.filter((d) => fig(d, "energy_intake_kcal") !== null);
   const lastIntake = intakeLogged[intakeLogged.length - 1];
   const lastRec = recs[recs.length - 1];
   chartOf(page, "intake", [
-    line("Logged intake", intakeLogged.map((d) => point(d.date, d.energy_intake_kcal)), COLORS.logged),
-    dots("Recommended intake", recs.map((r) => point(r.date, r.energy_intake_kcal)), COLORS.recommended, { pointStyle: "triangle", pointRadius: 6 }),
-    ...boundLines("Plan intake", bounds.energy_intake_kcal, firstX, lastX),
+    line("Logged intake", intakeLogged.map((d) => point(d.date, fig(d, "energy_intake_kcal"))), COLORS.logged),
+    dots("Recommended intake", recs.map((r) => point(r.date, fig(r, "energy_intake_kcal"))), COLORS.recommended, { pointStyle: "triangle", pointRadius: 6 }),
+    ...boundLines("Plan intake", fig(bounds, "energy_intake_kcal"), firstX, lastX),
   ], {
-    yTitle: "kcal/day",
-    summary: (lastIntake ? `Logged ${num(lastIntake.energy_intake_kcal, 0)} kcal on ${lastIntake.date}. ` : "") +
-      (lastRec ? `Recommended ${num(lastRec.energy_intake_kcal, 0)} kcal for ${lastRec.date} (${recs.length} issued dates).` : ""),
+    yTitle: energyUnit(),
+    summary: (lastIntake ? `Logged ${num(fig(lastIntake, "energy_intake_kcal"), 0)} ${units().energy} on ${lastIntake.date}. ` : "") +
+      (lastRec ? `Recommended ${num(fig(lastRec, "energy_intake_kcal"), 0)} ${units().energy} for ${lastRec.date} (${recs.length} issued dates).` : ""),
   });
 
-  // a day logged in kcal is shown as δ with that morning's weight
-  const weightOn = new Map(estimates.map((e) => [e.date, e.measured_weight_kg ?? e.weight_kg]));
-  const activityLogged = days
+  // a day logged in kcal is shown as δ (kcal/kg/day) with that morning's weight, both read in
+  // kg and kcal (state.siDays, state.siEstimates: the subject's own days when it uses them)
+  const weightOn = new Map(state.siEstimates.map((e) => [e.date, e.measured_weight_kg ?? e.weight_kg]));  // in kg and kcal
+  const activityLogged = state.siDays
     .map((d) => {
       if (d.activity_delta !== null) return point(d.date, d.activity_delta);
-      if (d.physical_activity_kcal !== null && weightOn.has(d.date)) return point(d.date, d.physical_activity_kcal / weightOn.get(d.date));
+      if (d.physical_activity_kcal !== null && weightOn.has(d.date)) return point(d.date, d.physical_activity_kcal / weightOn.get(d.date));  // in kg and kcal
       return null;
     })
     .filter(Boolean);
@@ -389,7 +402,16 @@ function renderCharts(page, state) {
   });
 }
 
+/** The forms' fields and unit labels in the subject's units (the API takes either name). */
+function renderUnits(page) {
+  for (const input of page.querySelectorAll("input[data-si]")) input.name = named(input.dataset.si);
+  for (const label of page.querySelectorAll("[data-unit]")) {
+    label.textContent = label.dataset.unit === "mass" ? massUnit() : energyUnit();
+  }
+}
+
 function render(page, state) {
+  renderUnits(page);
   renderHeader(page, state);
   renderRecommendation(page, state);
   renderSafety(page, state);
@@ -427,7 +449,7 @@ function checkDate(input) {
 
 function wireDayForm(page, state) {
   const form = page.querySelector("#day-form");
-  const fields = ["weight_kg", "energy_intake_kcal", "activity_delta", "note"];
+  const fields = () => ["weight_kg", "energy_intake_kcal", "activity_delta", "note"].map((f) => named(f));
   form.addEventListener("submit", async (event) => {
     event.preventDefault();
     clearErrors(form);
@@ -438,19 +460,19 @@ function wireDayForm(page, state) {
       try {
         saved = await api(`/v1/subjects/${state.id}/days/${dateInput.value}`, {
           method: "PUT",
-          body: readFields(form, fields),
+          body: readFields(form, fields()),
         });
       } catch (error) {
         showProblem(form, error);
         return;
       }
-      for (const name of fields) form.elements.namedItem(name).value = "";
+      for (const name of fields()) form.elements.namedItem(name).value = "";
       await refresh(page, state);
       const est = saved.estimate;
       const rec = saved.recommendation;
       const message = `Saved ${saved.day.date}.` +
-        (est ? ` Estimate for ${est.date}: ${num(est.weight_kg, 2)} kg, fat ${num(est.fat_mass_kg, 2)} kg.` : "") +
-        (rec ? ` Next: ${num(rec.energy_intake_kcal, 0)} kcal/day, δ ${num(rec.activity_delta, 2)} for ${rec.date}.` : "");
+        (est ? ` Estimate for ${est.date}: ${num(fig(est, "weight_kg"), 2)} ${massUnit()}, fat ${num(fig(est, "fat_mass_kg"), 2)} ${massUnit()}.` : "") +
+        (rec ? ` Next: ${num(fig(rec, "energy_intake_kcal"), 0)} ${energyUnit()}, δ ${num(rec.activity_delta, 2)} for ${rec.date}.` : "");
       form.querySelector(".form-ok").textContent = message;
       announce(message);
     });
@@ -460,7 +482,7 @@ function wireDayForm(page, state) {
 function wireDxaForm(page, state) {
   const form = page.querySelector("#dxa-form");
   form.elements.namedItem("date").value = todayIso();
-  const fields = ["date", "fat_mass_kg", "lean_mass_kg"];
+  const fields = () => ["date", "fat_mass_kg", "lean_mass_kg"].map((f) => named(f));
   form.addEventListener("submit", async (event) => {
     event.preventDefault();
     clearErrors(form);
@@ -470,19 +492,19 @@ function wireDxaForm(page, state) {
       try {
         saved = await api(`/v1/subjects/${state.id}/measurements`, {
           method: "POST",
-          body: { method: "dxa", ...readFields(form, fields) },
+          body: { method: "dxa", ...readFields(form, fields()) },
           headers: { "Idempotency-Key": idempotencyKey() },
         });
       } catch (error) {
         showProblem(form, error);
         return;
       }
-      form.elements.namedItem("fat_mass_kg").value = "";
-      form.elements.namedItem("lean_mass_kg").value = "";
+      form.elements.namedItem(named("fat_mass_kg")).value = "";
+      form.elements.namedItem(named("lean_mass_kg")).value = "";
       await refresh(page, state);
       const message = saved.status === "held"
         ? `Saved the DXA result of ${saved.date} and held it: ${saved.status_reason}. The estimates do not use it until you confirm it (above).`
-        : `Saved the DXA result of ${saved.date}: fat ${num(saved.fat_mass_kg, 2)} kg. Estimates updated from that date.`;
+        : `Saved the DXA result of ${saved.date}: fat ${num(fig(saved, "fat_mass_kg"), 2)} ${massUnit()}. Estimates updated from that date.`;
       form.querySelector(".form-ok").textContent = message;
       announce(message);
     });

@@ -3,6 +3,7 @@ import { HISTORY_PAGE, api, eachLimited, listAll } from "./api.js";
 import { el, fromTemplate, slot, statusBadge } from "./dom.js";
 import { addDays, dxaText, num, plural, signed, todayIso } from "./format.js";
 import { OUTPUT_LABEL, summarize } from "./plan.js";
+import { massUnit } from "./units.js";
 
 const RECENT_DAYS = 60;
 
@@ -27,12 +28,13 @@ function fillRow(row, summary) {
       : [el("span", { className: "sub" }, "nothing")]),
   );
   const latest = summary.latestWeight;
+  const unit = massUnit(summary.units);
   weight.replaceChildren(
-    latest ? `${num(latest.weight_kg, 1)} kg` : "no weigh-in",
-    latest ? el("span", { className: "sub" }, ` on ${latest.date}`) : "",
+    latest !== null ? `${num(latest, 1)} ${unit}` : "no weigh-in",
+    latest !== null ? el("span", { className: "sub" }, ` on ${summary.latestWeightDate}`) : "",
   );
   distance.replaceChildren(
-    summary.distanceKg === null ? "—" : `${signed(summary.distanceKg, 2)} kg`,
+    summary.distance === null ? "—" : `${signed(summary.distance, 2)} ${unit}`,
     el("span", { className: "sub" }, ` ${OUTPUT_LABEL[summary.output]}`),
   );
   dxa.textContent = dxaText(summary.lastDxaDate, summary.daysSinceDxa);

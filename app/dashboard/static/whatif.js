@@ -5,10 +5,11 @@ import { COLORS, draw, line, renderTable } from "./charts.js";
 import { announce, fromTemplate, slot } from "./dom.js";
 import { dayNumber, num, signed } from "./format.js";
 import { busy, clearErrors, fieldValue, setFieldError, showProblem } from "./forms.js";
+import { energyUnit, fig, massUnit, named } from "./units.js";
 
 const PERIOD_FIELDS = [
   ["from_day", "from day"],
-  ["energy_intake_kcal", "intake (kcal/day)"],
+  ["energy_intake_kcal", () => `intake (${energyUnit()})`],
   ["activity_delta", "activity δ"],
 ];
 
@@ -17,10 +18,10 @@ function renumber(tbody) {
     for (const [name, label] of PERIOD_FIELDS) {
       const input = row.querySelector(`[data-field="${name}"]`);
       const error = input.nextElementSibling;
-      input.name = `schedule.${index}.${name}`;
+      input.name = `schedule.${index}.${named(name)}`;
       input.id = `fc-${index}-${name}`;
       error.id = `fc-${index}-${name}-error`;
-      input.setAttribute("aria-label", `Period ${index + 1}: ${label}`);
+      input.setAttribute("aria-label", `Period ${index + 1}: ${typeof label === "function" ? label() : label}`);
       input.setAttribute("aria-describedby", error.id);
     }
     row.querySelector('[data-action="remove-period"]').setAttribute("aria-label", `Remove period ${index + 1}`);
@@ -45,27 +46,27 @@ function summarize(result, state, hall) {
   const at = (series, i) => series[i];
   const parts = [
     `After ${n} days (${result.date[n]}):`,
-    `weight ${num(at(result.weight_kg, n), 1)} kg (${signed(result.weight_kg[n] - result.weight_kg[0], 1)}),`,
-    `fat ${num(result.fat_mass_kg[n], 1)} kg (${signed(result.fat_mass_kg[n] - result.fat_mass_kg[0], 1)}),`,
-    `lean ${num(result.lean_mass_kg[n], 1)} kg, ECF ${num(result.ecf_kg[n], 1)} kg.`,
+    `weight ${num(at(fig(result, "weight_kg"), n), 1)} ${massUnit()} (${signed(fig(result, "weight_kg")[n] - fig(result, "weight_kg")[0], 1)}),`,
+    `fat ${num(fig(result, "fat_mass_kg")[n], 1)} ${massUnit()} (${signed(fig(result, "fat_mass_kg")[n] - fig(result, "fat_mass_kg")[0], 1)}),`,
+    `lean ${num(fig(result, "lean_mass_kg")[n], 1)} ${massUnit()}, ECF ${num(fig(result, "ecf_kg")[n], 1)} ${massUnit()}.`,
   ];
   const ref = state.reference;
-  if (ref) parts.push(`The plan's reference then: ${num(ref.value(dayNumber(result.date[n]) - ref.baselineDay), 1)} kg.`);
-  if (result.energy_intake_kcal?.length) {
+  if (ref) parts.push(`The plan's reference then: ${num(ref.value(dayNumber(result.date[n]) - ref.baselineDay), 1)} ${massUnit()}.`);
+  if (fig(result, "energy_intake_kcal")?.length) {
     const mean = (xs) => xs.reduce((a, b) => a + b, 0) / xs.length;
-    parts.push(`Following the plan: mean intake ${num(mean(result.energy_intake_kcal), 0)} kcal/day, mean δ ${num(mean(result.activity_delta), 2)}.`);
+    parts.push(`Following the plan: mean intake ${num(mean(fig(result, "energy_intake_kcal")), 0)} ${energyUnit()}, mean δ ${num(mean(result.activity_delta), 2)}.`);
   }
   if (hall) {
-    const paperEnd = result.weight_kg[n];
-    const hallEnd = hall.weight_kg[hall.weight_kg.length - 1];
-    parts.push(`End weight: ${num(paperEnd, 1)} kg on the paper's model, ${num(hallEnd, 1)} kg on Hall's adult model (Hall − paper: ${signed(hallEnd - paperEnd, 2)} kg).`);
+    const paperEnd = fig(result, "weight_kg")[n];
+    const hallEnd = fig(hall, "weight_kg")[fig(hall, "weight_kg").length - 1];
+    parts.push(`End weight: ${num(paperEnd, 1)} ${massUnit()} on the paper's model, ${num(hallEnd, 1)} ${massUnit()} on Hall's adult model (Hall − paper: ${signed(hallEnd - paperEnd, 2)} ${massUnit()}).`);
   }
   return parts.join(" ");
 }
 
 function chartIn(section, name, datasets) {
   const figure = section.querySelector(`[data-chart="${name}"]`);
-  const chart = draw(figure.querySelector("canvas"), datasets, "kg");
+  const chart = draw(figure.querySelector("canvas"), datasets, massUnit());
   const details = figure.querySelector("details");
   const table = () => renderTable(slot(figure, "table"), chart);
   if (details.open) table();
@@ -87,15 +88,15 @@ function drawForecast(section, result, state, hall = null) {
     line(label, hallSeries(values), COLORS.hall, { borderWidth: 2.5, borderDash: [10, 4], pointStyle: "triangle" });
   chartIn(section, "forecast", [
     ...(refLine && onWeight ? [refLine] : []),
-    line(`Weight (${which})`, series(result.weight_kg), COLORS.estimated, { borderWidth: 2.5 }),
-    ...(hall ? [hallLine("Weight (Hall's model)", hall.weight_kg)] : []),
+    line(`Weight (${which})`, series(fig(result, "weight_kg")), COLORS.estimated, { borderWidth: 2.5 }),
+    ...(hall ? [hallLine("Weight (Hall's model)", fig(hall, "weight_kg"))] : []),
   ]);
   chartIn(section, "forecast-composition", [
     ...(refLine && !onWeight ? [refLine] : []),
-    line(`Fat mass (${which})`, series(result.fat_mass_kg), COLORS.fat),
-    ...(hall ? [hallLine("Fat mass (Hall's model)", hall.fat_mass_kg)] : []),
-    line(`Lean mass (${which})`, series(result.lean_mass_kg), COLORS.lean, { borderDash: [8, 3] }),
-    line(`ECF (${which})`, series(result.ecf_kg), COLORS.ecf, { borderDash: [2, 2] }),
+    line(`Fat mass (${which})`, series(fig(result, "fat_mass_kg")), COLORS.fat),
+    ...(hall ? [hallLine("Fat mass (Hall's model)", fig(hall, "fat_mass_kg"))] : []),
+    line(`Lean mass (${which})`, series(fig(result, "lean_mass_kg")), COLORS.lean, { borderDash: [8, 3] }),
+    line(`ECF (${which})`, series(fig(result, "ecf_kg")), COLORS.ecf, { borderDash: [2, 2] }),
   ]);
   const how = result.mode === "plan" ? "following the plan's recommendations" : "under the schedule";
   section.querySelector("#cap-forecast").textContent = `Forecast ${how}: body weight`;
@@ -115,7 +116,7 @@ export function setupWhatIf(page, state) {
   const rec = state.current;
   addPeriod(tbody, {
     from_day: "0",
-    energy_intake_kcal: rec ? String(Math.round(rec.energy_intake_kcal)) : "",
+    energy_intake_kcal: rec ? String(Math.round(fig(rec, "energy_intake_kcal"))) : "",
     activity_delta: rec ? String(Math.round(rec.activity_delta * 10) / 10) : "",
   });
   const mode = () => form.elements.namedItem("mode").value;
@@ -154,7 +155,7 @@ export function setupWhatIf(page, state) {
         const period = {};
         for (const [name] of PERIOD_FIELDS) {
           const value = fieldValue(row.querySelector(`[data-field="${name}"]`));
-          if (value !== undefined) period[name] = value;
+          if (value !== undefined) period[named(name)] = value;
         }
         return period;
       });
