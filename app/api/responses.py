@@ -1,17 +1,11 @@
-"""Responses the routes build themselves: a model serialised once, an idempotent replay."""
+"""Responses the routes build themselves: an idempotent replay (those with figures in units:
+app.api.units)."""
 
 from __future__ import annotations
 
-from fastapi.responses import JSONResponse, Response
-from pydantic import BaseModel
+from fastapi.responses import JSONResponse
 
 from app.services.idempotency import Replay
-
-
-def model_response(model: BaseModel, status_code: int = 200) -> Response:
-    """``model`` as its JSON response, serialised once (the route keeps ``response_model`` for
-    the docs; returning the model would have FastAPI validate it again)."""
-    return Response(model.model_dump_json(), status_code=status_code, media_type="application/json")
 
 
 def replay_response(replay: Replay) -> JSONResponse:

@@ -90,7 +90,8 @@ def units_response(
     headers: Mapping[str, str] | None = None,
 ) -> Response:
     """``model`` as its JSON response in ``units``, serialised once (the route keeps
-    ``response_model`` for the docs)."""
+    ``response_model`` for the docs; returning the model would have FastAPI validate it again,
+    in SI)."""
     body = model.model_dump_json(context=units_context(units))
     return Response(
         body, status_code=status_code, media_type="application/json", headers=dict(headers or {})

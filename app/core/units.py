@@ -16,6 +16,7 @@ pounds or kilojoules, with at most those decimals, reads back as it was sent.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -96,6 +97,7 @@ def suffix_decimals() -> tuple[tuple[str, int], ...]:
     return tuple((suffix, DECIMALS[_label(kind, unit)]) for kind, unit, suffix in _SUFFIXES)
 
 
+@functools.cache
 def parse_name(name: str) -> tuple[str, Kind, str] | None:
     """(stem, kind, unit) of a name with a unit suffix (``weight_lb`` -> weight, mass, lb);
     None for a name without one."""
@@ -118,6 +120,7 @@ def renamed(stem: str, kind: Kind, units: Units) -> str:
     return stem + _suffix(kind, _base_unit(kind, units))
 
 
+@functools.cache
 def si_name(name: str) -> tuple[str, Kind, Units] | None:
     """For a name in another unit than SI (``weight_lb``): its SI name, its kind and the units
     it was given in; None for an SI name or one without a unit."""
@@ -135,6 +138,22 @@ def _units_of(kind: Kind, unit: str) -> Units:
     if kind == "energy":
         return Units(energy="kJ") if unit == "kJ" else SI
     return Units(mass="lb") if unit == "lb" else SI
+
+
+@functools.cache
+def si_kind(name: str) -> Kind | None:
+    """The kind of a name in SI units (``weight_kg``: mass); None for any other name."""
+    parsed = parse_name(name)
+    return parsed[1] if parsed is not None and parsed[2] == _SI_UNIT[parsed[1]] else None
+
+
+@functools.cache
+def name_in(si: str, units: Units) -> str:
+    """The SI name ``si`` (``weight_kg``) in ``units`` (``weight_lb``)."""
+    parsed = parse_name(si)
+    if parsed is None or parsed[2] != _SI_UNIT[parsed[1]]:
+        raise ValueError(f"not a name in SI units: {si!r}")
+    return renamed(parsed[0], parsed[1], units)
 
 
 def other_names(si: str) -> dict[str, Units]:
@@ -171,8 +190,14 @@ def to_si(value: float, kind: Kind, units: Units) -> float:
 def shown(value: float, kind: Kind, units: Units) -> float:
     """An SI figure as it is shown in ``units``: rounded to the SI decimals, converted, then
     rounded to the decimals of ``units`` (never -0.0)."""
-    si = round(value, DECIMALS[SI.unit(kind)])
-    return round(from_si(si, kind, units), DECIMALS[units.unit(kind)]) + 0.0
+    si_places, per, places = _showing(kind, units)
+    return round(round(value, si_places) * per, places) + 0.0
+
+
+@functools.cache
+def _showing(kind: Kind, units: Units) -> tuple[int, float, int]:
+    """(SI decimals, one SI unit in ``units``, decimals in ``units``) of ``kind``."""
+    return DECIMALS[SI.unit(kind)], factor(kind, units), DECIMALS[units.unit(kind)]
 
 
 def limit_in(value: float, kind: Kind, units: Units, *, upper: bool) -> float:

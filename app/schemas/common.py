@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 from collections.abc import Mapping
 from datetime import date
-from typing import Annotated, Any, Generic, TypeVar
+from typing import Annotated, Any, Generic, TypeVar, get_args
 
 from pydantic import (
     AfterValidator,
@@ -177,7 +177,7 @@ class RoundedModel(BaseModel):
                     data[name] = rounded(name, value)
             units = units_of(info.context)
             if units is not None:
-                return in_units(data, units)
+                return _own_in_units(type(self), data, units)
         return data
 
 
@@ -207,19 +207,48 @@ def in_units(data: dict[str, Any], units: core_units.Units) -> dict[str, Any]:
     return {_name_in(k, units): _value_in(k, v, units, None) for k, v in data.items()}
 
 
+def _own_in_units(
+    model: type[BaseModel], data: dict[str, Any], units: core_units.Units
+) -> dict[str, Any]:
+    """A model's serialised fields in ``units``: its SI-named fields, and plain dicts that may
+    hold some; a nested model's fields were converted by its own serialiser (an unnamed one,
+    ``min`` of ``energy_intake_kcal``, is converted here with its parent)."""
+    own = _CONVERTED.get(model)
+    if own is None:
+        own = frozenset(
+            name
+            for name, info in model.model_fields.items()
+            if core_units.parse_name(name) is not None
+            or _may_nest_numbers(info.annotation)
+            or not _converts_itself(info.annotation)
+        )
+        _CONVERTED[model] = own
+    return {
+        _name_in(k, units): _value_in(k, v, units, None) if k in own else v for k, v in data.items()
+    }
+
+
+_CONVERTED: dict[type[BaseModel], frozenset[str]] = {}
+
+
+def _converts_itself(annotation: Any) -> bool:
+    """Every model in ``annotation`` (``list[X] | None``) converts its own fields (a
+    ``RoundedModel``); a plain ``BaseModel`` is walked by its parent instead."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return issubclass(annotation, RoundedModel)
+    return all(_converts_itself(arg) for arg in get_args(annotation))
+
+
 def _name_in(name: str, units: core_units.Units) -> str:
-    parsed = core_units.parse_name(name)
-    if parsed is None or core_units.si_name(name) is not None:
-        return name
-    return core_units.renamed(parsed[0], parsed[1], units)
+    kind = core_units.si_kind(name)
+    return name if kind is None else core_units.name_in(name, units)
 
 
 def _value_in(
     name: str, value: Any, units: core_units.Units, inherited: core_units.Kind | None
 ) -> Any:
-    parsed = core_units.parse_name(name)
     # a name in SI converts; one in other units is converted already; none: the parent's unit
-    kind = inherited if parsed is None else None if core_units.si_name(name) else parsed[1]
+    kind = core_units.si_kind(name) if core_units.parse_name(name) else inherited
     if isinstance(value, float | int) and not isinstance(value, bool):
         return value if kind is None else core_units.shown(float(value), kind, units)
     if isinstance(value, list):

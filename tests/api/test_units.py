@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import re
 from collections.abc import Iterator
 from datetime import date, timedelta
@@ -20,7 +21,10 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
+from pydantic import BaseModel
 
+from app.core.units import Units
+from app.schemas.common import ReadModel, units_context
 from tests.support import assert_problem, bearer, subject_payload
 
 KG_PER_LB = 0.45359237
@@ -591,3 +595,31 @@ def test_the_dashboard_reads_every_figure_by_its_name_in_the_subjects_units() ->
     assert '"_lb"' in units_js
     assert '"_kj"' in units_js
     assert "0.4535" not in units_js  # names, not factors: the API converts
+
+
+def test_a_new_figure_is_converted_by_its_name_wherever_it_sits() -> None:
+    """The mechanism is the name: a response model added later, a plain model inside it, a
+    dict of figures keyed by name (a reason's ``figures``) all convert with no code of their
+    own."""
+
+    class Reason(BaseModel):
+        code: str
+        figures: dict[str, float]
+        gap_kg: float
+
+    class Advice(ReadModel):
+        energy_intake_kcal: float
+        reasons: list[Reason]
+
+    advice = Advice(
+        energy_intake_kcal=3000.0,
+        reasons=[Reason(code="c", figures={"distance_kg": 2.0, "bias_kcal": 100.0}, gap_kg=1.0)],
+    )
+    shown = json.loads(advice.model_dump_json(context=units_context(Units("lb", "kJ"))))
+    assert shown == {
+        "energy_intake_kj": 12552.0,
+        "reasons": [
+            {"code": "c", "figures": {"distance_lb": 4.41, "bias_kj": 418.0}, "gap_lb": 2.2}
+        ],
+    }
+    assert json.loads(advice.model_dump_json())["reasons"][0]["figures"]["distance_kg"] == 2.0
