@@ -397,7 +397,10 @@ async def app_error_handler(request: Request, exc: Exception) -> JSONResponse:
                 field = extensions.get("field")
                 if isinstance(field, str):
                     extensions["field"] = str(named[0]["loc"][-1])
-                detail = _summarise(named) if isinstance(exc, ValidationProblem) else detail
+                if isinstance(exc, ValidationProblem):
+                    detail = _summarise(named)
+                elif (sent := _as_sent(errors[0].get("loc", []), body)) is not None:
+                    detail = _message_as_sent(detail, sent)
     return problem_response(
         request,
         type_=exc.type,
@@ -410,14 +413,15 @@ async def app_error_handler(request: Request, exc: Exception) -> JSONResponse:
 
 
 async def _json_body(request: Request) -> Any:
-    """The request's JSON body when it may name figures in other units (read once by the
-    route already: cached), else None."""
-    if request.method not in ("POST", "PUT", "PATCH"):
+    """The request's JSON body when the route read it (Starlette keeps it on the request) and
+    it may name figures in other units, else None. Never read from the client here: a body
+    nobody read yet could keep the handler waiting on a slow client."""
+    raw = getattr(request, "_body", None)
+    if not isinstance(raw, bytes) or not _may_name_units(raw):
         return None
     try:
-        raw = await request.body()
-        return json.loads(raw) if _may_name_units(raw) else None
-    except (RuntimeError, ValueError):
+        return json.loads(raw)
+    except ValueError:
         return None
 
 

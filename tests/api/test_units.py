@@ -623,3 +623,19 @@ def test_a_new_figure_is_converted_by_its_name_wherever_it_sits() -> None:
         ],
     }
     assert json.loads(advice.model_dump_json())["reasons"][0]["figures"]["distance_kg"] == 2.0
+
+
+def test_a_plan_too_fast_in_lb_is_refused_in_lb(client: TestClient, clinician_token: str) -> None:
+    """The core's refusal (a rate above the safe limit) is told in the pounds the plan used."""
+    payload = subject_payload()
+    plan = payload["plan"]
+    del plan["target_kg"]
+    plan["target_lb"] = 150.0
+    plan["target_date"] = _day(payload, 40)
+    response = client.post("/v1/subjects", json=payload, headers=bearer(clinician_token))
+    problem = assert_problem(response, 422, "/problems/invalid-plan")
+    error = problem["errors"][0]
+    assert error["loc"] == ["body", "plan", "target_date"]
+    assert "lb/week" in error["msg"], error
+    assert " kg" not in error["msg"], error
+    assert " kg" not in problem["detail"], problem
