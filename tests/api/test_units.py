@@ -559,6 +559,24 @@ def test_a_stateless_forecast_in_lb_and_kj(client: TestClient, clinician_token: 
     assert "44.1 lb" in problem["errors"][0]["msg"]
 
 
+def test_every_route_answering_figures_takes_units(client: TestClient) -> None:
+    """A route whose answer holds a figure named with a unit (JSON, CSV or a FHIR Bundle)
+    takes the ``units`` parameter: a new route cannot answer in SI only."""
+    document = client.get("/openapi.json").json()
+    checked, missing = 0, []
+    for path, operations in document["paths"].items():
+        for method, operation in operations.items():
+            names = _schema_names({"components": document["components"], "paths": {
+                path: {method: operation}}})  # fmt: skip
+            if not names and not path.endswith("/fhir"):
+                continue
+            checked += 1
+            if "units" not in {p["name"] for p in operation.get("parameters", [])}:
+                missing.append(f"{method.upper()} {path}")
+    assert not missing, missing
+    assert checked >= 20, checked
+
+
 def test_openapi_documents_both_names_of_every_figure(client: TestClient) -> None:
     document = client.get("/openapi.json").json()
     schemas = document["components"]["schemas"]
