@@ -203,7 +203,8 @@ def in_units(data: dict[str, Any], units: core_units.Units) -> dict[str, Any]:
     SI unit renamed (``weight_kg`` -> ``weight_lb``) and converted (app.core.units.shown),
     nested objects and lists too; an unnamed member (``min``) takes its parent's unit. Members
     already in other units, or in none, are left as they are, so a tree converted once is
-    not converted again. Used by every response, replay and CSV export in other units."""
+    not converted again. Used on stored answers (an idempotent replay) and CSV headers; a
+    model converts itself when serialised with :func:`units_context`."""
     return {_name_in(k, units): _value_in(k, v, units, None) for k, v in data.items()}
 
 
