@@ -1,7 +1,7 @@
 """A plan's cadence: daily or weekly advice.
 
 Revision ID: 0020
-Revises: 0017
+Revises: 0019
 Create Date: 2026-12-29
 
 Issue 32, item 2 (decision 0038): ``plans.cadence`` (``daily``, the default every existing plan
@@ -16,7 +16,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision: str = "0020"
-down_revision: str | None = "0017"
+down_revision: str | None = "0019"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
@@ -28,7 +28,8 @@ def upgrade() -> None:
         batch.create_check_constraint("ck_plans_cadence", "cadence IN ('daily', 'weekly')")
         batch.create_check_constraint(
             "ck_plans_maintenance_band_kg",
-            "maintenance_band_kg IS NULL OR (maintenance_band_kg > 0 AND maintenance_band_kg <= 10)",
+            "maintenance_band_kg IS NULL"
+            " OR (maintenance_band_kg > 0 AND maintenance_band_kg <= 10)",
         )
 
 

@@ -9,17 +9,11 @@ kJ (1 kcal = 4.184 kJ, to the nearest 10 kcal or 50 kJ), per day unless a week i
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
-from typing import Literal
 
 from app.core.reasons import WEEK_DAYS, Reason
+from app.core.units import KG_PER_LB, KJ_PER_KCAL, Units
 from app.core.vocabulary import ReasonCode
 
-MassUnit = Literal["kg", "lb"]
-EnergyUnit = Literal["kcal", "kJ"]
-
-KG_PER_LB = 0.45359237
-KJ_PER_KCAL = 4.184
 # the step each unit is rounded to in a sentence
 _ENERGY_STEP: dict[str, float] = {"kcal": 10.0, "kJ": 50.0}
 _MASS_DECIMALS = 1
@@ -31,23 +25,17 @@ ON_PATH_KG = 0.05
 MAX_SENTENCES = 2
 
 
-@dataclass(frozen=True, slots=True)
-class Units:
-    """The units of the sentences: mass ``kg`` | ``lb``, energy ``kcal`` | ``kJ``."""
+def mass_text(units: Units, kg: float) -> str:
+    """``kg`` (a magnitude) in the mass unit, one decimal: "1.2 kg", "2.6 lb"."""
+    value = abs(kg) if units.mass == "kg" else abs(kg) / KG_PER_LB
+    return f"{value:,.{_MASS_DECIMALS}f} {units.mass}"
 
-    mass: MassUnit = "kg"
-    energy: EnergyUnit = "kcal"
 
-    def mass_text(self, kg: float) -> str:
-        """``kg`` (a magnitude) in the mass unit, one decimal: "1.2 kg", "2.6 lb"."""
-        value = abs(kg) if self.mass == "kg" else abs(kg) / KG_PER_LB
-        return f"{value:,.{_MASS_DECIMALS}f} {self.mass}"
-
-    def energy_text(self, kcal: float) -> str:
-        """``kcal`` (a magnitude) in the energy unit, rounded to its step: "2,450 kcal"."""
-        value = abs(kcal) if self.energy == "kcal" else abs(kcal) * KJ_PER_KCAL
-        step = _ENERGY_STEP[self.energy]
-        return f"{round(value / step) * step:,.0f} {self.energy}"
+def energy_text(units: Units, kcal: float) -> str:
+    """``kcal`` (a magnitude) in the energy unit, rounded to its step: "2,450 kcal"."""
+    value = abs(kcal) if units.energy == "kcal" else abs(kcal) * KJ_PER_KCAL
+    step = _ENERGY_STEP[units.energy]
+    return f"{round(value / step) * step:,.0f} {units.energy}"
 
 
 def _days(n: float) -> str:
@@ -80,7 +68,7 @@ def _saturated(f: Mapping[str, float], u: Units) -> str:
         return "The limits hold the advice back from the pace of your plan."
     return (
         f"The limits hold the advice back, so you may drift from your plan by "
-        f"{u.mass_text(weekly)} a week."
+        f"{mass_text(u, weekly)} a week."
     )
 
 
@@ -88,7 +76,7 @@ def _intake_bound(side: str) -> Template:
     def say(f: Mapping[str, float], u: Units) -> str:
         return (
             f"Intake stays at the {side} end allowed today, "
-            f"{u.energy_text(f['energy_intake_kcal'])} a day."
+            f"{energy_text(u, f['energy_intake_kcal'])} a day."
         )
 
     return say
@@ -98,7 +86,7 @@ def _activity_bound(side: str) -> Template:
     def say(f: Mapping[str, float], u: Units) -> str:
         return (
             f"Activity stays at the {side} end allowed today, about "
-            f"{u.energy_text(f['physical_activity_kcal'])} a day."
+            f"{energy_text(u, f['physical_activity_kcal'])} a day."
         )
 
     return say
@@ -107,13 +95,13 @@ def _activity_bound(side: str) -> Template:
 def _floor(f: Mapping[str, float], u: Units) -> str:
     return (
         f"Intake is kept at or above the safe minimum of "
-        f"{u.energy_text(f['clinical_floor_kcal'])} a day."
+        f"{energy_text(u, f['clinical_floor_kcal'])} a day."
     )
 
 
 def _weekly(f: Mapping[str, float], u: Units) -> str:
     return (
-        f"Weight loss is capped at {u.mass_text(f['max_weekly_loss_kg'])} a week to keep it safe."
+        f"Weight loss is capped at {mass_text(u, f['max_weekly_loss_kg'])} a week to keep it safe."
     )
 
 
@@ -127,11 +115,11 @@ def _correction(f: Mapping[str, float], u: Units) -> str | None:
         return None
     if bias > 0:
         return (
-            f"Your log seems to miss about {u.energy_text(bias)} a day, so the target you "
+            f"Your log seems to miss about {energy_text(u, bias)} a day, so the target you "
             "log is set lower."
         )
     return (
-        f"You seem to log about {u.energy_text(bias)} a day more than you eat, so the "
+        f"You seem to log about {energy_text(u, bias)} a day more than you eat, so the "
         "target you log is set higher."
     )
 
@@ -142,13 +130,13 @@ def _distance(what: str) -> Template:
         if abs(d) < ON_PATH_KG:
             return f"{what} on the path of your plan today."
         side = "above" if d > 0 else "below"
-        return f"{what} {u.mass_text(d)} {side} your plan today."
+        return f"{what} {mass_text(u, d)} {side} your plan today."
 
     return say
 
 
 def _expenditure(f: Mapping[str, float], u: Units) -> str:
-    return f"Your body uses about {u.energy_text(f['expenditure_kcal'])} a day."
+    return f"Your body uses about {energy_text(u, f['expenditure_kcal'])} a day."
 
 
 def _fluid(f: Mapping[str, float], u: Units) -> str:

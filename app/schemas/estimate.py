@@ -7,10 +7,11 @@ from datetime import date, datetime
 from datetime import date as Day
 from typing import Literal
 
-from pydantic import ConfigDict, Field
+from pydantic import ConfigDict, Field, SerializationInfo, field_serializer
 
+from app.core import explanation, reasons
 from app.core.vocabulary import Controller, ReasonCode, Status
-from app.schemas.common import ReadModel
+from app.schemas.common import ReadModel, units_of
 
 WeightFlag = Literal["suspected_fluid_shift", "suspected_wrong_person"]
 
@@ -297,10 +298,20 @@ class RecommendationRead(ReadModel):
     explanation: str = Field(
         "",
         description="One or two plain sentences made from reasons when the record is read "
-        "(never stored), in kg and kcal: what held the advice back first, what it rests on "
-        "last. Empty when the record has no reasons.",
+        "(never stored), in the response's units (`units`, else the subject's preferred "
+        "units): what held the advice back first, what it rests on last. Empty when the "
+        "record has no reasons.",
     )
     issued_at: datetime
+
+    @field_serializer("explanation")
+    def _in_units(self, text: str, info: SerializationInfo) -> str:
+        # the sentences are made again in the response's units (the figures convert by name)
+        shown = units_of(info.context)
+        if shown is None or not self.reasons:
+            return text
+        stored = tuple(reasons.Reason(r.code, r.figures) for r in self.reasons)
+        return explanation.explain(stored, shown)
 
 
 class ReferencePoint(ReadModel):

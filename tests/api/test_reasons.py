@@ -20,7 +20,6 @@ from app.core import explanation, reasons
 from app.core.vocabulary import REASON_CODES
 from app.db import models
 from app.schemas.estimate import RecommendationRead
-from app.services import recommending
 from tests.support import bearer, subject_payload
 
 
@@ -249,11 +248,16 @@ def test_the_schema_documents_the_reasons_and_its_example_is_generated() -> None
 def test_the_explanation_is_made_in_the_units_asked(
     client: TestClient, clinician_token: str
 ) -> None:
-    _, body = _logged(client, clinician_token)
-    rec = RecommendationRead.model_validate(body["recommendation"])
-    bias = _figures(body["recommendation"], "intake_correction")["intake_bias_kcal"]
-    in_kj = recommending.explained(rec, explanation.Units("lb", "kJ"))
-    assert in_kj.reasons == rec.reasons
-    assert f"{round(bias * 4.184 / 50) * 50:,.0f} kJ" in in_kj.explanation
-    assert "kcal" not in in_kj.explanation
-    assert recommending.explained(rec, explanation.Units()).explanation == rec.explanation
+    subject, body = _logged(client, clinician_token)
+    rec = body["recommendation"]
+    bias = _figures(rec, "intake_correction")["intake_bias_kcal"]
+    url = f"/v1/subjects/{subject['id']}/recommendation"
+    got = client.get(url, params={"units": "lb,kJ"}, headers=bearer(clinician_token)).json()
+    assert [r["code"] for r in got["reasons"]] == _codes(rec)
+    assert f"{round(bias * 4.184 / 50) * 50:,.0f} kJ" in got["explanation"]
+    assert "kcal" not in got["explanation"]
+    # the figures behind the sentences are named in the units asked too
+    figures = next(r["figures"] for r in got["reasons"] if r["code"] == "intake_correction")
+    assert "intake_bias_kj" in figures
+    si = client.get(url, headers=bearer(clinician_token)).json()
+    assert si["explanation"] == rec["explanation"]
