@@ -413,7 +413,8 @@ function renderCharts(page, state) {
   });
 }
 
-/** The forms' fields and unit labels in the subject's units (the API takes either name). */
+/** The forms' fields and unit labels in the subject's units (the API takes either name); the
+ * what-if schedule names its own rows (whatif.js). */
 function renderUnits(page) {
   for (const input of page.querySelectorAll("input[data-si]")) input.name = named(input.dataset.si);
   for (const label of page.querySelectorAll("[data-unit]")) {
