@@ -255,6 +255,45 @@ def _create_token(args: argparse.Namespace) -> int:
     return 0
 
 
+def _deliver(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from app.db import migrations
+    from app.db.session import build_engine, build_sessionmaker
+    from app.services import delivery, webhooks
+
+    settings = _settings()
+    crypt = webhooks.cipher(settings.webhook_key)
+    if crypt is None:
+        raise CliError("APP_WEBHOOK_KEY is unset: no endpoint's secret can be read to sign")
+    logging.basicConfig(level=settings.log_level.upper(), format="%(message)s")
+    url = settings.database_url
+    with _database(url):
+        if args.migrate:
+            migrations.upgrade_head(url)
+        engine = build_engine(url, pool_size=2, max_overflow=0)
+        deliverer = delivery.Deliverer(
+            build_sessionmaker(engine), crypt, delivery.Policy.of(settings)
+        )
+        try:
+            if args.once:
+                sent = 0
+                while claimed := deliverer.round():
+                    sent += claimed
+                print(f"webhooks: {sent} tried", file=sys.stderr)
+                return 0
+            stop = threading.Event()
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                signal.signal(sig, lambda *_: stop.set())
+            print("webhooks: delivering (SIGTERM or Ctrl-C stops)", file=sys.stderr, flush=True)
+            deliverer.run(stop)
+        finally:
+            deliverer.close()
+            engine.dispose()
+    return 0
+
+
 def _since(text: str) -> datetime:
     """An argparse ``type``: a date (midnight UTC) or a timestamp with a zone offset."""
     try:
@@ -434,6 +473,24 @@ def _add_service_commands(sub: argparse._SubParsersAction[argparse.ArgumentParse
 
     migrate = sub.add_parser("migrate", help="apply database migrations (alembic upgrade head)")
     migrate.set_defaults(func=_migrate)
+
+    deliver = sub.add_parser(
+        "deliver",
+        help="send the webhook deliveries that are due, signed, retried with backoff, until "
+        "stopped (several may run at once, beside or inside 'bodycomp serve')",
+        description="Claims due webhook deliveries with a lease (APP_WEBHOOK_LEASE_S), sends "
+        "them signed (Standard Webhooks) and records the outcome: a 2xx delivers, anything "
+        "else is retried after APP_WEBHOOK_BACKOFF_S doubled per try and dead after "
+        "APP_WEBHOOK_MAX_ATTEMPTS. Needs APP_WEBHOOK_KEY.",
+    )
+    deliver.add_argument("--once", action="store_true", help="send what is due now, then exit")
+    deliver.add_argument(
+        "--no-migrate",
+        dest="migrate",
+        action="store_false",
+        help="do not apply migrations first",
+    )
+    deliver.set_defaults(func=_deliver)
 
     token = sub.add_parser(
         "create-token", help="create an admin or clinician (if needed) and print a new token"

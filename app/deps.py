@@ -191,7 +191,15 @@ async def get_clinician(principal: PrincipalDep) -> Principal:
     return principal
 
 
+async def get_staff(principal: PrincipalDep) -> Principal:
+    """An admin or a clinician (not a device)."""
+    if principal.role not in ("admin", "clinician"):
+        raise Forbidden("Only an admin or a clinician may do this.")
+    return principal
+
+
 AdminDep = Annotated[Principal, Depends(get_admin)]
+StaffDep = Annotated[Principal, Depends(get_staff)]
 ClinicianDep = Annotated[Principal, Depends(get_clinician)]
 SubjectId = Annotated[uuid.UUID, Path(description="The subject's id")]
 

@@ -174,6 +174,14 @@ class NotReady(AppError):
     status = 503
 
 
+class WebhooksOff(AppError):
+    """No ``APP_WEBHOOK_KEY``: no endpoint can be registered (its secret cannot be stored)."""
+
+    type = "/problems/webhooks-not-configured"
+    title = "Webhooks are not configured"
+    status = 503
+
+
 class InsufficientStorage(AppError):
     type = "/problems/insufficient-storage"
     title = "Insufficient storage"

@@ -4,7 +4,9 @@ problem handlers. Nothing heavy happens at import time."""
 from __future__ import annotations
 
 import gc
-from collections.abc import AsyncIterator
+import logging
+import threading
+from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from typing import Any
 
@@ -27,6 +29,7 @@ from app.api.routes import (
     recommendations,
     subjects,
     tokens,
+    webhooks,
 )
 from app.core import intake_bias, observer
 from app.core.allocation import Allocator
@@ -50,6 +53,8 @@ from app.middleware import (
 from app.schemas.problem import Problem
 from app.settings import Settings, get_settings
 from app.turns import Turns
+
+logger = logging.getLogger("bodycomp.webhooks")
 
 API_DESCRIPTION = f"""Decision support for steering body weight and body composition.
 
@@ -106,11 +111,42 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     observer.warm_up()
     intake_bias.warm_up()
     freeze_startup_heap()
+    stop_delivering = start_delivery_worker(settings, app.state.sessionmaker)
     try:
         yield
     finally:
+        stop_delivering()
         gc.unfreeze()
         engine.dispose()
+
+
+def start_delivery_worker(settings: Settings, sessionmaker: Any) -> Callable[[], None]:
+    """With ``APP_WEBHOOK_WORKER``, the webhook delivery worker in a thread of this process
+    (app.services.delivery); what stops it. Without ``APP_WEBHOOK_KEY`` nothing can be
+    signed: a warning, and no worker."""
+    if not settings.webhook_worker:
+        return lambda: None
+    from app.services import delivery
+    from app.services import webhooks as webhook_service
+
+    crypt = webhook_service.cipher(settings.webhook_key)
+    if crypt is None:
+        logger.warning("APP_WEBHOOK_WORKER is on but APP_WEBHOOK_KEY is unset: no deliveries")
+        return lambda: None
+    policy = delivery.Policy.of(settings)
+    deliverer = delivery.Deliverer(sessionmaker, crypt, policy)
+    stop = threading.Event()
+    thread = threading.Thread(
+        target=deliverer.run, args=(stop,), name="webhook-delivery", daemon=True
+    )
+    thread.start()
+
+    def stop_worker() -> None:
+        stop.set()
+        thread.join(timeout=3 * policy.timeout_s + 1)
+        deliverer.close()
+
+    return stop_worker
 
 
 def freeze_startup_heap() -> None:
@@ -168,6 +204,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     ):
         app.include_router(module.router)
     app.include_router(tokens.router)
+    app.include_router(webhooks.router)
     app.include_router(dashboard.router)
     app.include_router(pages.router)
     app.include_router(metrics.router)

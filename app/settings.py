@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import base64
 from functools import lru_cache
 from typing import Literal
 
-from pydantic import AliasChoices, Field, SecretStr
+from pydantic import AliasChoices, Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -68,6 +69,52 @@ class Settings(BaseSettings):
     # change and LSC); a request may name its own (?fat_precision_kg=, ?lean_precision_kg=)
     dxa_fat_precision_kg: float = Field(default=0.45, gt=0, le=5)
     dxa_lean_precision_kg: float = Field(default=0.55, gt=0, le=5)
+    # Webhooks (decision on webhooks). The key(s) that encrypt the endpoints' signing secrets
+    # at rest: a Fernet key (`python -c "from cryptography.fernet import Fernet;
+    # print(Fernet.generate_key().decode())"`), or several separated by commas, the first
+    # encrypting and every one decrypting (to rotate). Unset: registering an endpoint answers
+    # 503 and nothing is sent; every other route is as without webhooks.
+    webhook_key: SecretStr | None = None
+    # run the delivery worker inside `bodycomp serve` (one thread per worker process; safe with
+    # several replicas), as `bodycomp deliver` does on its own
+    webhook_worker: bool = False
+    # one try's HTTP deadline (connect, send, each wait for the answer); a claimed row's lease,
+    # after which another worker takes it again (longer than a try); tries before a delivery
+    # is dead; the wait before the second try, doubled after each failure up to the longest
+    webhook_timeout_s: float = Field(default=5.0, gt=0, le=60)
+    webhook_lease_s: float = Field(default=60.0, gt=0, le=3600)
+    webhook_max_attempts: int = Field(default=8, ge=1, le=30)
+    webhook_backoff_s: float = Field(default=30.0, gt=0, le=86_400)
+    webhook_backoff_max_s: float = Field(default=6 * 3600.0, gt=0, le=7 * 86_400)
+    # how often an idle worker looks for due deliveries, and how many it claims at once
+    webhook_poll_s: float = Field(default=2.0, gt=0, le=600)
+    webhook_batch: int = Field(default=10, ge=1, le=100)
+
+    @field_validator("webhook_key")
+    @classmethod
+    def _fernet_keys(cls, value: SecretStr | None) -> SecretStr | None:
+        """Each comma-separated key is a Fernet key (32 url-safe base64-encoded bytes)."""
+        if value is None:
+            return None
+        keys = [k.strip() for k in value.get_secret_value().split(",") if k.strip()]
+        if not keys:
+            raise ValueError("names no key")
+        for key in keys:
+            try:
+                raw = base64.urlsafe_b64decode(key.encode("ascii"))
+            except (ValueError, UnicodeEncodeError):
+                raw = b""
+            if len(raw) != 32:
+                raise ValueError("each key must be 32 url-safe base64-encoded bytes (a Fernet key)")
+        return value
+
+    @model_validator(mode="after")
+    def _lease_outlasts_a_try(self) -> Settings:
+        if self.webhook_lease_s <= 3 * self.webhook_timeout_s:
+            raise ValueError(
+                "webhook_lease_s must exceed 3 x webhook_timeout_s (connect, send, answer)"
+            )
+        return self
 
 
 @lru_cache

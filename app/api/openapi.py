@@ -197,6 +197,8 @@ TAGS: list[dict[str, str]] = [
     {"name": "fhir", "description": "HL7 FHIR R4: a subject's Observations out, weights and "
      "body-fat masses in"},
     {"name": "auth", "description": "Principals and bearer tokens"},
+    {"name": "webhooks", "description": "Signed event deliveries (Standard Webhooks) to "
+     "registered endpoints, retried, replayable"},
     {"name": "health", "description": "Liveness, readiness and metrics"},
 ]  # fmt: skip
 

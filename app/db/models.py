@@ -412,3 +412,60 @@ class AuditEntry(Base):
     subject_id: Mapped[uuid.UUID | None] = mapped_column(ForeignKey("subjects.id"), index=True)
     at: Mapped[datetime] = mapped_column(default=utcnow)
     detail: Mapped[dict[str, Any]] = mapped_column(JSON)
+
+
+# what a delivery is (decision on webhooks): due to be sent (again), sent with a 2xx, or dead
+# after its last try (an admin or the endpoint's owner may replay it)
+DELIVERY_STATES = ("pending", "delivered", "dead")
+
+
+class WebhookEndpoint(Base):
+    """A URL that hears events: an admin's hears every subject's, a clinician's those of the
+    subjects it owns. The signing secret is stored encrypted (app.services.webhooks)."""
+
+    __tablename__ = "webhook_endpoints"
+
+    id: Mapped[uuid.UUID] = mapped_column(primary_key=True, default=uuid.uuid4)
+    owner_id: Mapped[uuid.UUID] = mapped_column(
+        ForeignKey("principals.id", ondelete="CASCADE"), index=True
+    )
+    url: Mapped[str] = mapped_column(String(2000))
+    # event type names (app.schemas.webhook.EVENT_TYPES); no CHECK, so a new type needs no
+    # migration
+    event_types: Mapped[list[str]] = mapped_column(JSON)
+    secret_encrypted: Mapped[str] = mapped_column(String(400))
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class WebhookDelivery(Base):
+    """One event for one endpoint: the transactional outbox, written in the transaction of the
+    event. ``event_id`` is the event's (the ``webhook-id``), the same for every endpoint and
+    every try. A claim pushes ``next_attempt_at`` ahead by the lease and sets ``claim``: a
+    replica that dies mid-send leaves the row due again once the lease is over."""
+
+    __tablename__ = "webhook_deliveries"
+    __table_args__ = (
+        UniqueConstraint("endpoint_id", "event_id"),
+        CheckConstraint(_one_of("state", DELIVERY_STATES), name="state"),
+        CheckConstraint("attempts >= 0", name="attempts"),
+        Index("ix_webhook_deliveries_state_next_attempt_at", "state", "next_attempt_at"),
+    )
+
+    id: Mapped[uuid.UUID] = mapped_column(primary_key=True, default=uuid.uuid4)
+    event_id: Mapped[str] = mapped_column(String(64))
+    # no index of its own: the unique key leads with it
+    endpoint_id: Mapped[uuid.UUID] = mapped_column(
+        ForeignKey("webhook_endpoints.id", ondelete="CASCADE")
+    )
+    subject_id: Mapped[uuid.UUID | None] = mapped_column(ForeignKey("subjects.id"), index=True)
+    event_type: Mapped[str] = mapped_column(String(64))
+    # the body as sent: {"type", "timestamp", "data"}
+    payload: Mapped[dict[str, Any]] = mapped_column(JSON)
+    state: Mapped[str] = mapped_column(String(16), default="pending")
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    next_attempt_at: Mapped[datetime] = mapped_column(default=utcnow)
+    claim: Mapped[uuid.UUID | None]
+    last_status_code: Mapped[int | None] = mapped_column(Integer)
+    last_error: Mapped[str | None] = mapped_column(String(300))
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    delivered_at: Mapped[datetime | None]

@@ -34,7 +34,7 @@ from app.core.parameters import Baseline, ModelParameters, ObserverGains
 from app.core.trajectory import CubicReference
 from app.db import models, repository
 from app.db.base import utcnow
-from app.services import instruments
+from app.services import instruments, webhooks
 from app.settings import Settings, get_settings
 
 MODEL_VERSION = "bodycomp-core/1"
@@ -1157,7 +1157,12 @@ def issue(
         assert issued is not None
         return recommendation_dict(issued)
     instruments.current().issued(values["status"])
-    return _recommendation_view({**values, "version": version})
+    view = _recommendation_view({**values, "version": version})
+    webhooks.enqueue(session, subject, "recommendation.issued", {
+        "recommendation_id": view["id"], "date": view["date"], "version": version,
+        "status": values["status"],
+    })  # fmt: skip
+    return view
 
 
 def _bounds_dict(limits: tuple[float, float, float, float]) -> dict[str, dict[str, float]]:

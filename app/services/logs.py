@@ -36,7 +36,7 @@ from app.schemas.day import (
 from app.schemas.estimate import EstimateRead, RecommendationRead
 from app.schemas.fhir import ObservationImport, ObservationImportResponse
 from app.schemas.measurement import MeasurementCreate, MeasurementRead
-from app.services import estimation, gating, idempotency, subjects
+from app.services import estimation, gating, idempotency, subjects, webhooks
 
 MAX_DAILY_WEIGHT_CHANGE_KG = 5.0
 Loc = list[str | int]
@@ -408,6 +408,10 @@ def _insert_measurement(
             {"id": str(held.id), "date": held.date.isoformat(), "by": str(row.id)},
         )  # fmt: skip
     if verdict.status == "held":
+        webhooks.enqueue(session, subject, "measurement.held", {
+            "measurement_id": str(row.id), "date": payload.date.isoformat(),
+            "method": payload.method,
+        })  # fmt: skip
         return row, None
     return row, min([payload.date, *(m.date for m in verdict.confirms)])
 

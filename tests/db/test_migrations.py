@@ -26,6 +26,8 @@ TABLES = {
     "recommendations",
     "idempotency_keys",
     "audit_log",
+    "webhook_endpoints",
+    "webhook_deliveries",
 }
 
 
