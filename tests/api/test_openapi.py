@@ -21,13 +21,14 @@ from app.api.routes import (
     recommendations,
     subjects,
     tokens,
+    webhooks,
 )
 from app.main import create_app
 from app.settings import Settings
 
 ROUTE_MODULES = (
     days, estimates, fhir, forecast, health, measurements, metrics, recommendations, subjects,
-    tokens,
+    tokens, webhooks,
 )  # fmt: skip
 
 

@@ -291,9 +291,9 @@ def test_a_delivery_is_signed_as_the_library_verifies(
     tampered = body.replace(b"recommendation.issued", b"recommendation.issueD")
     with pytest.raises(Exception, match="signature"):
         Webhook(secret).verify(tampered, headers)
+    other = Webhook("whsec_" + base64.b64encode(os.urandom(32)).decode())
     with pytest.raises(Exception, match="signature"):
-        other = "whsec_" + base64.b64encode(os.urandom(32)).decode()
-        Webhook(other).verify(body, headers)
+        other.verify(body, headers)
 
 
 @pytest.mark.usefixtures("keyed")
@@ -395,7 +395,8 @@ def test_a_hanging_receiver_delays_no_write_and_frees_the_worker_at_its_timeout(
     assert policy.timeout_s <= held_s < policy.timeout_s + 2.0, held_s
     first, second = _deliveries(db_session)
     assert (first.state, first.attempts, first.last_status_code) == ("pending", 1, None)
-    assert first.last_error is not None and first.last_error.startswith("timed out")
+    assert first.last_error is not None
+    assert first.last_error.startswith("timed out")
     assert (second.state, second.attempts) == ("pending", 0)  # the write's event, unclaimed
 
 
