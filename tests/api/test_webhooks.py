@@ -15,6 +15,7 @@ import subprocess
 import sys
 import threading
 import time
+import uuid
 from collections.abc import Callable, Iterator
 from datetime import timedelta
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -466,3 +467,54 @@ def test_the_event_vocabulary_is_checked(db_session: Session) -> None:
     with pytest.raises(ValueError, match="unknown event type"):
         webhooks.enqueue(db_session, None, "alert.raised", {})  # type: ignore[arg-type]
     assert json.dumps(list(webhooks.EVENT_TYPES)) == '["recommendation.issued", "measurement.held"]'
+
+
+# who may do what: (name, method, path, {caller: status}); every other caller succeeds
+OUT = {"none": 401, "revoked": 401, "expired": 401, "device": 403, "other_device": 403}
+WEBHOOK_ROUTES: list[tuple[str, str, str, dict[str, int]]] = [
+    ("register", "POST", "/v1/webhooks/endpoints", OUT),
+    ("list-endpoints", "GET", "/v1/webhooks/endpoints", OUT),
+    ("delete-endpoint", "DELETE", "/v1/webhooks/endpoints/{endpoint_id}",
+     {**OUT, "other_clinician": 404}),
+    ("list-deliveries", "GET", "/v1/webhooks/deliveries", OUT),
+    ("replay", "POST", "/v1/webhooks/deliveries/{delivery_id}/replay",
+     {**OUT, "other_clinician": 404}),
+]  # fmt: skip
+SUCCESS = {"register": 201, "list-endpoints": 200, "delete-endpoint": 204,
+           "list-deliveries": 200, "replay": 200}  # fmt: skip
+CALLERS = ["admin", "clinician", "other_clinician", "device", "other_device", "none", "revoked",
+           "expired"]  # fmt: skip
+
+
+@pytest.mark.usefixtures("keyed")
+@pytest.mark.parametrize("caller", CALLERS)
+@pytest.mark.parametrize("route", WEBHOOK_ROUTES, ids=[r[0] for r in WEBHOOK_ROUTES])
+def test_webhook_routes_authorization(
+    client: TestClient,
+    callers: dict[str, dict[str, str]],
+    clinician_token: str,
+    db_session: Session,
+    caller: str,
+    route: tuple[str, str, str, dict[str, int]],
+) -> None:
+    name, method, template, refused = route
+    endpoint = _register(client, clinician_token, "https://one.example/hook")
+    dead = WebhookDelivery(
+        event_id="msg_" + "0" * 32, endpoint_id=uuid.UUID(endpoint["id"]),
+        event_type="measurement.held",
+        payload={"type": "measurement.held"}, state="dead", attempts=8,
+    )  # fmt: skip
+    db_session.add(dead)
+    db_session.commit()
+    path = template.format(endpoint_id=endpoint["id"], delivery_id=dead.id)
+    body = {"url": "https://x.example/h", "event_types": ["measurement.held"]}
+    response = client.request(
+        method, path, json=body if name == "register" else None, headers=callers[caller]
+    )
+    want = refused.get(caller, SUCCESS[name])
+    assert response.status_code == want, (caller, name, response.text)
+    if want >= 400:
+        assert response.headers["content-type"].startswith("application/problem+json")
+    listed = client.get("/v1/webhooks/endpoints", headers=bearer(clinician_token)).json()
+    kept = 0 if name == "delete-endpoint" and want == 204 else 1
+    assert listed["total"] == kept + (1 if name == "register" and caller == "clinician" else 0)

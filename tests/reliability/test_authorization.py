@@ -23,6 +23,7 @@ from app.db.models import ApiToken, DayLog, Measurement, Principal, Subject
 from app.services import auth
 from tests.api.test_authorization_matrix import ROUTES as SUBJECT_ROUTES
 from tests.api.test_authorization_matrix import UNKNOWN
+from tests.api.test_webhooks import WEBHOOK_ROUTES
 from tests.support import PROBLEM_JSON, assert_problem, bearer, error_locs, subject_payload
 
 CALLERS = [
@@ -247,6 +248,7 @@ def test_every_v1_route_is_in_a_matrix(client: TestClient) -> None:
     covered = _templates(SUBJECT_ROUTES)
     covered |= {(method, path) for _, method, path, _, _ in COLLECTION_ROUTES}
     covered |= {("POST", "/v1/tokens"), ("DELETE", "/v1/tokens/{token_id}")}
+    covered |= {(method, path) for _, method, path, _ in WEBHOOK_ROUTES}
     covered |= {
         ("POST", f"/v1/subjects/{{subject_id}}/measurements/{{measurement_id}}/{action}")
         for action in DECISIONS
