@@ -518,3 +518,65 @@ def test_webhook_routes_authorization(
     listed = client.get("/v1/webhooks/endpoints", headers=bearer(clinician_token)).json()
     kept = 0 if name == "delete-endpoint" and want == 204 else 1
     assert listed["total"] == kept + (1 if name == "register" and caller == "clinician" else 0)
+
+
+@pytest.mark.usefixtures("keyed")
+def test_two_workers_at_once_never_send_one_delivery_twice(
+    app: FastAPI,
+    client: TestClient,
+    admin_token: str,
+    clinician_token: str,
+    db_session: Session,
+    receiver: Receiver,
+) -> None:
+    for _ in range(4):  # four endpoints hear every event: four rows per event
+        _register(client, admin_token, receiver.url)
+    subject = clinic_subject(client, clinician_token)
+    for offset in (4, 3, 2, 1):
+        _put_day(client, clinician_token, subject, offset)
+    rows = _deliveries(db_session)
+    assert len(rows) == 16
+    small = Policy(timeout_s=1.0, lease_s=30.0, batch=3)
+    workers = [_deliverer(app, small), _deliverer(app, small)]
+    stop = threading.Event()
+    threads = [threading.Thread(target=w.run, args=(stop,)) for w in workers]
+    try:
+        for thread in threads:
+            thread.start()
+        _wait_until(lambda: len(receiver.seen) >= 16, 20)
+        time.sleep(0.3)  # a second send of any row would arrive by now
+    finally:
+        stop.set()
+        for thread in threads:
+            thread.join(5)
+        for worker in workers:
+            worker.close()
+    sent = [(h["webhook-id"], h["webhook-signature"]) for h, *_ in receiver.seen]
+    assert len(sent) == 16  # each row once: its lease keeps the other worker off it
+    assert all(r.state == "delivered" and r.attempts == 1 for r in _deliveries(db_session))
+
+
+def test_the_serve_worker_delivers_in_the_background(
+    app: FastAPI, client: TestClient, clinician_token: str, db_session: Session, receiver: Receiver
+) -> None:
+    from app.main import start_delivery_worker
+
+    settings = app.state.settings.model_copy(
+        update={"webhook_key": SecretStr(KEY), "webhook_worker": True, "webhook_poll_s": 0.05}
+    )
+    app.state.settings, unkeyed = settings, app.state.settings
+    try:
+        _register(client, clinician_token, receiver.url)
+        subject = clinic_subject(client, clinician_token)
+        stop = start_delivery_worker(settings, app.state.sessionmaker)
+        try:
+            _put_day(client, clinician_token, subject, 1)
+            _wait_until(lambda: bool(receiver.ok_ids()), 10)
+        finally:
+            stop()
+    finally:
+        app.state.settings = unkeyed
+    (row,) = _deliveries(db_session)
+    assert receiver.ok_ids() == [row.event_id]
+    off = start_delivery_worker(unkeyed, app.state.sessionmaker)  # APP_WEBHOOK_WORKER unset
+    off()
