@@ -142,7 +142,11 @@ class Deliverer:
             for (delivery_id, event_id, attempts, *_), outcome in zip(work, outcomes, strict=True):
                 values = self._after(attempts, outcome)
                 if not outbox.finish_attempt(session, delivery_id, claim, values):
-                    logger.warning("webhook %s: the lease ran out before its outcome", event_id)
+                    logger.warning(
+                        "webhook %s: claimed again (its lease ran out) or deleted before its "
+                        "outcome was recorded",
+                        event_id,
+                    )
         return len(work)
 
     def _try(self, event_id: str, _attempts: int, payload: Any, url: str, stored: str) -> Outcome:
