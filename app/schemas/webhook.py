@@ -7,7 +7,7 @@ import uuid
 from datetime import datetime
 from typing import Annotated, Any, Literal, get_args
 
-from pydantic import AfterValidator, AnyHttpUrl, ConfigDict, Field, UrlConstraints
+from pydantic import AfterValidator, AnyHttpUrl, ConfigDict, Field, JsonValue, UrlConstraints
 
 from app.schemas.common import InputModel, ReadModel
 
@@ -53,14 +53,14 @@ class EndpointCreate(InputModel):
     ]
 
 
-_ENDPOINT_EXAMPLE = {
+_ENDPOINT_EXAMPLE: dict[str, JsonValue] = {
     "id": "5f0c5a43-6a55-4b0e-9d6e-0d3c8f8f1a21",
     "owner_id": "0b6f2f0e-8a1c-4c53-9a43-7c7b1d1f3a10",
     "url": "https://ehr.example/hooks/bodycomp",
     "event_types": ["measurement.held"],
     "created_at": "2026-12-30T09:00:00Z",
 }
-_DELIVERY_EXAMPLE = {
+_DELIVERY_EXAMPLE: dict[str, JsonValue] = {
     "id": "8d2b8f37-0a42-4f7e-b2a8-3c9d3e0b7d11",
     "event_id": "msg_2f1d0c3b4a5e6f708192a3b4c5d6e7f8",
     "endpoint_id": "5f0c5a43-6a55-4b0e-9d6e-0d3c8f8f1a21",
