@@ -153,7 +153,11 @@ class Deliverer:
         secret = webhooks.reveal(self.crypt, stored)
         if secret is None:
             return Outcome(None, "no key of APP_WEBHOOK_KEY decrypts the endpoint's secret")
-        return send(self.client, url, secret, event_id, payload)
+        try:
+            return send(self.client, url, secret, event_id, payload)
+        except Exception as exc:  # a bad URL, say: a failed try, never a dead worker
+            logger.warning("webhook %s: the try failed", event_id, exc_info=True)
+            return Outcome(None, f"{type(exc).__name__}: {exc}"[:300])
 
     def _after(self, attempts: int, outcome: Outcome) -> dict[str, Any]:
         now = utcnow()
@@ -174,6 +178,9 @@ class Deliverer:
                 claimed = self.round()
             except (SQLAlchemyError, DatabaseBusy):
                 logger.warning("webhook delivery round failed; retrying", exc_info=True)
+                claimed = 0
+            except Exception:  # the worker outlives any one round (its rows' leases end)
+                logger.exception("webhook delivery round failed unexpectedly; retrying")
                 claimed = 0
             if claimed == 0:
                 stop.wait(self.policy.poll_s)

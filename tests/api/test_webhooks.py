@@ -580,3 +580,40 @@ def test_the_serve_worker_delivers_in_the_background(
     assert receiver.ok_ids() == [row.event_id]
     off = start_delivery_worker(unkeyed, app.state.sessionmaker)  # APP_WEBHOOK_WORKER unset
     off()
+
+
+def _command(database_url: str, *args: str, key: str | None = KEY) -> Any:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("APP_WEBHOOK")}
+    env["DATABASE_URL"] = database_url
+    if key is not None:
+        env["APP_WEBHOOK_KEY"] = key
+    command = [sys.executable, "-m", "app.cli", "deliver", "--no-migrate", *args]
+    return subprocess.run(command, env=env, cwd=ROOT, capture_output=True, text=True, timeout=120)
+
+
+def test_the_deliver_command_needs_a_valid_key(database_url: str, db_session: Session) -> None:
+    unset = _command(database_url, "--once", key=None)
+    assert unset.returncode == 2
+    assert "APP_WEBHOOK_KEY is unset" in unset.stderr
+    bad = _command(database_url, "--once", key="not-a-key")
+    assert bad.returncode == 2
+    assert "webhook_key" in bad.stderr
+    assert "Fernet key" in bad.stderr
+
+
+@pytest.mark.usefixtures("keyed")
+def test_deliver_once_sends_what_is_due_and_exits(
+    client: TestClient,
+    clinician_token: str,
+    db_session: Session,
+    database_url: str,
+    receiver: Receiver,
+) -> None:
+    _register(client, clinician_token, receiver.url)
+    subject = clinic_subject(client, clinician_token)
+    _put_day(client, clinician_token, subject, 1)
+    done = _command(database_url, "--once")
+    assert done.returncode == 0, done.stderr
+    assert "webhooks: 1 tried" in done.stderr
+    (row,) = _deliveries(db_session)
+    assert receiver.ok_ids() == [row.event_id]
