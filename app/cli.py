@@ -330,6 +330,55 @@ def _reestimate(args: argparse.Namespace) -> int:
     return 1 if summary.statuses.get("failed") else 0
 
 
+def _alerts_sweep(_: argparse.Namespace) -> int:
+    import json
+
+    from app.db import migrations
+    from app.db.session import build_engine, build_sessionmaker
+    from app.services import alerts
+
+    settings = _settings()
+    url = settings.database_url
+    with _database(url):
+        migrations.upgrade_head(url)
+        engine = build_engine(url)
+        try:
+            with build_sessionmaker(engine)() as session:
+                counts = alerts.sweep(session, settings, progress=_sweep_progress())
+        finally:
+            engine.dispose()
+    print(file=sys.stderr)
+    print(json.dumps(counts))
+    return 0
+
+
+def _sweep_progress() -> Callable[[int, int], None]:
+    import time
+
+    shown = [0.0]
+
+    def show(done: int, _: int) -> None:
+        now = time.perf_counter()
+        if now - shown[0] >= 0.5:
+            shown[0] = now
+            print(f"\ralerts-sweep: subject {done}", end="", file=sys.stderr, flush=True)
+
+    return show
+
+
+def _add_alerts_sweep(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    sweep = sub.add_parser(
+        "alerts-sweep",
+        help="evaluate every subject's alert rules for what time alone sets off (no weigh-in "
+        "or intake log for N days), each subject in its own write transaction",
+        description="Raises and resolves alerts as a write would, for every live subject, "
+        "under the subject's lock. Idempotent: run it as often as wanted (daily at least, "
+        "e.g. from cron or a scheduler), from several replicas at once if convenient; an "
+        "episode is stored once. Prints the counts as one JSON line.",
+    )
+    sweep.set_defaults(func=_alerts_sweep)
+
+
 def _add_reestimate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     from app.services.reestimation import DEFAULT_THRESHOLD_KCAL
 
@@ -451,6 +500,7 @@ def _add_service_commands(sub: argparse._SubParsersAction[argparse.ArgumentParse
     )
     token.set_defaults(func=_create_token)
     _add_reestimate(sub)
+    _add_alerts_sweep(sub)
 
 
 # core commands

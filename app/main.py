@@ -15,6 +15,7 @@ from fastapi_offline import FastAPIOffline
 from app import limits
 from app.api import openapi
 from app.api.routes import (
+    alerts,
     dashboard,
     days,
     estimates,
@@ -165,6 +166,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         recommendations,
         forecast,
         fhir,
+        alerts,
     ):
         app.include_router(module.router)
     app.include_router(tokens.router)

@@ -68,6 +68,20 @@ class Settings(BaseSettings):
     # change and LSC); a request may name its own (?fat_precision_kg=, ?lean_precision_kg=)
     dxa_fat_precision_kg: float = Field(default=0.45, gt=0, le=5)
     dxa_lean_precision_kg: float = Field(default=0.55, gt=0, le=5)
+    # alert rules, deployment-wide (app.core.alerts; decision on alerts): a subject's
+    # overrides (PUT /v1/subjects/{id}/alert-rules) are laid over these; the ranges are the
+    # core's (RuleSettings)
+    alert_no_weigh_in_days: int = Field(default=4, ge=1, le=30)
+    alert_no_intake_log_days: int = Field(default=4, ge=1, le=30)
+    alert_off_reference_kg: float = Field(default=2.0, ge=0.1, le=50)
+    alert_saturated_days: int = Field(default=3, ge=1, le=30)
+    alert_safety_limit_days: int = Field(default=3, ge=1, le=30)
+    alert_fluid_shift_sd: float = Field(default=3.0, ge=1, le=50)
+    alert_wrong_person_sd: float = Field(default=8.0, ge=3, le=50)
+    alert_low_adherence_level: float = Field(default=0.6, ge=0, le=1)
+    alert_low_adherence_days: int = Field(default=7, ge=1, le=30)
+    # rules that raise nothing unless a subject's overrides enable them (JSON list of names)
+    alert_disabled_rules: list[str] = Field(default_factory=list)
 
 
 @lru_cache

@@ -22,6 +22,7 @@ from sqlalchemy import (
 from sqlalchemy.orm import Mapped, mapped_column, relationship, validates
 
 from app import names
+from app.core.alerts import RULES as ALERT_RULES
 from app.core.vocabulary import CONTROLLERS, OUTPUTS, STATUSES
 from app.db.base import Base, utcnow
 
@@ -400,3 +401,66 @@ class AuditEntry(Base):
     subject_id: Mapped[uuid.UUID | None] = mapped_column(ForeignKey("subjects.id"), index=True)
     at: Mapped[datetime] = mapped_column(default=utcnow)
     detail: Mapped[dict[str, Any]] = mapped_column(JSON)
+
+
+ALERT_STATES = ("open", "acknowledged", "resolved")
+ALERT_RESOLUTIONS = ("cleared", "by_hand")
+
+
+class Alert(Base):
+    """One episode of an alert rule for a subject (app.core.alerts): raised once, open ->
+    acknowledged -> resolved (automatically when the condition clears, or by hand).
+    ``evidence`` holds the values and dates that raised it (health data, unlike the audit
+    trail); the unique key keeps two writers from storing the same episode twice."""
+
+    __tablename__ = "alerts"
+    __table_args__ = (
+        UniqueConstraint("subject_id", "rule", "started_on"),
+        CheckConstraint(_one_of("rule", ALERT_RULES), name="rule"),
+        CheckConstraint(_one_of("state", ALERT_STATES), name="state"),
+        CheckConstraint(
+            f"resolution IS NULL OR {_one_of('resolution', ALERT_RESOLUTIONS)}", name="resolution"
+        ),
+        CheckConstraint("last_seen_on >= started_on", name="dates"),
+        CheckConstraint(
+            "(state = 'resolved') = (resolved_at IS NOT NULL AND resolution IS NOT NULL)",
+            name="resolved",
+        ),
+        Index("ix_alerts_state_raised_at", "state", "raised_at"),
+    )
+
+    id: Mapped[uuid.UUID] = mapped_column(primary_key=True, default=uuid.uuid4)
+    # no index of its own: the unique key leads with it
+    subject_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("subjects.id"))
+    rule: Mapped[str] = mapped_column(String(32))
+    started_on: Mapped[date]
+    # the latest day the condition was seen holding
+    last_seen_on: Mapped[date]
+    state: Mapped[str] = mapped_column(String(16), default="open")
+    evidence: Mapped[dict[str, Any]] = mapped_column(JSON)
+    raised_at: Mapped[datetime] = mapped_column(default=utcnow)
+    acknowledged_at: Mapped[datetime | None]
+    acknowledged_by: Mapped[uuid.UUID | None] = mapped_column(
+        ForeignKey("principals.id", ondelete="SET NULL")
+    )
+    resolved_at: Mapped[datetime | None]
+    # None with resolution "cleared": the rules resolved it
+    resolved_by: Mapped[uuid.UUID | None] = mapped_column(
+        ForeignKey("principals.id", ondelete="SET NULL")
+    )
+    resolution: Mapped[str | None] = mapped_column(String(16))
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class AlertRuleOverride(Base):
+    """A subject's alert-rule settings laid over the deployment's defaults:
+    ``{rule: {parameter: value, "enabled": bool}}`` (app.core.alerts.RuleSettings.overlaid)."""
+
+    __tablename__ = "alert_rule_overrides"
+
+    subject_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("subjects.id"), primary_key=True)
+    rules: Mapped[dict[str, Any]] = mapped_column(JSON)
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow)
+    updated_by: Mapped[uuid.UUID | None] = mapped_column(
+        ForeignKey("principals.id", ondelete="SET NULL")
+    )

@@ -36,7 +36,7 @@ from app.schemas.day import (
 from app.schemas.estimate import EstimateRead, RecommendationRead
 from app.schemas.fhir import ObservationImport, ObservationImportResponse
 from app.schemas.measurement import MeasurementCreate, MeasurementRead
-from app.services import estimation, gating, idempotency, subjects
+from app.services import alerts, estimation, gating, idempotency, subjects
 
 MAX_DAILY_WEIGHT_CHANGE_KG = 5.0
 Loc = list[str | int]
@@ -171,6 +171,7 @@ def put_day(
     with write_transaction(session, subject) as plan:
         computed = _day_write(session, subject, plan, day, payload, allocator, rails)
         row, estimate, recommendation = _store_day(session, principal, subject, computed)
+        alerts.evaluate(session, subject, day)
     return DayWriteResponse(
         day=_day_read(row, None if estimate is None else estimate.get("weight_score_sd")),
         estimate=None if estimate is None else EstimateRead.model_validate(estimate),
@@ -286,6 +287,7 @@ def _store_days(
     known = estimation.KnownLogs(*span, sorted(rows.values(), key=_date), start_rows)
     replayed = estimation.replay(session, subject, plan, first, known)
     estimate, recommendation = _extras(session, subject, last, allocator, replayed, rails)
+    alerts.evaluate(session, subject, first)
     return DayBatchResponse(
         days=[_day_read(row, _score(subject, replayed, row.date)) for row in stored],
         estimate=estimate,
@@ -362,6 +364,7 @@ def _store_measurement(
     row, since = _insert_measurement(session, principal, subject, payload, ["body"])
     if since is not None:  # a held measurement changes no estimate: no replay
         estimation.store(session, estimation.replay(session, subject, plan, since))
+    alerts.evaluate(session, subject, payload.date if since is None else since)
     return MeasurementRead.model_validate(row)
 
 
@@ -456,6 +459,7 @@ def decide_measurement(
         )  # fmt: skip
         if decision == "confirmed":
             estimation.store(session, estimation.replay(session, subject, plan, row.date))
+        alerts.evaluate(session, subject, row.date)
         return MeasurementRead.model_validate(row)
 
 
@@ -547,6 +551,7 @@ def _store_import(
     dates = [*changed, *(m.date for m in payload.measurements), *confirmed]
     replayed = estimation.replay(session, subject, plan, min(dates))
     estimate, recommendation = _extras(session, subject, max(dates), allocator, replayed, rails)
+    alerts.evaluate(session, subject, min(dates))
     return ObservationImportResponse(
         days=[_day_read(row, _score(subject, replayed, row.date)) for row in stored],
         measurements=[

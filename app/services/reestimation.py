@@ -46,7 +46,7 @@ from app.db.session import (
     build_sessionmaker,
     write_transaction,
 )
-from app.services import estimation, instruments
+from app.services import alerts, estimation, instruments
 from app.settings import get_settings
 
 Status = Literal["reestimated", "dry_run", "current", "no_estimates", "gone", "failed"]
@@ -179,6 +179,7 @@ def reestimate_subject(
             for row in window.pending:
                 row["model_version"] = version
             estimation.store(session, window)
+            alerts.evaluate(session, subject, subject.baseline_date)
             t["store"] = time.perf_counter()
             if options.dry_run:
                 raise _RolledBack

@@ -38,7 +38,7 @@ from app.schemas.subject import (
     SubjectRead,
     SubjectUpdate,
 )
-from app.services import estimation, idempotency
+from app.services import alerts, estimation, idempotency
 
 # the paper's values where a plan leaves them out
 DEFAULT_SLOPE_KG_PER_DAY = {"body_mass": 0.05, "fat_mass": 0.02}
@@ -490,6 +490,7 @@ def update_subject(
             # rebuild them
             replayed = estimation.replay(session, subject, plan, subject.baseline_date)
             estimation.store(session, replayed)
+            alerts.evaluate(session, subject, subject.baseline_date)
         repository.add_audit(session, principal.id, "subject.update", subject.id, detail)
     return view(subject, plan), etag(subject, plan)
 

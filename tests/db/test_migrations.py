@@ -26,6 +26,8 @@ TABLES = {
     "recommendations",
     "idempotency_keys",
     "audit_log",
+    "alerts",
+    "alert_rule_overrides",
 }
 
 

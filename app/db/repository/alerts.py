@@ -1,0 +1,131 @@
+"""Alerts and a subject's alert-rule overrides; the reads an evaluation of the rules needs."""
+
+from __future__ import annotations
+
+import uuid
+from collections.abc import Sequence
+from datetime import date
+from typing import Any
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from app.db.models import Alert, AlertRuleOverride, DayLog, Estimate, Recommendation, Subject
+
+
+def day_facts_rows(
+    session: Session, subject_id: uuid.UUID, first: date, last: date
+) -> tuple[Sequence[Any], Sequence[Any], Sequence[Any]]:
+    """The rows of [first, last] the rules judge: the day logs (date, weighed, intake
+    logged), the estimates (date, weight_score_sd, adherence) and the recommendations
+    (date, version, status, output_kg, reference_kg, active_bounds), oldest first."""
+    logs = session.execute(
+        select(DayLog.date, DayLog.weight_kg.is_not(None), DayLog.energy_intake_kcal.is_not(None))
+        .where(DayLog.subject_id == subject_id, DayLog.date >= first, DayLog.date <= last)
+        .order_by(DayLog.date)
+    ).all()
+    estimates = session.execute(
+        select(Estimate.date, Estimate.weight_score_sd, Estimate.adherence)
+        .where(Estimate.subject_id == subject_id, Estimate.date >= first, Estimate.date <= last)
+        .order_by(Estimate.date)
+    ).all()
+    recommendations = session.execute(
+        select(Recommendation.date, Recommendation.version, Recommendation.status,
+               Recommendation.output_kg, Recommendation.reference_kg,
+               Recommendation.active_bounds)
+        .where(Recommendation.subject_id == subject_id, Recommendation.date >= first,
+               Recommendation.date <= last)
+        .order_by(Recommendation.date, Recommendation.version)
+    ).all()  # fmt: skip
+    return logs, estimates, recommendations
+
+
+def last_logged_intake_date(session: Session, subject_id: uuid.UUID, before: date) -> date | None:
+    """The latest date before ``before`` with a logged intake."""
+    found: date | None = session.scalar(
+        select(func.max(DayLog.date)).where(
+            DayLog.subject_id == subject_id, DayLog.date < before,
+            DayLog.energy_intake_kcal.is_not(None),
+        )
+    )  # fmt: skip
+    return found
+
+
+def alerts_to_reconcile(session: Session, subject_id: uuid.UUID, first: date) -> Sequence[Alert]:
+    """The subject's alerts an evaluation from ``first`` may match or resolve: those not
+    resolved, and those seen on or after ``first``."""
+    query = select(Alert).where(
+        Alert.subject_id == subject_id,
+        (Alert.state != "resolved") | (Alert.last_seen_on >= first),
+    )
+    return session.scalars(query.order_by(Alert.rule, Alert.started_on)).all()
+
+
+def earliest_unresolved_start(session: Session, subject_id: uuid.UUID) -> date | None:
+    found: date | None = session.scalar(
+        select(func.min(Alert.started_on)).where(
+            Alert.subject_id == subject_id, Alert.state != "resolved"
+        )
+    )
+    return found
+
+
+def get_override(session: Session, subject_id: uuid.UUID) -> AlertRuleOverride | None:
+    return session.get(AlertRuleOverride, subject_id)
+
+
+def get_alert(session: Session, alert_id: uuid.UUID) -> tuple[Alert, Subject] | None:
+    """An alert and its (live) subject."""
+    query = (
+        select(Alert, Subject)
+        .join(Subject, Subject.id == Alert.subject_id)
+        .where(Alert.id == alert_id, Subject.deleted_at.is_(None))
+    )
+    row = session.execute(query).first()
+    return None if row is None else (row[0], row[1])
+
+
+def page_alerts(
+    session: Session,
+    owner_id: uuid.UUID | None,
+    states: Sequence[str],
+    rules: Sequence[str],
+    subject_id: uuid.UUID | None,
+    limit: int,
+    offset: int,
+) -> tuple[Sequence[Alert], int]:
+    """One page of alerts of live subjects (those of ``owner_id``; None: every one), newest
+    raised first, and the total count."""
+    where = [Subject.deleted_at.is_(None)]
+    if owner_id is not None:
+        where.append(Subject.owner_id == owner_id)
+    if states:
+        where.append(Alert.state.in_(states))
+    if rules:
+        where.append(Alert.rule.in_(rules))
+    if subject_id is not None:
+        where.append(Alert.subject_id == subject_id)
+    base = select(Alert).join(Subject, Subject.id == Alert.subject_id).where(*where)
+    total = session.scalar(select(func.count()).select_from(base.subquery())) or 0
+    query = base.order_by(Alert.raised_at.desc(), Alert.id).limit(limit).offset(offset)
+    return session.scalars(query).all(), total
+
+
+def unresolved_counts(session: Session, subject_ids: Sequence[uuid.UUID]) -> dict[uuid.UUID, int]:
+    """How many alerts are open or acknowledged per subject (subjects without: absent)."""
+    if not subject_ids:
+        return {}
+    query = (
+        select(Alert.subject_id, func.count())
+        .where(Alert.subject_id.in_(subject_ids), Alert.state != "resolved")
+        .group_by(Alert.subject_id)
+    )
+    return {sid: int(n) for sid, n in session.execute(query).all()}
+
+
+def live_subject_ids(session: Session, after: uuid.UUID | None, limit: int) -> Sequence[uuid.UUID]:
+    """Live subjects' ids in id order after ``after`` (a sweep's pages)."""
+    query = select(Subject.id).where(Subject.deleted_at.is_(None))
+    if after is not None:
+        query = query.where(Subject.id > after)
+    return session.scalars(query.order_by(Subject.id).limit(limit)).all()
