@@ -182,9 +182,15 @@ def _reconcile(
                 outcome.resolved += 1
             continue
         unmatched.remove(match)
-        last_seen = max(episode.last_on, match.started_on)
-        if (match.last_seen_on, match.evidence) != (last_seen, episode.evidence):
-            match.last_seen_on, match.evidence = last_seen, episode.evidence
+        # a late log may move the episode's first day (a gap found shorter): follow it,
+        # unless another stored episode of the rule holds that day (the unique key)
+        start = episode.started_on
+        if any(a.started_on == start for a in stored if a is not match and a.rule == match.rule):
+            start = match.started_on
+        last_seen = max(episode.last_on, start)
+        now = (match.started_on, match.last_seen_on, match.evidence)
+        if now != (start, last_seen, episode.evidence):
+            match.started_on, match.last_seen_on, match.evidence = start, last_seen, episode.evidence
             match.updated_at = utcnow()
             outcome.updated += 1
         if not episode.ongoing and match.state != "resolved":
