@@ -256,4 +256,7 @@ def test_writes_are_audited_with_ids_only(
     assert "day.put" in actions
     assert all("98.75" not in str(entry.detail) for entry in entries)
     clinician = db_session.scalars(select(Principal).where(Principal.name == "dr-one")).one()
-    assert entries[-1].principal_id == clinician.id
+    # the write's own entry (the alerts it raised follow it, by the service: no principal)
+    written = [e for e in entries if e.action == "day.put"]
+    assert written[-1].principal_id == clinician.id
+    assert all(e.principal_id is None for e in entries[entries.index(written[-1]) + 1 :])

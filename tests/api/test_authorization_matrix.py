@@ -3,7 +3,8 @@
 Objects are relative to the first clinician: its subject ("own"), the second clinician's
 ("other") and an id that does not exist ("unknown"). Another owner's subject is always 404,
 never 403 and never data; a role's forbidden route is 403 whatever the object; no token or a
-revoked one is 401. 19 routes x 7 callers x 3 objects = 399 cells per engine.
+revoked one is 401. 21 routes x 7 callers x 3 objects = 441 cells per engine; the alert
+routes, which name an alert rather than a subject, have their own table below.
 """
 
 from __future__ import annotations
@@ -62,6 +63,8 @@ ROUTES: list[tuple[str, str, str, Any, int, bool | None]] = [
     ("fhir-export", "GET", "/fhir", None, 200, None),  # see READ_BY_FHIR_EXPORT
     ("fhir-import", "POST", "/fhir", _fhir, 200, True),
     ("audit", "GET", "/audit", None, 200, False),
+    ("alert-rules", "GET", "/alert-rules", None, 200, False),
+    ("put-alert-rules", "PUT", "/alert-rules", lambda b: {"no_weigh_in": {"days": 5}}, 200, False),
 ]
 # The FHIR export carries the subject (birth date, external id), its days, its DXA results and
 # its estimates: a role may export only if it may read each of those through its own route.
@@ -109,3 +112,59 @@ def test_authorization_matrix(
         if want >= 400:
             assert response.headers["content-type"].startswith(PROBLEM_JSON)
             assert subject_id not in response.json()["detail"]
+
+
+# The alert routes: (name, method, path of an alert id or a subject id, success status).
+# Objects are the first clinician's subject's alert ("own"), the second's ("other") and an id
+# that does not exist. The inbox is read by clinicians (their subjects') and admins (every
+# subject's); acting on an alert is a clinician's, on its own subjects' alerts; devices have
+# none of them.
+ALERT_ROUTES = [
+    ("list", "GET", "/v1/alerts?subject_id={subject}", 200),
+    ("acknowledge", "POST", "/v1/alerts/{alert}/acknowledge", 200),
+    ("resolve", "POST", "/v1/alerts/{alert}/resolve", 200),
+]
+
+
+def expected_for_alerts(caller: str, obj: str, route: tuple[str, str, str, int]) -> int:
+    if caller in ("none", "revoked"):
+        return 401
+    if caller.endswith("device"):
+        return 403
+    if caller == "admin":
+        if route[0] != "list":
+            return 403
+        return 404 if obj == "unknown" else route[3]
+    return route[3] if OWNER[caller] == obj else 404
+
+
+@pytest.mark.parametrize("caller", CALLERS)
+@pytest.mark.parametrize("route", ALERT_ROUTES, ids=[r[0] for r in ALERT_ROUTES])
+def test_alert_authorization_matrix(
+    client: TestClient,
+    callers: dict[str, dict[str, str]],
+    subject: dict[str, Any],
+    other_subject: dict[str, Any],
+    caller: str,
+    route: tuple[str, str, str, int],
+) -> None:
+    owners = {"own": (subject, "clinician"), "other": (other_subject, "other_clinician")}
+    objects = {"unknown": (UNKNOWN, UNKNOWN)}
+    for obj, (s, owner) in owners.items():
+        base = s["baseline"]["date"]
+        r = client.put(f"/v1/subjects/{s['id']}/days/{base}", json={"weight_kg": 100.0},
+                       headers=callers[owner])  # fmt: skip
+        assert r.status_code == 200, r.text
+        listed = client.get("/v1/alerts", params={"subject_id": s["id"]}, headers=callers[owner])
+        objects[obj] = (s["id"], listed.json()["items"][0]["id"])  # a no-weigh-in alert
+    for obj, (subject_id, alert_id) in objects.items():
+        url = route[2].format(subject=subject_id, alert=alert_id)
+        response = client.request(route[1], url, headers=callers[caller])
+        want = expected_for_alerts(caller, obj, route)
+        assert response.status_code == want, (caller, obj, route[0], response.text)
+        if want >= 400:
+            assert response.headers["content-type"].startswith(PROBLEM_JSON)
+            detail = response.json()["detail"]
+            assert subject_id not in detail and alert_id not in detail
+        elif route[0] == "list":
+            assert {a["subject_id"] for a in response.json()["items"]} == {subject_id}

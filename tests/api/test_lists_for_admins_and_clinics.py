@@ -73,9 +73,10 @@ def test_a_clinician_reads_the_subjects_audit_trail(
     ).status_code == 200  # fmt: skip
     trail = client.get(f"/v1/subjects/{subject['id']}/audit", headers=h)
     assert trail.status_code == 200
-    actions = [e["action"] for e in trail.json()["items"]]
-    assert actions[-1] == "day.put"
-    assert trail.json()["items"][-1]["detail"] == {"date": day}
+    # the write's entry; the alerts it raised (the subject has no weigh-in since) follow it
+    entries = [e for e in trail.json()["items"] if not e["action"].startswith("alert.")]
+    assert entries[-1]["action"] == "day.put"
+    assert entries[-1]["detail"] == {"date": day}
     # no health value in the trail
     assert "99.5" not in trail.text
     other = client.get(f"/v1/subjects/{subject['id']}/audit", headers=bearer(other_clinician_token))
