@@ -33,7 +33,7 @@ from app.schemas.alert import AlertRead, AlertRulesPut, AlertRulesRead
 from app.schemas.common import Page
 from app.settings import Settings, get_settings
 
-LOOKBACK_DAYS = 90
+LOOKBACK_DAYS = 180
 """An evaluation looks back at most this far: older episodes are history, not alerts."""
 
 
@@ -147,12 +147,14 @@ def evaluate(
     effective = settings_for(session, subject, settings)
     changed = min(from_date or today, today)
     floor = max(subject.baseline_date, today - timedelta(days=LOOKBACK_DAYS))
-    stored = alert_rows.alerts_to_reconcile(
-        session, subject.id, max(floor, changed - timedelta(days=rules.MAX_RULE_DAYS + 1))
-    )
-    starts = [a.started_on for a in stored if a.state != "resolved"]
+    # every alert an episode found from ``floor`` on could be (one read; those seen before
+    # the window are left out below)
+    known = alert_rows.alerts_to_reconcile(session, subject.id, floor)
+    starts = [a.started_on for a in known if a.state != "resolved"]
     first = min([changed, *starts]) - timedelta(days=rules.MAX_RULE_DAYS + 1)
     first = max(floor, first)
+    stored = [a for a in known if a.state != "resolved" or a.last_seen_on >= first
+              or a.rule == "held_measurement"]  # fmt: skip
     history = _baseline_as_logged(_history(session, subject, first, today), subject)
     found = rules.evaluate(history, effective)
     return _reconcile(session, subject, stored, found)

@@ -52,11 +52,13 @@ def last_logged_intake_date(session: Session, subject_id: uuid.UUID, before: dat
 
 
 def alerts_to_reconcile(session: Session, subject_id: uuid.UUID, first: date) -> Sequence[Alert]:
-    """The subject's alerts an evaluation from ``first`` may match or resolve: those not
-    resolved, and those seen on or after ``first``."""
+    """The subject's alerts an evaluation from ``first`` or later may match or resolve: those
+    not resolved, those seen on or after ``first``, and those of held measurements (one per
+    measurement, however old)."""
     query = select(Alert).where(
         Alert.subject_id == subject_id,
-        (Alert.state != "resolved") | (Alert.last_seen_on >= first),
+        (Alert.state != "resolved") | (Alert.last_seen_on >= first)
+        | (Alert.rule == "held_measurement"),
     )
     return session.scalars(query.order_by(Alert.rule, Alert.started_on)).all()
 

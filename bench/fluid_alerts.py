@@ -1,0 +1,314 @@
+"""The fluid-shift alert on simulated patients with and without injected fluid events (issue 31).
+
+Patients come from the out-of-sample generator (``app.core.outsample``, as ``bodycomp validate
+--generator out-of-sample``: Hall's body, the patient's own water shifts, one +2 kg fluid
+morning, lapses, a holiday, fading logs). Half of them (every other patient) get one fluid
+event: from a random onset, the weigh-ins carry a stepwise ECF gain of G kg (1.5-3) reached in
+D days (2-5, G/D a day), held for 7 days and lost again over 3. Every patient lives through
+the service's own write path on a temporary SQLite file (``logs.put_day`` a day, a DXA every
+90 days, the advice each write returns), so the alerts are the ones the writes raise, stored.
+
+Tuning: one population (seed ``--tune-seed``) is lived once; the fluid rule (the core's
+``alerts.evaluate``, the service's function) is applied to its stored weigh-in scores for a
+grid of thresholds, and the threshold with the most events caught within 3 days whose false
+alerts stay at or below 0.8 per patient-month (a margin under the target of 1) is frozen.
+Held out: a second population (another seed) is lived with that threshold as the deployment's
+setting (``APP_ALERT_FLUID_SHIFT_SD``), and its stored ``fluid_shift`` alerts are scored.
+
+An event is caught within 3 days when a fluid-shift alert starts on its onset morning or one
+of the 3 after it; also reported, caught within 3 days of the gain being complete (onset +
+D - 1 + 3). Every other fluid-shift alert is false; false alerts per patient-month count the
+days outside events (an event's days through 6 days after its end are left out).
+
+    python bench/fluid_alerts.py                         # 60 tuning + 100 held-out patients
+    python bench/fluid_alerts.py --tune 20 --held-out 20 --days 120   # quicker
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import tempfile
+import time
+import uuid
+from dataclasses import dataclass, field
+from datetime import UTC, date, datetime, timedelta
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+from app.core import alerts as rules  # noqa: E402
+from app.core import outsample  # noqa: E402
+from app.core.allocation import Allocator  # noqa: E402
+from app.db import migrations, repository  # noqa: E402
+from app.db.repository import alerts as alert_rows  # noqa: E402
+from app.db.session import build_engine, build_sessionmaker  # noqa: E402
+from app.schemas.day import DayPut  # noqa: E402
+from app.schemas.measurement import MeasurementCreate  # noqa: E402
+from app.schemas.subject import SubjectCreate  # noqa: E402
+from app.services import auth, logs, subjects  # noqa: E402
+from app.services.idempotency import Replay  # noqa: E402
+from app.settings import get_settings  # noqa: E402
+from bench.common import table, write_json  # noqa: E402
+
+HOLD_DAYS = 7
+LOSS_DAYS = 3
+WITHIN_DAYS = 3
+AFTER_EVENT_DAYS = 6  # left out of the false-alert days after an event's end
+FALSE_MARGIN = 0.8  # per patient-month, the tuning's bound (target: 1)
+GRID = tuple(round(x, 2) for x in np.arange(1.5, 8.01, 0.25))
+
+
+@dataclass(frozen=True)
+class Event:
+    onset: int
+    gain_kg: float
+    ramp_days: int
+
+    def excess(self, day: int) -> float:
+        k = day - self.onset
+        if k < 0:
+            return 0.0
+        if k < self.ramp_days:
+            return self.gain_kg * (k + 1) / self.ramp_days
+        k -= self.ramp_days
+        if k < HOLD_DAYS:
+            return self.gain_kg
+        k -= HOLD_DAYS
+        return max(0.0, self.gain_kg * (1.0 - (k + 1) / LOSS_DAYS))
+
+    @property
+    def end(self) -> int:
+        return self.onset + self.ramp_days + HOLD_DAYS + LOSS_DAYS - 1
+
+
+@dataclass
+class Run:
+    index: int
+    event: Event | None
+    days: int
+    base_date: date
+    scores: dict[int, float]  # day -> the morning's weigh-in score (sd)
+    alert_starts: list[int] = field(default_factory=list)  # fluid_shift alerts, by day
+    water_sd: float = 0.0
+    weighed: list[int] = field(default_factory=list)
+
+
+def _event(patient: outsample.Patient, days: int) -> Event | None:
+    if patient.index % 2:
+        return None
+    rng = np.random.default_rng([patient.seed, 31])
+    onset = int(rng.integers(30, days - 20))
+    return Event(onset, round(float(rng.uniform(1.5, 3.0)), 2), int(rng.integers(2, 6)))
+
+
+def _subject_payload(patient: outsample.Patient, person: outsample.Person, base: date,
+                     days: int) -> SubjectCreate:  # fmt: skip
+    target = round(patient.weight * 0.92, 1)
+    birth = base - timedelta(days=round(patient.age * 365.25))
+    return SubjectCreate.model_validate({
+        "external_id": f"fluid-{patient.index}-{uuid.uuid4().hex[:6]}",
+        "sex": patient.sex, "birth_date": birth.isoformat(),
+        "height_cm": round(patient.height_m * 100.0, 1),
+        "baseline": {"date": base.isoformat(), "weight_kg": patient.weight,
+                     "energy_intake_kcal": float(patient.food_record), "activity_delta": 0.0,
+                     "fat_mass_kg": person.baseline_dxa(),
+                     "energy_intake_source": "food_record"},
+        "plan": {"output": "body_mass", "controller": "allocation_fl", "target_kg": target,
+                 "target_date": (base + timedelta(days=max(days, 180))).isoformat(),
+                 "initial_slope_kg_per_day": 0.0,
+                 "bounds": {"energy_intake_kcal": {"min": 1200.0, "max": float(patient.food_record)},
+                            "activity_delta": {"min": 0.0, "max": 10.0}}},
+    })  # fmt: skip
+
+
+def _live(session: Any, owner_id: uuid.UUID, patient: outsample.Patient, days: int,
+          allocator: Allocator) -> Run:  # fmt: skip
+    person = outsample.Person(patient, days)
+    event = _event(patient, days)
+    base = datetime.now(UTC).date() - timedelta(days=days - 1)  # the last day is today
+    owner = repository.get_principal(session, owner_id)
+    created = subjects.create_subject(session, owner, _subject_payload(patient, person, base, days),
+                                      None)  # fmt: skip
+    assert not isinstance(created, Replay)
+    sid = created[0].id
+    told = (patient.maintenance * (1.0 - patient.under_report), 0.0)
+    weighed = []
+    for k in range(days):
+        weight, dxa = person.morning(k)
+        if weight is not None and event is not None:
+            weight = round(weight + event.excess(k), 1)
+        subject, owner = repository.get_subject(session, sid), repository.get_principal(session, owner_id)
+        if dxa is not None:
+            m = MeasurementCreate(date=base + timedelta(days=k), method="dxa", fat_mass_kg=dxa)
+            logs.add_measurement(session, owner, subject, m, allocator, None)
+            subject = repository.get_subject(session, sid)
+        day = person.live(*told)
+        if weight is None and day.intake is None and day.delta is None:
+            continue
+        if weight is not None:
+            weighed.append(k)
+        put = DayPut(weight_kg=weight, energy_intake_kcal=day.intake, activity_delta=day.delta)
+        rec = logs.put_day(session, owner, subject, base + timedelta(days=k), put,
+                           allocator).recommendation  # fmt: skip
+        if rec is not None:
+            told = (rec.energy_intake_kcal, rec.activity_delta)
+    rows = repository.list_estimates(session, sid)
+    scores = {(r.date - base).days: r.weight_score_sd for r in rows if r.weight_score_sd is not None}
+    stored, _ = alert_rows.page_alerts(session, None, [], ["fluid_shift"], sid, 10_000, 0)
+    starts = sorted((a.started_on - base).days for a in stored)
+    return Run(patient.index, event, days, base, scores, starts, patient.water_sd, weighed)
+
+
+def live(n: int, seed: int, days: int, label: str) -> list[Run]:
+    """Live ``n`` patients of ``seed`` through the service, showing progress."""
+    patients = outsample.draw(n, seed)
+    out: list[Run] = []
+    started = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        url = f"sqlite:///{Path(tmp) / 'fluid.db'}"
+        migrations.upgrade_head(url)
+        engine = build_engine(url)
+        allocator = Allocator()
+        try:
+            with build_sessionmaker(engine)() as session:
+                principal, _ = auth.create_token(session, "clinician", "fluid-bench")
+                for i, patient in enumerate(patients):
+                    out.append(_live(session, principal.id, patient, days, allocator))
+                    spent = time.perf_counter() - started
+                    left = spent / (i + 1) * (n - i - 1)
+                    print(f"\r{label}: patient {i + 1}/{n}, {spent:.0f} s, about {left:.0f} s "
+                          "left ", end="", file=sys.stderr, flush=True)  # fmt: skip
+        finally:
+            engine.dispose()
+    print(file=sys.stderr)
+    return out
+
+
+def core_starts(run: Run, sd: float) -> list[int]:
+    """The fluid-shift episodes' first days the core rule finds in a run's stored scores."""
+    days = {run.base_date + timedelta(days=k): rules.Day(run.base_date + timedelta(days=k),
+                                                         weight_score_sd=s)
+            for k, s in run.scores.items()}  # fmt: skip
+    history = rules.History(run.base_date, run.base_date + timedelta(days=run.days - 1), days)
+    only = rules.RuleSettings(fluid_shift_sd=sd, disabled=frozenset(set(rules.RULES) - {"fluid_shift"}))
+    return [(e.started_on - run.base_date).days for e in rules.evaluate(history, only)]
+
+
+@dataclass
+class Score:
+    events: int
+    caught: int
+    caught_after_gain: int
+    false: int
+    months: float
+    misses: list[dict[str, Any]]
+    worst_false: list[dict[str, Any]]
+    delays: list[int]
+
+    @property
+    def catch(self) -> float:
+        return self.caught / self.events if self.events else math.nan
+
+    @property
+    def catch_after_gain(self) -> float:
+        return self.caught_after_gain / self.events if self.events else math.nan
+
+    @property
+    def false_per_month(self) -> float:
+        return self.false / self.months if self.months else math.nan
+
+
+def score(runs: list[Run], starts_of: Any) -> Score:
+    events = caught = caught_after = false = 0
+    free_days = 0
+    misses, per_patient, delays = [], [], []
+    for run in runs:
+        starts = starts_of(run)
+        ev = run.event
+        inside: set[int] = set()
+        if ev is not None:
+            events += 1
+            inside = set(range(ev.onset, ev.end + AFTER_EVENT_DAYS + 1))
+            hits = [s for s in starts if ev.onset <= s <= ev.end]
+            first = min(hits) if hits else None
+            if first is not None and first <= ev.onset + WITHIN_DAYS:
+                caught += 1
+            if first is not None and first <= ev.onset + ev.ramp_days - 1 + WITHIN_DAYS:
+                caught_after += 1
+            if first is not None:
+                delays.append(first - ev.onset)
+            if first is None or first > ev.onset + WITHIN_DAYS:
+                window = range(ev.onset, ev.onset + WITHIN_DAYS + 1)
+                misses.append({"patient": run.index, "gain_kg": ev.gain_kg,
+                               "ramp_days": ev.ramp_days, "water_sd_kg": round(run.water_sd, 2),
+                               "weighed_in_window": sum(1 for k in run.weighed if k in window),
+                               "alert_day": None if first is None else first - ev.onset,
+                               "scores": [round(run.scores[k], 1) for k in window
+                                          if k in run.scores]})  # fmt: skip
+        wrong = [s for s in starts if s not in inside]
+        false += len(wrong)
+        free_days += run.days - len(inside & set(range(run.days)))
+        per_patient.append({"patient": run.index, "false_alerts": len(wrong),
+                            "water_sd_kg": round(run.water_sd, 2), "days": wrong})
+    worst = sorted(per_patient, key=lambda p: -p["false_alerts"])[:5]
+    return Score(events, caught, caught_after, false, free_days / 30.0, misses, worst, delays)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--tune", type=int, default=60, help="tuning patients")
+    parser.add_argument("--held-out", type=int, default=100, help="held-out patients")
+    parser.add_argument("--days", type=int, default=150, help="days each patient lives")
+    parser.add_argument("--tune-seed", type=int, default=3101)
+    parser.add_argument("--held-out-seed", type=int, default=3102)
+    args = parser.parse_args()
+
+    tuning = live(args.tune, args.tune_seed, args.days, "tuning")
+    grid = {sd: score(tuning, lambda r, sd=sd: core_starts(r, sd)) for sd in GRID}
+    rows = [(sd, f"{s.catch:.0%}", f"{s.catch_after_gain:.0%}", round(s.false_per_month, 2))
+            for sd, s in grid.items()]  # fmt: skip
+    print(table(["threshold (sd)", "caught <= 3 d of onset", "<= 3 d of full gain",
+                 "false / patient-month"], rows))  # fmt: skip
+    fit = [sd for sd, s in grid.items() if s.false_per_month <= FALSE_MARGIN]
+    frozen = max(fit, key=lambda sd: (grid[sd].catch, grid[sd].catch_after_gain, -sd))
+    print(f"frozen threshold: {frozen} sd (CUSUM slack {rules.CUSUM_SLACK_SD} sd)")
+
+    os.environ["APP_ALERT_FLUID_SHIFT_SD"] = str(frozen)
+    get_settings.cache_clear()
+    held = live(args.held_out, args.held_out_seed, args.days, "held out")
+    stored = score(held, lambda r: r.alert_starts)
+    core = score(held, lambda r: core_starts(r, frozen))
+    print(f"held out ({args.held_out} patients, {stored.events} events, "
+          f"{stored.months:.1f} event-free patient-months), stored alerts of the write path:")
+    print(f"  caught within {WITHIN_DAYS} days of onset: {stored.caught}/{stored.events} = "
+          f"{stored.catch:.1%}; within {WITHIN_DAYS} days of the full gain: "
+          f"{stored.catch_after_gain:.1%}")
+    print(f"  false alerts: {stored.false} = {stored.false_per_month:.2f} per patient-month")
+    print(f"  delay from onset (days): median {np.median(stored.delays) if stored.delays else math.nan}, "
+          f"max {max(stored.delays) if stored.delays else None}")
+    print(f"  the core rule over the same stored scores: {core.catch:.1%}, "
+          f"{core.false_per_month:.2f} false / patient-month")
+    print("worst misses:", *stored.misses[:8], sep="\n  ")
+    print("most false alerts:", *stored.worst_false, sep="\n  ")
+    write_json("fluid_alerts", {
+        "args": vars(args), "frozen_sd": frozen, "cusum_slack_sd": rules.CUSUM_SLACK_SD,
+        "tuning": {str(sd): {"catch": s.catch, "catch_after_gain": s.catch_after_gain,
+                             "false_per_month": s.false_per_month} for sd, s in grid.items()},
+        "held_out": {"events": stored.events, "caught": stored.caught,
+                     "catch": stored.catch, "catch_after_gain": stored.catch_after_gain,
+                     "false": stored.false, "patient_months": stored.months,
+                     "false_per_month": stored.false_per_month, "delays": stored.delays,
+                     "misses": stored.misses, "worst_false": stored.worst_false,
+                     "core_catch": core.catch, "core_false_per_month": core.false_per_month},
+    })  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
