@@ -40,21 +40,21 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from app.core import alerts as rules  # noqa: E402
-from app.core import outsample  # noqa: E402
-from app.core.allocation import Allocator  # noqa: E402
-from app.db import migrations, repository  # noqa: E402
-from app.db.repository import alerts as alert_rows  # noqa: E402
-from app.db.session import build_engine, build_sessionmaker  # noqa: E402
-from app.schemas.day import DayPut  # noqa: E402
-from app.schemas.measurement import MeasurementCreate  # noqa: E402
-from app.schemas.subject import SubjectCreate  # noqa: E402
-from app.services import auth, logs, subjects  # noqa: E402
-from app.services.idempotency import Replay  # noqa: E402
-from app.settings import get_settings  # noqa: E402
-from bench.common import table, write_json  # noqa: E402
+from app.core import alerts as rules
+from app.core import outsample
+from app.core.allocation import Allocator
+from app.db import migrations, repository
+from app.db.repository import alerts as alert_rows
+from app.db.session import build_engine, build_sessionmaker
+from app.schemas.day import DayPut
+from app.schemas.measurement import MeasurementCreate
+from app.schemas.subject import SubjectCreate
+from app.services import auth, logs, subjects
+from app.services.idempotency import Replay
+from app.settings import get_settings
+from bench.common import table, write_json
 
 HOLD_DAYS = 7
 LOSS_DAYS = 3
@@ -107,34 +107,53 @@ def _event(patient: outsample.Patient, days: int) -> Event | None:
     return Event(onset, round(float(rng.uniform(1.5, 3.0)), 2), int(rng.integers(2, 6)))
 
 
-def _subject_payload(patient: outsample.Patient, person: outsample.Person, base: date,
-                     days: int) -> SubjectCreate:  # fmt: skip
+def _subject_payload(
+    patient: outsample.Patient, person: outsample.Person, base: date, days: int
+) -> SubjectCreate:
     target = round(patient.weight * 0.92, 1)
     birth = base - timedelta(days=round(patient.age * 365.25))
-    return SubjectCreate.model_validate({
-        "external_id": f"fluid-{patient.index}-{uuid.uuid4().hex[:6]}",
-        "sex": patient.sex, "birth_date": birth.isoformat(),
-        "height_cm": round(patient.height_m * 100.0, 1),
-        "baseline": {"date": base.isoformat(), "weight_kg": patient.weight,
-                     "energy_intake_kcal": float(patient.food_record), "activity_delta": 0.0,
-                     "fat_mass_kg": person.baseline_dxa(),
-                     "energy_intake_source": "food_record"},
-        "plan": {"output": "body_mass", "controller": "allocation_fl", "target_kg": target,
-                 "target_date": (base + timedelta(days=max(days, 180))).isoformat(),
-                 "initial_slope_kg_per_day": 0.0,
-                 "bounds": {"energy_intake_kcal": {"min": 1200.0, "max": float(patient.food_record)},
-                            "activity_delta": {"min": 0.0, "max": 10.0}}},
-    })  # fmt: skip
+    return SubjectCreate.model_validate(
+        {
+            "external_id": f"fluid-{patient.index}-{uuid.uuid4().hex[:6]}",
+            "sex": patient.sex,
+            "birth_date": birth.isoformat(),
+            "height_cm": round(patient.height_m * 100.0, 1),
+            "baseline": {
+                "date": base.isoformat(),
+                "weight_kg": patient.weight,
+                "energy_intake_kcal": float(patient.food_record),
+                "activity_delta": 0.0,
+                "fat_mass_kg": person.baseline_dxa(),
+                "energy_intake_source": "food_record",
+            },
+            "plan": {
+                "output": "body_mass",
+                "controller": "allocation_fl",
+                "target_kg": target,
+                "target_date": (base + timedelta(days=max(days, 180))).isoformat(),
+                "initial_slope_kg_per_day": 0.0,
+                "bounds": {
+                    "energy_intake_kcal": {
+                        "min": 1200.0,
+                        "max": max(float(patient.food_record), 1400.0),
+                    },
+                    "activity_delta": {"min": 0.0, "max": 10.0},
+                },
+            },
+        }
+    )
 
 
-def _live(session: Any, owner_id: uuid.UUID, patient: outsample.Patient, days: int,
-          allocator: Allocator) -> Run:  # fmt: skip
+def _live(
+    session: Any, owner_id: uuid.UUID, patient: outsample.Patient, days: int, allocator: Allocator
+) -> Run:
     person = outsample.Person(patient, days)
     event = _event(patient, days)
     base = datetime.now(UTC).date() - timedelta(days=days - 1)  # the last day is today
     owner = repository.get_principal(session, owner_id)
-    created = subjects.create_subject(session, owner, _subject_payload(patient, person, base, days),
-                                      None)  # fmt: skip
+    created = subjects.create_subject(
+        session, owner, _subject_payload(patient, person, base, days), None
+    )
     assert not isinstance(created, Replay)
     sid = created[0].id
     told = (patient.maintenance * (1.0 - patient.under_report), 0.0)
@@ -143,7 +162,10 @@ def _live(session: Any, owner_id: uuid.UUID, patient: outsample.Patient, days: i
         weight, dxa = person.morning(k)
         if weight is not None and event is not None:
             weight = round(weight + event.excess(k), 1)
-        subject, owner = repository.get_subject(session, sid), repository.get_principal(session, owner_id)
+        subject, owner = (
+            repository.get_subject(session, sid),
+            repository.get_principal(session, owner_id),
+        )
         if dxa is not None:
             m = MeasurementCreate(date=base + timedelta(days=k), method="dxa", fat_mass_kg=dxa)
             logs.add_measurement(session, owner, subject, m, allocator, None)
@@ -154,12 +176,15 @@ def _live(session: Any, owner_id: uuid.UUID, patient: outsample.Patient, days: i
         if weight is not None:
             weighed.append(k)
         put = DayPut(weight_kg=weight, energy_intake_kcal=day.intake, activity_delta=day.delta)
-        rec = logs.put_day(session, owner, subject, base + timedelta(days=k), put,
-                           allocator).recommendation  # fmt: skip
+        rec = logs.put_day(
+            session, owner, subject, base + timedelta(days=k), put, allocator
+        ).recommendation
         if rec is not None:
             told = (rec.energy_intake_kcal, rec.activity_delta)
     rows = repository.list_estimates(session, sid)
-    scores = {(r.date - base).days: r.weight_score_sd for r in rows if r.weight_score_sd is not None}
+    scores = {
+        (r.date - base).days: r.weight_score_sd for r in rows if r.weight_score_sd is not None
+    }
     stored, _ = alert_rows.page_alerts(session, None, [], ["fluid_shift"], sid, 10_000, 0)
     starts = sorted((a.started_on - base).days for a in stored)
     return Run(patient.index, event, days, base, scores, starts, patient.water_sd, weighed)
@@ -182,8 +207,12 @@ def live(n: int, seed: int, days: int, label: str) -> list[Run]:
                     out.append(_live(session, principal.id, patient, days, allocator))
                     spent = time.perf_counter() - started
                     left = spent / (i + 1) * (n - i - 1)
-                    print(f"\r{label}: patient {i + 1}/{n}, {spent:.0f} s, about {left:.0f} s "
-                          "left ", end="", file=sys.stderr, flush=True)  # fmt: skip
+                    print(
+                        f"\r{label}: patient {i + 1}/{n}, {spent:.0f} s, about {left:.0f} s left ",
+                        end="",
+                        file=sys.stderr,
+                        flush=True,
+                    )
         finally:
             engine.dispose()
     print(file=sys.stderr)
@@ -192,11 +221,16 @@ def live(n: int, seed: int, days: int, label: str) -> list[Run]:
 
 def core_starts(run: Run, sd: float) -> list[int]:
     """The fluid-shift episodes' first days the core rule finds in a run's stored scores."""
-    days = {run.base_date + timedelta(days=k): rules.Day(run.base_date + timedelta(days=k),
-                                                         weight_score_sd=s)
-            for k, s in run.scores.items()}  # fmt: skip
+    days = {
+        run.base_date + timedelta(days=k): rules.Day(
+            run.base_date + timedelta(days=k), weight_score_sd=s
+        )
+        for k, s in run.scores.items()
+    }
     history = rules.History(run.base_date, run.base_date + timedelta(days=run.days - 1), days)
-    only = rules.RuleSettings(fluid_shift_sd=sd, disabled=frozenset(set(rules.RULES) - {"fluid_shift"}))
+    only = rules.RuleSettings(
+        fluid_shift_sd=sd, disabled=frozenset(set(rules.RULES) - {"fluid_shift"})
+    )
     return [(e.started_on - run.base_date).days for e in rules.evaluate(history, only)]
 
 
@@ -245,17 +279,28 @@ def score(runs: list[Run], starts_of: Any) -> Score:
                 delays.append(first - ev.onset)
             if first is None or first > ev.onset + WITHIN_DAYS:
                 window = range(ev.onset, ev.onset + WITHIN_DAYS + 1)
-                misses.append({"patient": run.index, "gain_kg": ev.gain_kg,
-                               "ramp_days": ev.ramp_days, "water_sd_kg": round(run.water_sd, 2),
-                               "weighed_in_window": sum(1 for k in run.weighed if k in window),
-                               "alert_day": None if first is None else first - ev.onset,
-                               "scores": [round(run.scores[k], 1) for k in window
-                                          if k in run.scores]})  # fmt: skip
+                misses.append(
+                    {
+                        "patient": run.index,
+                        "gain_kg": ev.gain_kg,
+                        "ramp_days": ev.ramp_days,
+                        "water_sd_kg": round(run.water_sd, 2),
+                        "weighed_in_window": sum(1 for k in run.weighed if k in window),
+                        "alert_day": None if first is None else first - ev.onset,
+                        "scores": [round(run.scores[k], 1) for k in window if k in run.scores],
+                    }
+                )
         wrong = [s for s in starts if s not in inside]
         false += len(wrong)
         free_days += run.days - len(inside & set(range(run.days)))
-        per_patient.append({"patient": run.index, "false_alerts": len(wrong),
-                            "water_sd_kg": round(run.water_sd, 2), "days": wrong})
+        per_patient.append(
+            {
+                "patient": run.index,
+                "false_alerts": len(wrong),
+                "water_sd_kg": round(run.water_sd, 2),
+                "days": wrong,
+            }
+        )
     worst = sorted(per_patient, key=lambda p: -p["false_alerts"])[:5]
     return Score(events, caught, caught_after, false, free_days / 30.0, misses, worst, delays)
 
@@ -271,10 +316,21 @@ def main() -> int:
 
     tuning = live(args.tune, args.tune_seed, args.days, "tuning")
     grid = {sd: score(tuning, lambda r, sd=sd: core_starts(r, sd)) for sd in GRID}
-    rows = [(sd, f"{s.catch:.0%}", f"{s.catch_after_gain:.0%}", round(s.false_per_month, 2))
-            for sd, s in grid.items()]  # fmt: skip
-    print(table(["threshold (sd)", "caught <= 3 d of onset", "<= 3 d of full gain",
-                 "false / patient-month"], rows))  # fmt: skip
+    rows = [
+        (sd, f"{s.catch:.0%}", f"{s.catch_after_gain:.0%}", round(s.false_per_month, 2))
+        for sd, s in grid.items()
+    ]
+    print(
+        table(
+            [
+                "threshold (sd)",
+                "caught <= 3 d of onset",
+                "<= 3 d of full gain",
+                "false / patient-month",
+            ],
+            rows,
+        )
+    )
     fit = [sd for sd, s in grid.items() if s.false_per_month <= FALSE_MARGIN]
     frozen = max(fit, key=lambda sd: (grid[sd].catch, grid[sd].catch_after_gain, -sd))
     print(f"frozen threshold: {frozen} sd (CUSUM slack {rules.CUSUM_SLACK_SD} sd)")
@@ -284,29 +340,56 @@ def main() -> int:
     held = live(args.held_out, args.held_out_seed, args.days, "held out")
     stored = score(held, lambda r: r.alert_starts)
     core = score(held, lambda r: core_starts(r, frozen))
-    print(f"held out ({args.held_out} patients, {stored.events} events, "
-          f"{stored.months:.1f} event-free patient-months), stored alerts of the write path:")
-    print(f"  caught within {WITHIN_DAYS} days of onset: {stored.caught}/{stored.events} = "
-          f"{stored.catch:.1%}; within {WITHIN_DAYS} days of the full gain: "
-          f"{stored.catch_after_gain:.1%}")
+    print(
+        f"held out ({args.held_out} patients, {stored.events} events, "
+        f"{stored.months:.1f} event-free patient-months), stored alerts of the write path:"
+    )
+    print(
+        f"  caught within {WITHIN_DAYS} days of onset: {stored.caught}/{stored.events} = "
+        f"{stored.catch:.1%}; within {WITHIN_DAYS} days of the full gain: "
+        f"{stored.catch_after_gain:.1%}"
+    )
     print(f"  false alerts: {stored.false} = {stored.false_per_month:.2f} per patient-month")
-    print(f"  delay from onset (days): median {np.median(stored.delays) if stored.delays else math.nan}, "
-          f"max {max(stored.delays) if stored.delays else None}")
-    print(f"  the core rule over the same stored scores: {core.catch:.1%}, "
-          f"{core.false_per_month:.2f} false / patient-month")
+    print(
+        f"  delay from onset (days): median {np.median(stored.delays) if stored.delays else math.nan}, "
+        f"max {max(stored.delays) if stored.delays else None}"
+    )
+    print(
+        f"  the core rule over the same stored scores: {core.catch:.1%}, "
+        f"{core.false_per_month:.2f} false / patient-month"
+    )
     print("worst misses:", *stored.misses[:8], sep="\n  ")
     print("most false alerts:", *stored.worst_false, sep="\n  ")
-    write_json("fluid_alerts", {
-        "args": vars(args), "frozen_sd": frozen, "cusum_slack_sd": rules.CUSUM_SLACK_SD,
-        "tuning": {str(sd): {"catch": s.catch, "catch_after_gain": s.catch_after_gain,
-                             "false_per_month": s.false_per_month} for sd, s in grid.items()},
-        "held_out": {"events": stored.events, "caught": stored.caught,
-                     "catch": stored.catch, "catch_after_gain": stored.catch_after_gain,
-                     "false": stored.false, "patient_months": stored.months,
-                     "false_per_month": stored.false_per_month, "delays": stored.delays,
-                     "misses": stored.misses, "worst_false": stored.worst_false,
-                     "core_catch": core.catch, "core_false_per_month": core.false_per_month},
-    })  # fmt: skip
+    write_json(
+        "fluid_alerts",
+        {
+            "args": vars(args),
+            "frozen_sd": frozen,
+            "cusum_slack_sd": rules.CUSUM_SLACK_SD,
+            "tuning": {
+                str(sd): {
+                    "catch": s.catch,
+                    "catch_after_gain": s.catch_after_gain,
+                    "false_per_month": s.false_per_month,
+                }
+                for sd, s in grid.items()
+            },
+            "held_out": {
+                "events": stored.events,
+                "caught": stored.caught,
+                "catch": stored.catch,
+                "catch_after_gain": stored.catch_after_gain,
+                "false": stored.false,
+                "patient_months": stored.months,
+                "false_per_month": stored.false_per_month,
+                "delays": stored.delays,
+                "misses": stored.misses,
+                "worst_false": stored.worst_false,
+                "core_catch": core.catch,
+                "core_false_per_month": core.false_per_month,
+            },
+        },
+    )
     return 0
 
 

@@ -60,7 +60,9 @@ def upgrade() -> None:
             "(state = 'resolved') = (resolved_at IS NOT NULL AND resolution IS NOT NULL)",
             name="ck_alerts_resolved",
         ),
-        sa.ForeignKeyConstraint(["subject_id"], ["subjects.id"], name="fk_alerts_subject_id_subjects"),
+        sa.ForeignKeyConstraint(
+            ["subject_id"], ["subjects.id"], name="fk_alerts_subject_id_subjects"
+        ),
         _principal_fk("alerts", "acknowledged_by"),
         _principal_fk("alerts", "resolved_by"),
         sa.PrimaryKeyConstraint("id", name="pk_alerts"),

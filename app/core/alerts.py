@@ -21,7 +21,8 @@ fluid_shift        the one-sided CUSUM of the mornings' weigh-in scores (sd abov
                    reaches ``sd``: a gain that keeps coming back, or one morning far out
 wrong_person       a morning's weigh-in score is ``sd`` or more from the prediction        sd
                    (either side): someone else on the scale, or a typo
-low_adherence      the estimate's adherence is below ``level``, ``days`` in a row          level, days
+low_adherence      the estimate's adherence is below ``level``, ``days`` in a row          level,
+                                                                                         days
 =================  ====================================================================  =========
 
 Pure: dates and values in, frozen dataclasses out; the evaluation date is an argument.
@@ -37,13 +38,27 @@ from typing import Any, Literal
 from app.core.errors import ParameterError
 
 Rule = Literal[
-    "no_weigh_in", "no_intake_log", "off_reference", "saturated", "safety_limit",
-    "held_measurement", "fluid_shift", "wrong_person", "low_adherence",
-]  # fmt: skip
+    "no_weigh_in",
+    "no_intake_log",
+    "off_reference",
+    "saturated",
+    "safety_limit",
+    "held_measurement",
+    "fluid_shift",
+    "wrong_person",
+    "low_adherence",
+]
 RULES: tuple[Rule, ...] = (
-    "no_weigh_in", "no_intake_log", "off_reference", "saturated", "safety_limit",
-    "held_measurement", "fluid_shift", "wrong_person", "low_adherence",
-)  # fmt: skip
+    "no_weigh_in",
+    "no_intake_log",
+    "off_reference",
+    "saturated",
+    "safety_limit",
+    "held_measurement",
+    "fluid_shift",
+    "wrong_person",
+    "low_adherence",
+)
 SAFETY_LIMITS = ("clinical_floor", "max_weekly_loss", "max_lean_fraction_of_loss")
 CUSUM_SLACK_SD = 0.5
 """What the fluid CUSUM forgives a morning (sd): half a standard deviation, the usual choice
@@ -113,10 +128,12 @@ class RuleSettings:
     def as_rules(self) -> dict[str, dict[str, Any]]:
         """``{rule: {"enabled": bool, parameter: value}}`` for every rule."""
         return {
-            rule: {"enabled": self.enabled(rule),
-                   **{name: getattr(self, f"{rule}_{name}") for name, *_ in PARAMETERS[rule]}}
+            rule: {
+                "enabled": self.enabled(rule),
+                **{name: getattr(self, f"{rule}_{name}") for name, *_ in PARAMETERS[rule]},
+            }
             for rule in RULES
-        }  # fmt: skip
+        }
 
 
 SETTING_FIELDS = tuple(f.name for f in fields(RuleSettings) if f.name != "disabled")
@@ -203,9 +220,15 @@ def _runs(
 
     def close(ongoing: bool) -> None:
         if len(run) >= min_run:
-            out.append(Episode(rule, run[min_run - 1], run[-1], ongoing,
-                               {"run_started_on": run[0].isoformat(), "run_days": len(run),
-                                **evidence}))  # fmt: skip
+            out.append(
+                Episode(
+                    rule,
+                    run[min_run - 1],
+                    run[-1],
+                    ongoing,
+                    {"run_started_on": run[0].isoformat(), "run_days": len(run), **evidence},
+                )
+            )
 
     for d in history.dates():
         holds, values = judge(d)
@@ -223,8 +246,9 @@ def _runs(
     return out
 
 
-def _since(history: History, before: date | None, has: Callable[[Day], bool], n: int,
-           key: str) -> Callable[[date], Verdict]:  # fmt: skip
+def _since(
+    history: History, before: date | None, has: Callable[[Day], bool], n: int, key: str
+) -> Callable[[date], Verdict]:
     latest = [before]
 
     def judge(d: date) -> Verdict:
@@ -239,8 +263,9 @@ def _since(history: History, before: date | None, has: Callable[[Day], bool], n:
     return judge
 
 
-def _on_recommendation(history: History, test: Callable[[Day], bool],
-                       values: Callable[[Day], dict[str, Any]]) -> Callable[[date], Verdict]:  # fmt: skip
+def _on_recommendation(
+    history: History, test: Callable[[Day], bool], values: Callable[[Day], dict[str, Any]]
+) -> Callable[[date], Verdict]:
     def judge(d: date) -> Verdict:
         row = history.days.get(d)
         if row is None or row.status is None:
@@ -269,9 +294,10 @@ def _fluid(history: History, threshold: float) -> Callable[[date], Verdict]:
             return None, {}
         cusum[0] = max(0.0, cusum[0] + row.weight_score_sd - CUSUM_SLACK_SD)
         return cusum[0] >= threshold, {
-            "date": d.isoformat(), "weight_score_sd": round(row.weight_score_sd, 2),
+            "date": d.isoformat(),
+            "weight_score_sd": round(row.weight_score_sd, 2),
             "cusum_sd": round(cusum[0], 2),
-        }  # fmt: skip
+        }
 
     return judge
 
@@ -301,33 +327,74 @@ def evaluate(history: History, settings: RuleSettings) -> list[Episode]:
     """The episodes every enabled rule finds in ``history``, rule by rule, oldest first."""
     s = settings
     judges: dict[Rule, tuple[Callable[[date], Verdict], int]] = {
-        "no_weigh_in": (_since(history, history.last_weighed_before, lambda r: r.weighed,
-                               s.no_weigh_in_days, "last_weighed_on"), 1),
-        "no_intake_log": (_since(history, history.last_logged_before, lambda r: r.intake_logged,
-                                 s.no_intake_log_days, "last_logged_on"), 1),
-        "off_reference": (_on_recommendation(
-            history, lambda r: abs(_off(r)) > s.off_reference_kg,
-            lambda r: {"output_kg": r.output_kg, "reference_kg": r.reference_kg,
-                       "off_kg": round(_off(r), 2)}), 1),
-        "saturated": (_on_recommendation(history, lambda r: r.status == "saturated",
-                                         lambda r: {"status": r.status}), s.saturated_days),
-        "safety_limit": (_on_recommendation(history, lambda r: bool(_limits(r)),
-                                            lambda r: {"limits": _limits(r)}),
-                         s.safety_limit_days),
+        "no_weigh_in": (
+            _since(
+                history,
+                history.last_weighed_before,
+                lambda r: r.weighed,
+                s.no_weigh_in_days,
+                "last_weighed_on",
+            ),
+            1,
+        ),
+        "no_intake_log": (
+            _since(
+                history,
+                history.last_logged_before,
+                lambda r: r.intake_logged,
+                s.no_intake_log_days,
+                "last_logged_on",
+            ),
+            1,
+        ),
+        "off_reference": (
+            _on_recommendation(
+                history,
+                lambda r: abs(_off(r)) > s.off_reference_kg,
+                lambda r: {
+                    "output_kg": r.output_kg,
+                    "reference_kg": r.reference_kg,
+                    "off_kg": round(_off(r), 2),
+                },
+            ),
+            1,
+        ),
+        "saturated": (
+            _on_recommendation(
+                history, lambda r: r.status == "saturated", lambda r: {"status": r.status}
+            ),
+            s.saturated_days,
+        ),
+        "safety_limit": (
+            _on_recommendation(
+                history, lambda r: bool(_limits(r)), lambda r: {"limits": _limits(r)}
+            ),
+            s.safety_limit_days,
+        ),
         "fluid_shift": (_fluid(history, s.fluid_shift_sd), 1),
         "wrong_person": (_scored(history, s.wrong_person_sd), 1),
         "low_adherence": (_adherence(history, s.low_adherence_level), s.low_adherence_days),
-    }  # fmt: skip
+    }
     out: list[Episode] = []
     for rule in RULES:
         if not s.enabled(rule):
             continue
         if rule == "held_measurement":
             out.extend(
-                Episode(rule, h.day, h.day, True, {"measurement_id": h.id, "date": h.day.isoformat(),
-                                                   "fat_mass_kg": h.fat_mass_kg, "reason": h.reason})
+                Episode(
+                    rule,
+                    h.day,
+                    h.day,
+                    True,
+                    {
+                        "measurement_id": h.id,
+                        "date": h.day.isoformat(),
+                        "fat_mass_kg": h.fat_mass_kg,
+                        "reason": h.reason,
+                    },
+                )
                 for h in sorted(history.held, key=lambda h: h.day)
-            )  # fmt: skip
+            )
             continue
         judge, min_run = judges[rule]
         out.extend(_runs(rule, history, judge, min_run))

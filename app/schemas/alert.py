@@ -27,18 +27,25 @@ class AlertRead(ReadModel):
 
     model_config = ConfigDict(
         json_schema_extra={
-            "examples": [{
-                "id": "6f1c2b9e-3a7d-4e21-9b0c-1d2e3f4a5b6c",
-                "subject_id": "0b6f2f0e-8a1c-4c53-9a43-7c7b1d1f3a10",
-                "rule": "no_weigh_in", "state": "open",
-                "started_on": "2026-03-06", "last_seen_on": "2026-03-08",
-                "evidence": {"last_weighed_on": "2026-03-02", "days_without": 6},
-                "raised_at": "2026-03-06T07:00:00Z", "acknowledged_at": None,
-                "acknowledged_by": None, "resolved_at": None, "resolved_by": None,
-                "resolution": None,
-            }]
+            "examples": [
+                {
+                    "id": "6f1c2b9e-3a7d-4e21-9b0c-1d2e3f4a5b6c",
+                    "subject_id": "0b6f2f0e-8a1c-4c53-9a43-7c7b1d1f3a10",
+                    "rule": "no_weigh_in",
+                    "state": "open",
+                    "started_on": "2026-03-06",
+                    "last_seen_on": "2026-03-08",
+                    "evidence": {"last_weighed_on": "2026-03-02", "days_without": 6},
+                    "raised_at": "2026-03-06T07:00:00Z",
+                    "acknowledged_at": None,
+                    "acknowledged_by": None,
+                    "resolved_at": None,
+                    "resolved_by": None,
+                    "resolution": None,
+                }
+            ]
         }
-    )  # fmt: skip
+    )
 
     id: uuid.UUID
     subject_id: uuid.UUID
@@ -62,7 +69,9 @@ class DaysRule(InputModel):
 
 class OffReferenceRule(InputModel):
     enabled: Enabled | None = None
-    kg: Annotated[float, Strict(), Field(ge=0.1, le=50, description="kg off the reference")] | None = None
+    kg: (
+        Annotated[float, Strict(), Field(ge=0.1, le=50, description="kg off the reference")] | None
+    ) = None
 
 
 class FlagRule(InputModel):
@@ -71,24 +80,32 @@ class FlagRule(InputModel):
 
 class FluidShiftRule(InputModel):
     enabled: Enabled | None = None
-    sd: Annotated[
-        float, Strict(),
-        Field(ge=1, le=50, description="CUSUM of the weigh-in scores (sd) that raises it"),
-    ] | None = None  # fmt: skip
+    sd: (
+        Annotated[
+            float,
+            Strict(),
+            Field(ge=1, le=50, description="CUSUM of the weigh-in scores (sd) that raises it"),
+        ]
+        | None
+    ) = None
 
 
 class WrongPersonRule(InputModel):
     enabled: Enabled | None = None
-    sd: Annotated[
-        float, Strict(), Field(ge=3, le=50, description="A morning's score (sd) that raises it")
-    ] | None = None
+    sd: (
+        Annotated[
+            float, Strict(), Field(ge=3, le=50, description="A morning's score (sd) that raises it")
+        ]
+        | None
+    ) = None
 
 
 class AdherenceRule(InputModel):
     enabled: Enabled | None = None
-    level: Annotated[
-        float, Strict(), Field(ge=0, le=1, description="Adherence below this raises it")
-    ] | None = None
+    level: (
+        Annotated[float, Strict(), Field(ge=0, le=1, description="Adherence below this raises it")]
+        | None
+    ) = None
     days: Days | None = None
 
 
@@ -98,10 +115,15 @@ class AlertRulesPut(InputModel):
 
     model_config = ConfigDict(
         json_schema_extra={
-            "examples": [{"no_weigh_in": {"days": 2}, "fluid_shift": {"sd": 2.5},
-                          "low_adherence": {"enabled": False}}]
+            "examples": [
+                {
+                    "no_weigh_in": {"days": 2},
+                    "fluid_shift": {"sd": 2.5},
+                    "low_adherence": {"enabled": False},
+                }
+            ]
         }
-    )  # fmt: skip
+    )
 
     no_weigh_in: DaysRule | None = None
     no_intake_log: DaysRule | None = None

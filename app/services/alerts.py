@@ -83,23 +83,34 @@ def _history(session: Session, subject: Subject, first: date, today: date) -> ru
     for d, score, adherence in estimates:
         facts.setdefault(d, {}).update(weight_score_sd=score, adherence=adherence)
     for d, _, status, output, reference, bounds in recommendations:  # latest version wins
-        facts.setdefault(d, {}).update(status=status, output_kg=output, reference_kg=reference,
-                                       active_bounds=tuple(bounds or ()))  # fmt: skip
+        facts.setdefault(d, {}).update(
+            status=status,
+            output_kg=output,
+            reference_kg=reference,
+            active_bounds=tuple(bounds or ()),
+        )
     last = max([today, *facts]) if facts else today
     base = subject.baseline_date
     before = first - timedelta(days=1)
-    weighed_before = repository.last_weighed_date(session, subject.id, before) if first > base else None
-    logged_before = alert_rows.last_logged_intake_date(session, subject.id, first) if first > base else None
+    weighed_before = (
+        repository.last_weighed_date(session, subject.id, before) if first > base else None
+    )
+    logged_before = (
+        alert_rows.last_logged_intake_date(session, subject.id, first) if first > base else None
+    )
     held = [
         rules.Held(str(m.id), m.date, m.fat_mass_kg, m.status_reason)
         for m in repository.held_measurements(session, subject.id)
     ]
     return rules.History(
-        first, last, {d: rules.Day(d, **v) for d, v in facts.items()},
+        first,
+        last,
+        {d: rules.Day(d, **v) for d, v in facts.items()},
         # the baseline is a weigh-in and an intake
         weighed_before or (base if first > base else None),
-        logged_before or (base if first > base else None), held,
-    )  # fmt: skip
+        logged_before or (base if first > base else None),
+        held,
+    )
 
 
 def _baseline_as_logged(history: rules.History, subject: Subject) -> rules.History:
@@ -116,17 +127,25 @@ def _overlaps(alert: Alert, episode: rules.Episode) -> bool:
     return alert.started_on <= episode.last_on and episode.started_on <= alert.last_seen_on
 
 
-def _audit(session: Session, principal_id: uuid.UUID | None, action: str, alert: Alert,
-           **extra: Any) -> None:  # fmt: skip
-    detail = {"id": str(alert.id), "rule": alert.rule,
-              "started_on": alert.started_on.isoformat(), **extra}  # fmt: skip
+def _audit(
+    session: Session, principal_id: uuid.UUID | None, action: str, alert: Alert, **extra: Any
+) -> None:
+    detail = {
+        "id": str(alert.id),
+        "rule": alert.rule,
+        "started_on": alert.started_on.isoformat(),
+        **extra,
+    }
     repository.add_audit(session, principal_id, action, alert.subject_id, detail)
 
 
 def _resolve(session: Session, alert: Alert, by: uuid.UUID | None, resolution: str) -> None:
     now = utcnow()
     alert.state, alert.resolution, alert.resolved_at, alert.resolved_by = (
-        "resolved", resolution, now, by
+        "resolved",
+        resolution,
+        now,
+        by,
     )
     alert.updated_at = now
     session.flush()
@@ -153,8 +172,11 @@ def evaluate(
     starts = [a.started_on for a in known if a.state != "resolved"]
     first = min([changed, *starts]) - timedelta(days=rules.MAX_RULE_DAYS + 1)
     first = max(floor, first)
-    stored = [a for a in known if a.state != "resolved" or a.last_seen_on >= first
-              or a.rule == "held_measurement"]  # fmt: skip
+    stored = [
+        a
+        for a in known
+        if a.state != "resolved" or a.last_seen_on >= first or a.rule == "held_measurement"
+    ]
     history = _baseline_as_logged(_history(session, subject, first, today), subject)
     found = rules.evaluate(history, effective)
     return _reconcile(session, subject, stored, found)
@@ -172,9 +194,13 @@ def _reconcile(
             match = next((a for a in same if _overlaps(a, episode)), None)
         if match is None:
             alert = Alert(
-                subject_id=subject.id, rule=episode.rule, started_on=episode.started_on,
-                last_seen_on=episode.last_on, state="open", evidence=episode.evidence,
-            )  # fmt: skip
+                subject_id=subject.id,
+                rule=episode.rule,
+                started_on=episode.started_on,
+                last_seen_on=episode.last_on,
+                state="open",
+                evidence=episode.evidence,
+            )
             session.add(alert)
             session.flush()
             _audit(session, None, "alert.raise", alert)
@@ -192,7 +218,11 @@ def _reconcile(
         last_seen = max(episode.last_on, start)
         now = (match.started_on, match.last_seen_on, match.evidence)
         if now != (start, last_seen, episode.evidence):
-            match.started_on, match.last_seen_on, match.evidence = start, last_seen, episode.evidence
+            match.started_on, match.last_seen_on, match.evidence = (
+                start,
+                last_seen,
+                episode.evidence,
+            )
             match.updated_at = utcnow()
             outcome.updated += 1
         if not episode.ongoing and match.state != "resolved":
@@ -243,8 +273,12 @@ def sweep(
             if progress is not None:
                 progress(subjects, subjects)
         after = ids[-1]
-    return {"subjects": subjects, "raised": totals.raised, "resolved": totals.resolved,
-            "updated": totals.updated}  # fmt: skip
+    return {
+        "subjects": subjects,
+        "raised": totals.raised,
+        "resolved": totals.resolved,
+        "updated": totals.updated,
+    }
 
 
 # reading and acting on alerts
@@ -271,10 +305,12 @@ def list_alerts(
         subject = repository.get_subject(session, subject_id)
         if subject is None or (owner is not None and subject.owner_id != owner):
             raise NotFound("No such subject.")
-    rows, total = alert_rows.page_alerts(session, owner, states, rule_names, subject_id, limit,
-                                         offset)  # fmt: skip
-    return Page[AlertRead](items=[AlertRead.model_validate(r) for r in rows], total=total,
-                           limit=limit, offset=offset)  # fmt: skip
+    rows, total = alert_rows.page_alerts(
+        session, owner, states, rule_names, subject_id, limit, offset
+    )
+    return Page[AlertRead](
+        items=[AlertRead.model_validate(r) for r in rows], total=total, limit=limit, offset=offset
+    )
 
 
 def _owned_alert(session: Session, clinician: Principal, alert_id: uuid.UUID) -> Subject:
@@ -295,7 +331,11 @@ def acknowledge(session: Session, clinician: Principal, alert_id: uuid.UUID) -> 
             raise Conflict("The alert is resolved; only an open one can be acknowledged.")
         if alert.state == "open":
             now = utcnow()
-            alert.state, alert.acknowledged_at, alert.acknowledged_by = "acknowledged", now, clinician.id
+            alert.state, alert.acknowledged_at, alert.acknowledged_by = (
+                "acknowledged",
+                now,
+                clinician.id,
+            )
             alert.updated_at = now
             session.flush()
             _audit(session, clinician.id, "alert.acknowledge", alert)
@@ -320,8 +360,9 @@ def resolve(session: Session, clinician: Principal, alert_id: uuid.UUID) -> Aler
 def _rules_read(session: Session, subject: Subject, settings: Settings | None) -> AlertRulesRead:
     base = defaults(settings)
     given = _overrides(session, subject.id)
-    return AlertRulesRead(defaults=base.as_rules(), overrides=given,
-                          effective=base.overlaid(given).as_rules())  # fmt: skip
+    return AlertRulesRead(
+        defaults=base.as_rules(), overrides=given, effective=base.overlaid(given).as_rules()
+    )
 
 
 def get_rules(
@@ -347,7 +388,8 @@ def put_rules(
             session.add(row)
         row.rules, row.updated_at, row.updated_by = given, utcnow(), principal.id
         session.flush()
-        repository.add_audit(session, principal.id, "alert_rules.put", subject.id,
-                             {"rules": sorted(given)})  # fmt: skip
+        repository.add_audit(
+            session, principal.id, "alert_rules.put", subject.id, {"rules": sorted(given)}
+        )
         evaluate(session, subject, None, settings)
         return _rules_read(session, subject, settings)

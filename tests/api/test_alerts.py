@@ -4,6 +4,7 @@ filters and reach, a subject's rule overrides, and the sweep for what time alone
 
 from __future__ import annotations
 
+import itertools
 from datetime import date, timedelta
 from typing import Any
 
@@ -28,9 +29,11 @@ def _days(baseline: str) -> list[dict[str, Any]]:
     for k in range(1, 30):
         if k in GAP:
             continue
-        day: dict[str, Any] = {"date": (start + timedelta(days=k)).isoformat(),
-                               "weight_kg": round(100.0 - 0.05 * k, 2),
-                               "energy_intake_kcal": 3000.0}  # fmt: skip
+        day: dict[str, Any] = {
+            "date": (start + timedelta(days=k)).isoformat(),
+            "weight_kg": round(100.0 - 0.05 * k, 2),
+            "energy_intake_kcal": 3000.0,
+        }
         if k == ODD:
             day.update(weight_kg=109.0, note="visitor")
         if k == ODD + 1:
@@ -47,8 +50,11 @@ def _alerts(client: TestClient, token: str, **params: Any) -> list[dict[str, Any
 
 
 def _episodes(items: list[dict[str, Any]], subject_id: str) -> list[tuple[str, str]]:
-    return sorted((a["rule"], a["started_on"]) for a in items
-                  if a["subject_id"] == subject_id and a["rule"] in LOG_RULES)  # fmt: skip
+    return sorted(
+        (a["rule"], a["started_on"])
+        for a in items
+        if a["subject_id"] == subject_id and a["rule"] in LOG_RULES
+    )
 
 
 def test_a_30_day_batch_sync_raises_each_episode_once(
@@ -78,10 +84,10 @@ def test_a_30_day_batch_sync_raises_each_episode_once(
     assert all(a["state"] == "resolved" for a in twin if (a["rule"], a["started_on"]) not in want)
     for rule in LOG_RULES:
         spans = sorted((a["started_on"], a["last_seen_on"]) for a in twin if a["rule"] == rule)
-        assert all(b[0] > a[1] for a, b in zip(spans, spans[1:], strict=False)), spans
+        assert all(b[0] > a[1] for a, b in itertools.pairwise(spans)), spans
     by_rule = {a["rule"]: a for a in items if a["subject_id"] == batched["id"]}
     gap = by_rule["no_weigh_in"]
-    assert gap["state"] == "resolved" and gap["resolution"] == "cleared"
+    assert (gap["state"], gap["resolution"]) == ("resolved", "cleared")
     assert gap["resolved_by"] is None
     assert gap["last_seen_on"] == (start + timedelta(days=12)).isoformat()
     assert gap["evidence"]["last_weighed_on"] == (start + timedelta(days=4)).isoformat()
@@ -92,9 +98,7 @@ def test_a_30_day_batch_sync_raises_each_episode_once(
     r = client.post(f"/v1/subjects/{batched['id']}/days", json={"days": days}, headers=h)
     assert r.status_code == 200
     assert len(_alerts(client, clinician_token)) == before
-    raised = db_session.scalars(
-        select(AuditEntry).where(AuditEntry.action == "alert.raise")
-    ).all()
+    raised = db_session.scalars(select(AuditEntry).where(AuditEntry.action == "alert.raise")).all()
     assert len(raised) == before
     assert all(e.principal_id is None for e in raised)
     assert {e.detail["id"] for e in raised} == {a["id"] for a in items}
@@ -105,19 +109,26 @@ def test_an_open_alert_resolves_when_its_condition_clears(
 ) -> None:
     h = bearer(clinician_token)
     base = subject["baseline"]["date"]
-    r = client.put(f"/v1/subjects/{subject['id']}/days/{base}", json={"weight_kg": 100.0},
-                   headers=h)  # fmt: skip
+    r = client.put(
+        f"/v1/subjects/{subject['id']}/days/{base}", json={"weight_kg": 100.0}, headers=h
+    )
     assert r.status_code == 200
     open_ = _alerts(client, clinician_token, rule="no_weigh_in", state="open")
     assert len(open_) == 1
     assert open_[0]["started_on"] == (date.fromisoformat(base) + timedelta(days=4)).isoformat()
     assert open_[0]["last_seen_on"] == today().isoformat()
-    r = client.put(f"/v1/subjects/{subject['id']}/days/{today().isoformat()}",
-                   json={"weight_kg": 99.0, "note": "back"}, headers=h)  # fmt: skip
+    r = client.put(
+        f"/v1/subjects/{subject['id']}/days/{today().isoformat()}",
+        json={"weight_kg": 99.0, "note": "back"},
+        headers=h,
+    )
     assert r.status_code == 200, r.text
     [done] = _alerts(client, clinician_token, rule="no_weigh_in")
-    assert (done["id"], done["state"], done["resolution"]) == (open_[0]["id"], "resolved",
-                                                               "cleared")  # fmt: skip
+    assert (done["id"], done["state"], done["resolution"]) == (
+        open_[0]["id"],
+        "resolved",
+        "cleared",
+    )
 
 
 def test_acknowledge_then_resolve_by_hand_is_audited_and_idempotent(
@@ -132,12 +143,16 @@ def test_acknowledge_then_resolve_by_hand_is_audited_and_idempotent(
     [alert] = _alerts(client, clinician_token, rule="no_weigh_in")
     url = f"/v1/alerts/{alert['id']}"
     # another clinician's alert is not found, as everywhere
-    assert_problem(client.post(f"{url}/acknowledge", headers=bearer(other_clinician_token)),
-                   404, "/problems/not-found")  # fmt: skip
+    assert_problem(
+        client.post(f"{url}/acknowledge", headers=bearer(other_clinician_token)),
+        404,
+        "/problems/not-found",
+    )
     ack = client.post(f"{url}/acknowledge", headers=h)
     assert ack.status_code == 200, ack.text
     body = ack.json()
-    assert body["state"] == "acknowledged" and body["acknowledged_at"] is not None
+    assert body["state"] == "acknowledged"
+    assert body["acknowledged_at"] is not None
     assert client.post(f"{url}/acknowledge", headers=h).json() == body
     done = client.post(f"{url}/resolve", headers=h).json()
     assert (done["state"], done["resolution"]) == ("resolved", "by_hand")
@@ -147,13 +162,17 @@ def test_acknowledge_then_resolve_by_hand_is_audited_and_idempotent(
     # the episode goes on (still no weigh-in), but is not raised again
     client.put(f"/v1/subjects/{subject['id']}/days/{base}", json={"weight_kg": 100.1}, headers=h)
     assert [a["id"] for a in _alerts(client, clinician_token, rule="no_weigh_in")] == [alert["id"]]
-    trail = client.get(f"/v1/subjects/{subject['id']}/audit", params={"limit": 1000},
-                       headers=h).json()["items"]  # fmt: skip
+    trail = client.get(
+        f"/v1/subjects/{subject['id']}/audit", params={"limit": 1000}, headers=h
+    ).json()["items"]
     actions = [e["action"] for e in trail if e["action"].startswith("alert.")]
     assert actions.count("alert.raise") >= 1
     assert actions.count("alert.acknowledge") == 1
-    assert [e["detail"].get("resolution") for e in trail
-            if e["action"] == "alert.resolve" and e["detail"]["id"] == alert["id"]] == ["by_hand"]
+    assert [
+        e["detail"].get("resolution")
+        for e in trail
+        if e["action"] == "alert.resolve" and e["detail"]["id"] == alert["id"]
+    ] == ["by_hand"]
 
 
 def test_the_inbox_filters_and_keeps_to_the_callers_reach(
@@ -167,12 +186,16 @@ def test_the_inbox_filters_and_keeps_to_the_callers_reach(
 ) -> None:
     for token, s in ((clinician_token, subject), (other_clinician_token, other_subject)):
         base = s["baseline"]["date"]
-        client.put(f"/v1/subjects/{s['id']}/days/{base}", json={"weight_kg": 100.0},
-                   headers=bearer(token))  # fmt: skip
+        client.put(
+            f"/v1/subjects/{s['id']}/days/{base}", json={"weight_kg": 100.0}, headers=bearer(token)
+        )
     mine = _alerts(client, clinician_token)
-    assert mine and {a["subject_id"] for a in mine} == {subject["id"]}
-    assert {a["subject_id"] for a in _alerts(client, admin_token)} == {subject["id"],
-                                                                       other_subject["id"]}  # fmt: skip
+    assert mine
+    assert {a["subject_id"] for a in mine} == {subject["id"]}
+    assert {a["subject_id"] for a in _alerts(client, admin_token)} == {
+        subject["id"],
+        other_subject["id"],
+    }
     assert _alerts(client, clinician_token, state="resolved") == []
     assert {a["rule"] for a in _alerts(client, clinician_token, rule="no_intake_log")} == {
         "no_intake_log"
@@ -180,14 +203,23 @@ def test_the_inbox_filters_and_keeps_to_the_callers_reach(
     assert _alerts(client, clinician_token, subject_id=subject["id"]) == mine
     page = client.get("/v1/alerts", params={"limit": 1}, headers=bearer(clinician_token)).json()
     assert (len(page["items"]), page["total"]) == (1, len(mine))
-    assert_problem(client.get("/v1/alerts", params={"subject_id": other_subject["id"]},
-                              headers=bearer(clinician_token)), 404, "/problems/not-found")  # fmt: skip
-    bad = client.get("/v1/alerts", params={"state": "closed", "rule": "nope"},
-                     headers=bearer(clinician_token))  # fmt: skip
+    assert_problem(
+        client.get(
+            "/v1/alerts",
+            params={"subject_id": other_subject["id"]},
+            headers=bearer(clinician_token),
+        ),
+        404,
+        "/problems/not-found",
+    )
+    bad = client.get(
+        "/v1/alerts", params={"state": "closed", "rule": "nope"}, headers=bearer(clinician_token)
+    )
     body = assert_problem(bad, 422, "/problems/validation-error")
     assert error_locs(body) == [["query", "state", 0], ["query", "rule", 0]]
-    assert_problem(client.get("/v1/alerts", headers=bearer(device_token)), 403,
-                   "/problems/forbidden")  # fmt: skip
+    assert_problem(
+        client.get("/v1/alerts", headers=bearer(device_token)), 403, "/problems/forbidden"
+    )
 
 
 def test_rule_overrides_are_checked_field_by_field_and_re_evaluate(
@@ -200,16 +232,29 @@ def test_rule_overrides_are_checked_field_by_field_and_re_evaluate(
     shown = client.get(url, headers=h).json()
     assert shown["overrides"] == {}
     assert shown["effective"]["no_weigh_in"] == {"enabled": True, "days": 4}
-    bad = client.put(url, json={"no_weigh_in": {"days": 0}, "fluid_shift": {"sd": "3"},
-                                "low_adherence": {"level": 2}, "nope": {}}, headers=h)  # fmt: skip
+    bad = client.put(
+        url,
+        json={
+            "no_weigh_in": {"days": 0},
+            "fluid_shift": {"sd": "3"},
+            "low_adherence": {"level": 2},
+            "nope": {},
+        },
+        headers=h,
+    )
     body = assert_problem(bad, 422, "/problems/validation-error")
-    assert sorted(error_locs(body)) == sorted([
-        ["body", "no_weigh_in", "days"], ["body", "fluid_shift", "sd"],
-        ["body", "low_adherence", "level"], ["body", "nope"],
-    ])  # fmt: skip
+    assert sorted(error_locs(body)) == sorted(
+        [
+            ["body", "no_weigh_in", "days"],
+            ["body", "fluid_shift", "sd"],
+            ["body", "low_adherence", "level"],
+            ["body", "nope"],
+        ]
+    )
     assert client.get(url, headers=h).json() == shown  # nothing changed
-    ok = client.put(url, json={"no_weigh_in": {"enabled": False}, "no_intake_log": {"days": 10}},
-                    headers=h)  # fmt: skip
+    ok = client.put(
+        url, json={"no_weigh_in": {"enabled": False}, "no_intake_log": {"days": 10}}, headers=h
+    )
     assert ok.status_code == 200, ok.text
     assert ok.json()["effective"]["no_weigh_in"]["enabled"] is False
     assert ok.json()["effective"]["no_intake_log"]["days"] == 10
@@ -218,7 +263,7 @@ def test_rule_overrides_are_checked_field_by_field_and_re_evaluate(
     states = {a["rule"]: (a["state"], a["started_on"]) for a in _alerts(client, clinician_token)}
     assert states["no_weigh_in"][0] == "resolved"
     start = date.fromisoformat(base)
-    open_logs = [a for a in _alerts(client, clinician_token, rule="no_intake_log", state="open")]
+    open_logs = _alerts(client, clinician_token, rule="no_intake_log", state="open")
     assert [a["started_on"] for a in open_logs] == [(start + timedelta(days=10)).isoformat()]
 
 
@@ -228,7 +273,8 @@ def test_the_sweep_raises_what_time_alone_sets_off_once(
     # created 30 days after its baseline, nothing logged since: no write evaluated it
     assert _alerts(client, clinician_token) == []
     first = alerts.sweep(db_session)
-    assert first["subjects"] == 1 and first["raised"] >= 2
+    assert first["subjects"] == 1
+    assert first["raised"] >= 2
     rules = {a["rule"] for a in _alerts(client, clinician_token, state="open")}
     assert {"no_weigh_in", "no_intake_log"} <= rules
     again = alerts.sweep(db_session)
@@ -237,4 +283,5 @@ def test_the_sweep_raises_what_time_alone_sets_off_once(
     assert len(stored) == first["raised"]
     # tomorrow the episodes go on: still one alert each, seen one day later
     later = alerts.sweep(db_session, today=today() + timedelta(days=1))
-    assert later["raised"] == 0 and later["updated"] >= 2
+    assert later["raised"] == 0
+    assert later["updated"] >= 2

@@ -165,6 +165,7 @@ def test_alert_authorization_matrix(
         if want >= 400:
             assert response.headers["content-type"].startswith(PROBLEM_JSON)
             detail = response.json()["detail"]
-            assert subject_id not in detail and alert_id not in detail
+            assert subject_id not in detail
+            assert alert_id not in detail
         elif route[0] == "list":
             assert {a["subject_id"] for a in response.json()["items"]} == {subject_id}

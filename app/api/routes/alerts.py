@@ -10,8 +10,14 @@ from fastapi import APIRouter, Depends, Path, Query
 
 from app.api.listing import PageDep
 from app.core.alerts import Rule
-from app.deps import ClinicianDep, OwnedSubjectDep, PrincipalDep, SessionDep, SettingsDep
-from app.deps import get_principal
+from app.deps import (
+    ClinicianDep,
+    OwnedSubjectDep,
+    PrincipalDep,
+    SessionDep,
+    SettingsDep,
+    get_principal,
+)
 from app.errors import Forbidden
 from app.schemas.alert import AlertRead, AlertRulesPut, AlertRulesRead, AlertState
 from app.schemas.common import Page

@@ -1,4 +1,5 @@
 // Entry point: hash routes #/subjects and #/subjects/{id}; the token lives in sessionStorage.
+import { showAlerts } from "./alerts.js";
 import { clearToken, getToken } from "./api.js";
 import { configureDefaults } from "./charts.js";
 import { el } from "./dom.js";
@@ -36,6 +37,9 @@ async function route() {
     const match = hash.match(/^#\/subjects\/([0-9a-fA-F-]{36})$/);
     if (match) {
       await showSubject(main, match[1]);
+    } else if (hash === "#/alerts") {
+      document.title = "Alerts · bodycomp";
+      await showAlerts(main);
     } else {
       document.title = "Subjects · bodycomp";
       await showSubjects(main);

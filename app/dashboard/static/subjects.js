@@ -1,4 +1,5 @@
 // The subject list: one row per subject, filled in as each subject's summary arrives.
+import { alertBadge, unresolvedCounts } from "./alerts.js";
 import { HISTORY_PAGE, api, eachLimited, listAll } from "./api.js";
 import { el, fromTemplate, slot, statusBadge } from "./dom.js";
 import { addDays, dxaText, num, plural, signed, todayIso } from "./format.js";
@@ -65,7 +66,7 @@ function sortRows(tbody) {
 export async function showSubjects(main) {
   main.replaceChildren(fromTemplate("tpl-list"));
   const tbody = main.querySelector("#subject-table tbody");
-  const subjects = await listAll("/v1/subjects");
+  const [subjects, alertCounts] = await Promise.all([listAll("/v1/subjects"), unresolvedCounts()]);
   slot(main, "count").textContent = plural(subjects.length, "subject");
   if (!subjects.length) {
     tbody.append(el("tr", {}, el("td", { colSpan: 6 }, "No subjects yet: create one with POST /v1/subjects (see the API docs at /docs).")));
@@ -74,9 +75,11 @@ export async function showSubjects(main) {
   const rows = subjects.map((subject) => {
     const name = subject.external_id ?? `subject ${subject.id.slice(0, 8)}`;
     const link = el("a", { href: `#/subjects/${subject.id}` }, name);
+    const alerts = alertCounts.get(subject.id);
+    const badge = alerts ? [" ", alertBadge(alerts)] : [];
     const labels = ["Needs attention", "Latest weight", "Distance to plan", "Latest DXA", "Status"];
     const cells = labels.map((label) => el("td", { "data-label": label }, "…"));
-    const row = el("tr", { "data-subject": subject.id, "data-name": name }, el("th", { scope: "row" }, link), ...cells);
+    const row = el("tr", { "data-subject": subject.id, "data-name": name }, el("th", { scope: "row" }, link, ...badge), ...cells);
     tbody.append(row);
     return row;
   });

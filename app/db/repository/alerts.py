@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from datetime import date
 from typing import Any
 
-from sqlalchemy import func, select
+from sqlalchemy import ColumnElement, func, select
 from sqlalchemy.orm import Session
 
 from app.db.models import Alert, AlertRuleOverride, DayLog, Estimate, Recommendation, Subject
@@ -30,13 +30,21 @@ def day_facts_rows(
         .order_by(Estimate.date)
     ).all()
     recommendations = session.execute(
-        select(Recommendation.date, Recommendation.version, Recommendation.status,
-               Recommendation.output_kg, Recommendation.reference_kg,
-               Recommendation.active_bounds)
-        .where(Recommendation.subject_id == subject_id, Recommendation.date >= first,
-               Recommendation.date <= last)
+        select(
+            Recommendation.date,
+            Recommendation.version,
+            Recommendation.status,
+            Recommendation.output_kg,
+            Recommendation.reference_kg,
+            Recommendation.active_bounds,
+        )
+        .where(
+            Recommendation.subject_id == subject_id,
+            Recommendation.date >= first,
+            Recommendation.date <= last,
+        )
         .order_by(Recommendation.date, Recommendation.version)
-    ).all()  # fmt: skip
+    ).all()
     return logs, estimates, recommendations
 
 
@@ -44,10 +52,11 @@ def last_logged_intake_date(session: Session, subject_id: uuid.UUID, before: dat
     """The latest date before ``before`` with a logged intake."""
     found: date | None = session.scalar(
         select(func.max(DayLog.date)).where(
-            DayLog.subject_id == subject_id, DayLog.date < before,
+            DayLog.subject_id == subject_id,
+            DayLog.date < before,
             DayLog.energy_intake_kcal.is_not(None),
         )
-    )  # fmt: skip
+    )
     return found
 
 
@@ -57,7 +66,8 @@ def alerts_to_reconcile(session: Session, subject_id: uuid.UUID, first: date) ->
     measurement, however old)."""
     query = select(Alert).where(
         Alert.subject_id == subject_id,
-        (Alert.state != "resolved") | (Alert.last_seen_on >= first)
+        (Alert.state != "resolved")
+        | (Alert.last_seen_on >= first)
         | (Alert.rule == "held_measurement"),
     )
     return session.scalars(query.order_by(Alert.rule, Alert.started_on)).all()
@@ -98,7 +108,7 @@ def page_alerts(
 ) -> tuple[Sequence[Alert], int]:
     """One page of alerts of live subjects (those of ``owner_id``; None: every one), newest
     raised first, and the total count."""
-    where = [Subject.deleted_at.is_(None)]
+    where: list[ColumnElement[bool]] = [Subject.deleted_at.is_(None)]
     if owner_id is not None:
         where.append(Subject.owner_id == owner_id)
     if states:
