@@ -196,6 +196,8 @@ TAGS: list[dict[str, str]] = [
     {"name": "forecast", "description": "Simulations ahead, stateless or from a subject"},
     {"name": "fhir", "description": "HL7 FHIR R4: a subject's Observations out, weights and "
      "body-fat masses in"},
+    {"name": "alerts", "description": "Alerts a clinician can act on: one per episode of a "
+     "rule, open, acknowledged, resolved; a subject's rule overrides"},
     {"name": "auth", "description": "Principals and bearer tokens"},
     {"name": "health", "description": "Liveness, readiness and metrics"},
 ]  # fmt: skip

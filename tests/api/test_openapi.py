@@ -11,6 +11,7 @@ import pytest
 from fastapi.routing import APIRoute
 
 from app.api.routes import (
+    alerts,
     days,
     estimates,
     fhir,
@@ -26,7 +27,7 @@ from app.main import create_app
 from app.settings import Settings
 
 ROUTE_MODULES = (
-    days, estimates, fhir, forecast, health, measurements, metrics, recommendations, subjects,
+    alerts, days, estimates, fhir, forecast, health, measurements, metrics, recommendations, subjects,
     tokens,
 )  # fmt: skip
 

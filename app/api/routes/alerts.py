@@ -61,7 +61,7 @@ def list_alerts(
     response_model=AlertRead,
     responses=problems(*AUTH, 404, 409, 422),
 )
-def acknowledge(alert_id: AlertId, clinician: ClinicianDep, session: SessionDep) -> AlertRead:
+def acknowledge_alert(alert_id: AlertId, clinician: ClinicianDep, session: SessionDep) -> AlertRead:
     """`open` -> `acknowledged`, with who and when; audited. Again: the same answer. A
     resolved alert: 409."""
     return alerts.acknowledge(session, clinician, alert_id)
@@ -73,7 +73,7 @@ def acknowledge(alert_id: AlertId, clinician: ClinicianDep, session: SessionDep)
     response_model=AlertRead,
     responses=problems(*AUTH, 404, 422),
 )
-def resolve(alert_id: AlertId, clinician: ClinicianDep, session: SessionDep) -> AlertRead:
+def resolve_alert(alert_id: AlertId, clinician: ClinicianDep, session: SessionDep) -> AlertRead:
     """`resolved` with `resolution: by_hand`, who and when; audited. The rules raise nothing
     more for the same episode. Again: the same answer."""
     return alerts.resolve(session, clinician, alert_id)
@@ -85,7 +85,7 @@ def resolve(alert_id: AlertId, clinician: ClinicianDep, session: SessionDep) -> 
     response_model=AlertRulesRead,
     responses=problems(*AUTH, 404, 422),
 )
-def get_rules(
+def get_alert_rules(
     subject: OwnedSubjectDep, session: SessionDep, settings: SettingsDep
 ) -> AlertRulesRead:
     """The deployment's defaults (`APP_ALERT_*`), the subject's overrides and the effective
@@ -99,7 +99,7 @@ def get_rules(
     response_model=AlertRulesRead,
     responses=problems(*AUTH, 404, *BODY),
 )
-def put_rules(
+def put_alert_rules(
     payload: AlertRulesPut,
     subject: OwnedSubjectDep,
     clinician: ClinicianDep,
