@@ -18,7 +18,8 @@ safety_limit       a safety limit (clinical floor, weekly-loss cap, lean share o
 held_measurement   a DXA result is held for a clinician's confirmation (one episode each)  --
 fluid_shift        the one-sided CUSUM of the mornings' weigh-in scores (sd above the      sd
                    estimator's prediction, less a slack of ``CUSUM_SLACK_SD`` a morning)
-                   reaches ``sd``: a gain that keeps coming back, or one morning far out
+                   over the last ``FLUID_WINDOW_DAYS`` days reaches ``sd``: a gain that
+                   keeps coming back, or one morning far out
 wrong_person       a morning's weigh-in score is ``sd`` or more from the prediction        sd
                    (either side): someone else on the scale, or a typo
 low_adherence      the estimate's adherence is below ``level``, ``days`` in a row          level,
@@ -63,6 +64,9 @@ SAFETY_LIMITS = ("clinical_floor", "max_weekly_loss", "max_lean_fraction_of_loss
 CUSUM_SLACK_SD = 0.5
 """What the fluid CUSUM forgives a morning (sd): half a standard deviation, the usual choice
 for a shift of about one sd a morning."""
+
+FLUID_WINDOW_DAYS = 7
+"""The fluid CUSUM's memory: the mornings of the last week."""
 
 MAX_RULE_DAYS = 30
 """The longest run any rule may ask for: the days before a window the service reads."""
@@ -286,17 +290,24 @@ def _limits(row: Day) -> list[str]:
 
 
 def _fluid(history: History, threshold: float) -> Callable[[date], Verdict]:
-    cusum = [0.0]
+    """The CUSUM of (score - slack) over the mornings of the last ``FLUID_WINDOW_DAYS`` days:
+    the largest sum over a run of them ending this morning (0 if none is positive). Bounded
+    memory, so the verdict on a morning is the same whatever day a window starts on."""
 
     def judge(d: date) -> Verdict:
         row = history.days.get(d)
         if row is None or row.weight_score_sd is None:
             return None, {}
-        cusum[0] = max(0.0, cusum[0] + row.weight_score_sd - CUSUM_SLACK_SD)
-        return cusum[0] >= threshold, {
+        total = best = 0.0
+        for k in range(FLUID_WINDOW_DAYS):
+            earlier = history.days.get(d - timedelta(days=k))
+            if earlier is not None and earlier.weight_score_sd is not None:
+                total += earlier.weight_score_sd - CUSUM_SLACK_SD
+                best = max(best, total)
+        return best >= threshold, {
             "date": d.isoformat(),
             "weight_score_sd": round(row.weight_score_sd, 2),
-            "cusum_sd": round(cusum[0], 2),
+            "cusum_sd": round(best, 2),
         }
 
     return judge

@@ -170,8 +170,11 @@ def evaluate(
     # the window are left out below)
     known = alert_rows.alerts_to_reconcile(session, subject.id, floor)
     starts = [a.started_on for a in known if a.state != "resolved"]
-    first = min([changed, *starts]) - timedelta(days=rules.MAX_RULE_DAYS + 1)
-    first = max(floor, first)
+    pad = timedelta(days=rules.MAX_RULE_DAYS + 1)  # the longest memory a rule has
+    first = max(floor, min([changed, *starts]) - pad)
+    # from here on every day is judged with its whole memory (the rules with runs and the
+    # fluid CUSUM see fewer days before it): an episode found earlier may start late
+    settled = first if first == subject.baseline_date else first + pad
     stored = [
         a
         for a in known
@@ -179,11 +182,15 @@ def evaluate(
     ]
     history = _baseline_as_logged(_history(session, subject, first, today), subject)
     found = rules.evaluate(history, effective)
-    return _reconcile(session, subject, stored, found)
+    return _reconcile(session, subject, stored, found, settled)
 
 
 def _reconcile(
-    session: Session, subject: Subject, stored: Sequence[Alert], found: Sequence[rules.Episode]
+    session: Session,
+    subject: Subject,
+    stored: Sequence[Alert],
+    found: Sequence[rules.Episode],
+    settled: date,
 ) -> Outcome:
     outcome = Outcome()
     unmatched = list(stored)
@@ -210,10 +217,14 @@ def _reconcile(
                 outcome.resolved += 1
             continue
         unmatched.remove(match)
-        # a late log may move the episode's first day (a gap found shorter): follow it,
-        # unless another stored episode of the rule holds that day (the unique key)
+        # a late log may move the episode's first day (a gap found shorter): follow it where
+        # the window judged it with its whole memory, unless another stored episode of the
+        # rule holds that day (the unique key)
         start = episode.started_on
-        if any(a.started_on == start for a in stored if a is not match and a.rule == match.rule):
+        taken = any(
+            a.started_on == start for a in stored if a is not match and a.rule == match.rule
+        )
+        if taken or min(start, match.started_on) < settled:
             start = match.started_on
         last_seen = max(episode.last_on, start)
         now = (match.started_on, match.last_seen_on, match.evidence)

@@ -140,3 +140,16 @@ def test_settings_out_of_range_name_the_field(field: str, value: object) -> None
     with pytest.raises(ParameterError) as info:
         alerts.RuleSettings(**{field: value})  # type: ignore[arg-type]
     assert field in str(info.value)
+
+
+def test_a_fluid_verdict_does_not_depend_on_where_the_window_starts() -> None:
+    scores = [2.5, 2.0, -0.3, 0.4, 1.9, 2.2, 0.3, -0.2, 1.4, 1.6, 1.1, -1.0, 0.2, 2.8, 0.6]
+    days = {_d(k): alerts.Day(_d(k), weight_score_sd=s) for k, s in enumerate(scores)}
+    rule = _only("fluid_shift", fluid_shift_sd=2.5)
+    whole = alerts.evaluate(alerts.History(_d(0), _d(14), days), rule)
+    late = alerts.evaluate(alerts.History(_d(3), _d(14), days), rule)
+    after = alerts.FLUID_WINDOW_DAYS + 3
+    assert whole  # something to compare
+    assert [(e.started_on, e.last_on) for e in whole if e.started_on >= _d(after)] == [
+        (e.started_on, e.last_on) for e in late if e.started_on >= _d(after)
+    ]
