@@ -110,6 +110,7 @@ STEPS = [
     ("app.db.repository", "lock_subject_with_plan"),
     ("app.db.repository", "day_window_rows"),
     ("app.db.repository", "day_window_rows_and_start"),
+    ("app.services.alerts", "evaluate"),
     ("app.services.estimation", "replay"),
     ("app.core.observer", "replay"),
     ("app.services.estimation", "advise"),
