@@ -77,6 +77,7 @@ class Settings(BaseSettings):
     alert_saturated_days: int = Field(default=3, ge=1, le=30)
     alert_safety_limit_days: int = Field(default=3, ge=1, le=30)
     alert_fluid_shift_sd: float = Field(default=3.0, ge=1, le=50)
+    alert_fluid_shift_ecf_kg: float = Field(default=1.5, ge=0.2, le=20)
     alert_wrong_person_sd: float = Field(default=8.0, ge=3, le=50)
     alert_low_adherence_level: float = Field(default=0.6, ge=0, le=1)
     alert_low_adherence_days: int = Field(default=7, ge=1, le=30)

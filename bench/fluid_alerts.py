@@ -61,7 +61,9 @@ LOSS_DAYS = 3
 WITHIN_DAYS = 3
 AFTER_EVENT_DAYS = 6  # left out of the false-alert days after an event's end
 FALSE_MARGIN = 0.8  # per patient-month, the tuning's bound (target: 1)
-GRID = tuple(round(x, 2) for x in np.arange(1.5, 8.01, 0.25))
+OFF = 50.0  # a setting that never fires within the grid (the rule's other half alone)
+SD_GRID = (*(round(float(x), 2) for x in np.arange(2.0, 8.01, 0.5)), OFF)
+ECF_GRID = (0.4, 0.6, 0.8, 1.0, 1.2, 1.5, 2.0, 20.0)
 
 
 @dataclass(frozen=True)
@@ -94,6 +96,7 @@ class Run:
     days: int
     base_date: date
     scores: dict[int, float]  # day -> the morning's weigh-in score (sd)
+    ecf: dict[int, float]  # day -> the estimated ECF (kg)
     alert_starts: list[int] = field(default_factory=list)  # fluid_shift alerts, by day
     water_sd: float = 0.0
     weighed: list[int] = field(default_factory=list)
@@ -185,9 +188,10 @@ def _live(
     scores = {
         (r.date - base).days: r.weight_score_sd for r in rows if r.weight_score_sd is not None
     }
+    ecf = {(r.date - base).days: r.ecf_kg for r in rows}
     stored, _ = alert_rows.page_alerts(session, None, [], ["fluid_shift"], sid, 10_000, 0)
     starts = sorted((a.started_on - base).days for a in stored)
-    return Run(patient.index, event, days, base, scores, starts, patient.water_sd, weighed)
+    return Run(patient.index, event, days, base, scores, ecf, starts, patient.water_sd, weighed)
 
 
 def live(n: int, seed: int, days: int, label: str) -> list[Run]:
@@ -219,17 +223,19 @@ def live(n: int, seed: int, days: int, label: str) -> list[Run]:
     return out
 
 
-def core_starts(run: Run, sd: float) -> list[int]:
-    """The fluid-shift episodes' first days the core rule finds in a run's stored scores."""
+def core_starts(run: Run, sd: float, ecf_kg: float) -> list[int]:
+    """The fluid-shift episodes' first days the core rule finds in a run's stored estimates."""
     days = {
         run.base_date + timedelta(days=k): rules.Day(
-            run.base_date + timedelta(days=k), weight_score_sd=s
+            run.base_date + timedelta(days=k), weight_score_sd=run.scores.get(k), ecf_kg=e
         )
-        for k, s in run.scores.items()
+        for k, e in run.ecf.items()
     }
     history = rules.History(run.base_date, run.base_date + timedelta(days=run.days - 1), days)
     only = rules.RuleSettings(
-        fluid_shift_sd=sd, disabled=frozenset(set(rules.RULES) - {"fluid_shift"})
+        fluid_shift_sd=sd,
+        fluid_shift_ecf_kg=ecf_kg,
+        disabled=frozenset(set(rules.RULES) - {"fluid_shift"}),
     )
     return [(e.started_on - run.base_date).days for e in rules.evaluate(history, only)]
 
@@ -315,31 +321,35 @@ def main() -> int:
     args = parser.parse_args()
 
     tuning = live(args.tune, args.tune_seed, args.days, "tuning")
-    grid = {sd: score(tuning, lambda r, sd=sd: core_starts(r, sd)) for sd in GRID}
+    grid = {
+        (sd, ecf): score(tuning, lambda r, sd=sd, ecf=ecf: core_starts(r, sd, ecf))
+        for sd in SD_GRID
+        for ecf in ECF_GRID
+    }
+    fit = [key for key, s in grid.items() if s.false_per_month <= FALSE_MARGIN]
+    ranked = sorted(fit, key=lambda k: (-grid[k].catch, -grid[k].catch_after_gain, k))
+    frozen_sd, frozen_ecf = ranked[0]
+    shown = [*ranked[:10], *(k for k in grid if k[1] == ECF_GRID[-1] and k[0] in (2.5, 3.0))]
+    shown += [k for k in grid if k[0] == OFF and k not in shown]
     rows = [
-        (sd, f"{s.catch:.0%}", f"{s.catch_after_gain:.0%}", round(s.false_per_month, 2))
-        for sd, s in grid.items()
-    ]
+        (sd, ecf, f"{grid[sd, ecf].catch:.0%}", f"{grid[sd, ecf].catch_after_gain:.0%}",
+         round(grid[sd, ecf].false_per_month, 2))
+        for sd, ecf in dict.fromkeys(shown)
+    ]  # fmt: skip
+    headers = ["CUSUM (sd)", "ECF rise (kg)", "caught <= 3 d of onset", "<= 3 d of full gain",
+               "false / patient-month"]  # fmt: skip
+    print("tuning (best first; 50 sd / 20 kg: that half off):")
+    print(table(headers, rows))
     print(
-        table(
-            [
-                "threshold (sd)",
-                "caught <= 3 d of onset",
-                "<= 3 d of full gain",
-                "false / patient-month",
-            ],
-            rows,
-        )
+        f"frozen: CUSUM {frozen_sd} sd (slack {rules.CUSUM_SLACK_SD} sd), ECF rise {frozen_ecf} kg"
     )
-    fit = [sd for sd, s in grid.items() if s.false_per_month <= FALSE_MARGIN]
-    frozen = max(fit, key=lambda sd: (grid[sd].catch, grid[sd].catch_after_gain, -sd))
-    print(f"frozen threshold: {frozen} sd (CUSUM slack {rules.CUSUM_SLACK_SD} sd)")
 
-    os.environ["APP_ALERT_FLUID_SHIFT_SD"] = str(frozen)
+    os.environ["APP_ALERT_FLUID_SHIFT_SD"] = str(frozen_sd)
+    os.environ["APP_ALERT_FLUID_SHIFT_ECF_KG"] = str(frozen_ecf)
     get_settings.cache_clear()
     held = live(args.held_out, args.held_out_seed, args.days, "held out")
     stored = score(held, lambda r: r.alert_starts)
-    core = score(held, lambda r: core_starts(r, frozen))
+    core = score(held, lambda r: core_starts(r, frozen_sd, frozen_ecf))
     print(
         f"held out ({args.held_out} patients, {stored.events} events, "
         f"{stored.months:.1f} event-free patient-months), stored alerts of the write path:"
@@ -364,15 +374,16 @@ def main() -> int:
         "fluid_alerts",
         {
             "args": vars(args),
-            "frozen_sd": frozen,
+            "frozen_sd": frozen_sd,
+            "frozen_ecf_kg": frozen_ecf,
             "cusum_slack_sd": rules.CUSUM_SLACK_SD,
             "tuning": {
-                str(sd): {
+                f"{sd}/{ecf}": {
                     "catch": s.catch,
                     "catch_after_gain": s.catch_after_gain,
                     "false_per_month": s.false_per_month,
                 }
-                for sd, s in grid.items()
+                for (sd, ecf), s in grid.items()
             },
             "held_out": {
                 "events": stored.events,

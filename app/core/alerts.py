@@ -18,8 +18,9 @@ safety_limit       a safety limit (clinical floor, weekly-loss cap, lean share o
 held_measurement   a DXA result is held for a clinician's confirmation (one episode each)  --
 fluid_shift        the one-sided CUSUM of the mornings' weigh-in scores (sd above the      sd
                    estimator's prediction, less a slack of ``CUSUM_SLACK_SD`` a morning)
-                   over the last ``FLUID_WINDOW_DAYS`` days reaches ``sd``: a gain that
-                   keeps coming back, or one morning far out
+                   over the last ``FLUID_WINDOW_DAYS`` days reaches ``sd`` (a gain that
+                   keeps coming back, or one morning far out), or the estimated ECF     ecf_kg
+                   rose ``ecf_kg`` above its lowest of those days
 wrong_person       a morning's weigh-in score is ``sd`` or more from the prediction        sd
                    (either side): someone else on the scale, or a typo
 low_adherence      the estimate's adherence is below ``level``, ``days`` in a row          level,
@@ -79,7 +80,7 @@ PARAMETERS: dict[Rule, tuple[tuple[str, float, float, bool], ...]] = {
     "saturated": (("days", 1, MAX_RULE_DAYS, True),),
     "safety_limit": (("days", 1, MAX_RULE_DAYS, True),),
     "held_measurement": (),
-    "fluid_shift": (("sd", 1.0, 50.0, False),),
+    "fluid_shift": (("sd", 1.0, 50.0, False), ("ecf_kg", 0.2, 20.0, False)),
     "wrong_person": (("sd", 3.0, 50.0, False),),
     "low_adherence": (("level", 0.0, 1.0, False), ("days", 1, MAX_RULE_DAYS, True)),
 }
@@ -96,6 +97,7 @@ class RuleSettings:
     saturated_days: int = 3
     safety_limit_days: int = 3
     fluid_shift_sd: float = 3.0
+    fluid_shift_ecf_kg: float = 1.5
     wrong_person_sd: float = 8.0
     low_adherence_level: float = 0.6
     low_adherence_days: int = 7
@@ -154,6 +156,7 @@ class Day:
     weighed: bool = False
     intake_logged: bool = False
     weight_score_sd: float | None = None
+    ecf_kg: float | None = None
     adherence: float | None = None
     status: str | None = None
     output_kg: float | None = None
@@ -289,25 +292,34 @@ def _limits(row: Day) -> list[str]:
     return [b for b in row.active_bounds if b in SAFETY_LIMITS]
 
 
-def _fluid(history: History, threshold: float) -> Callable[[date], Verdict]:
-    """The CUSUM of (score - slack) over the mornings of the last ``FLUID_WINDOW_DAYS`` days:
-    the largest sum over a run of them ending this morning (0 if none is positive). Bounded
-    memory, so the verdict on a morning is the same whatever day a window starts on."""
+def _fluid(history: History, threshold: float, ecf_rise: float) -> Callable[[date], Verdict]:
+    """Holds on a weighed morning when the CUSUM of (score - slack) over the mornings of the
+    last ``FLUID_WINDOW_DAYS`` days (the largest sum over a run of them ending this morning)
+    reaches ``threshold``, or the estimate's ECF has risen by ``ecf_rise`` kg or more above
+    its lowest of those days (the estimator taking a lasting gain as fluid). Bounded memory,
+    so the verdict on a morning is the same whatever day a window starts on."""
 
     def judge(d: date) -> Verdict:
         row = history.days.get(d)
         if row is None or row.weight_score_sd is None:
             return None, {}
         total = best = 0.0
+        lowest: float | None = None
         for k in range(FLUID_WINDOW_DAYS):
             earlier = history.days.get(d - timedelta(days=k))
-            if earlier is not None and earlier.weight_score_sd is not None:
+            if earlier is None:
+                continue
+            if earlier.weight_score_sd is not None:
                 total += earlier.weight_score_sd - CUSUM_SLACK_SD
                 best = max(best, total)
-        return best >= threshold, {
+            if k > 0 and earlier.ecf_kg is not None:
+                lowest = earlier.ecf_kg if lowest is None else min(lowest, earlier.ecf_kg)
+        rise = 0.0 if row.ecf_kg is None or lowest is None else row.ecf_kg - lowest
+        return best >= threshold or rise >= ecf_rise, {
             "date": d.isoformat(),
             "weight_score_sd": round(row.weight_score_sd, 2),
             "cusum_sd": round(best, 2),
+            "ecf_rise_kg": round(rise, 3),
         }
 
     return judge
@@ -382,7 +394,7 @@ def evaluate(history: History, settings: RuleSettings) -> list[Episode]:
             ),
             s.safety_limit_days,
         ),
-        "fluid_shift": (_fluid(history, s.fluid_shift_sd), 1),
+        "fluid_shift": (_fluid(history, s.fluid_shift_sd, s.fluid_shift_ecf_kg), 1),
         "wrong_person": (_scored(history, s.wrong_person_sd), 1),
         "low_adherence": (_adherence(history, s.low_adherence_level), s.low_adherence_days),
     }

@@ -104,6 +104,10 @@ class FluidShiftRule(InputModel):
     sd: Annotated[float, Strict(), Field(ge=1, le=50)] | None = Field(
         default=None, description="The CUSUM of the weigh-in scores that raises it (sd, 1-50)"
     )
+    ecf_kg: Annotated[float, Strict(), Field(ge=0.2, le=20)] | None = Field(
+        default=None, description="A rise of the estimated ECF within a week that raises it "
+        "(kg, 0.2-20)"
+    )
 
 
 class WrongPersonRule(InputModel):

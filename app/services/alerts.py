@@ -80,8 +80,8 @@ def _history(session: Session, subject: Subject, first: date, today: date) -> ru
     facts: dict[date, dict[str, Any]] = {}
     for d, weighed, logged in logs:
         facts.setdefault(d, {}).update(weighed=bool(weighed), intake_logged=bool(logged))
-    for d, score, adherence in estimates:
-        facts.setdefault(d, {}).update(weight_score_sd=score, adherence=adherence)
+    for d, score, ecf, adherence in estimates:
+        facts.setdefault(d, {}).update(weight_score_sd=score, ecf_kg=ecf, adherence=adherence)
     for d, _, status, output, reference, bounds in recommendations:  # latest version wins
         facts.setdefault(d, {}).update(
             status=status,

@@ -442,3 +442,18 @@ def test_forecast_refuses_an_unknown_format(
         cli.main(["forecast", "--format", "xml", str(tmp_path)])
     assert exit_.value.code == 2
     assert "--format" in _one_error_line(capsys.readouterr().err)
+
+
+def test_alerts_sweep_is_idempotent_and_prints_its_counts(
+    database_file: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import json
+
+    assert cli.main(["demo", "--days", "3"]) == 0
+    capsys.readouterr()
+    assert cli.main(["alerts-sweep"]) == 0
+    first = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert first["subjects"] == 1
+    assert cli.main(["alerts-sweep"]) == 0
+    again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert again == {**first, "raised": 0, "resolved": 0, "updated": 0}

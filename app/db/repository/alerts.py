@@ -17,7 +17,7 @@ def day_facts_rows(
     session: Session, subject_id: uuid.UUID, first: date, last: date
 ) -> tuple[Sequence[Any], Sequence[Any], Sequence[Any]]:
     """The rows of [first, last] the rules judge: the day logs (date, weighed, intake
-    logged), the estimates (date, weight_score_sd, adherence) and the recommendations
+    logged), the estimates (date, weight_score_sd, ecf_kg, adherence) and the recommendations
     (date, version, status, output_kg, reference_kg, active_bounds), oldest first."""
     logs = session.execute(
         select(DayLog.date, DayLog.weight_kg.is_not(None), DayLog.energy_intake_kcal.is_not(None))
@@ -25,7 +25,7 @@ def day_facts_rows(
         .order_by(DayLog.date)
     ).all()
     estimates = session.execute(
-        select(Estimate.date, Estimate.weight_score_sd, Estimate.adherence)
+        select(Estimate.date, Estimate.weight_score_sd, Estimate.ecf_kg, Estimate.adherence)
         .where(Estimate.subject_id == subject_id, Estimate.date >= first, Estimate.date <= last)
         .order_by(Estimate.date)
     ).all()
