@@ -186,6 +186,9 @@ class History:
     last_weighed_before: date | None = None
     last_logged_before: date | None = None
     held: Sequence[Held] = ()
+    # the evaluation date: the rules of days without a log judge no later day (tomorrow's
+    # advice is known, tomorrow's weigh-in is not due); None: ``last``
+    today: date | None = None
 
     def __post_init__(self) -> None:
         if self.last < self.first:
@@ -262,7 +265,7 @@ def _since(
         row = history.days.get(d)
         if row is not None and has(row):
             latest[0] = d
-        if latest[0] is None:
+        if latest[0] is None or (history.today is not None and d > history.today):
             return None, {}
         gap = (d - latest[0]).days
         return gap >= n, {key: latest[0].isoformat(), "days_without": gap}

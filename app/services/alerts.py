@@ -110,6 +110,7 @@ def _history(session: Session, subject: Subject, first: date, today: date) -> ru
         weighed_before or (base if first > base else None),
         logged_before or (base if first > base else None),
         held,
+        today,
     )
 
 

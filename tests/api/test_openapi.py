@@ -27,8 +27,8 @@ from app.main import create_app
 from app.settings import Settings
 
 ROUTE_MODULES = (
-    alerts, days, estimates, fhir, forecast, health, measurements, metrics, recommendations, subjects,
-    tokens,
+    alerts, days, estimates, fhir, forecast, health, measurements, metrics, recommendations,
+    subjects, tokens,
 )  # fmt: skip
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from datetime import date, timedelta
 
 import pytest
@@ -153,3 +154,22 @@ def test_a_fluid_verdict_does_not_depend_on_where_the_window_starts() -> None:
     assert [(e.started_on, e.last_on) for e in whole if e.started_on >= _d(after)] == [
         (e.started_on, e.last_on) for e in late if e.started_on >= _d(after)
     ]
+
+
+def test_a_lasting_ecf_rise_raises_the_fluid_alert_without_surprising_weigh_ins() -> None:
+    ecf = [20.0, 20.1, 20.0, 20.4, 20.9, 21.3, 21.4, 21.4]
+    days = {k: alerts.Day(_d(k), weight_score_sd=0.3, ecf_kg=e) for k, e in enumerate(ecf)}
+    rule = _only("fluid_shift", fluid_shift_sd=3.0, fluid_shift_ecf_kg=1.2)
+    found = alerts.evaluate(_history(days, 7), rule)
+    # 21.3 - 20.0 = 1.3 kg on day 5, within the week through day 7
+    assert [(e.started_on, e.ongoing) for e in found] == [(_d(5), True)]
+    assert found[0].evidence["ecf_rise_kg"] == pytest.approx(1.4)
+    higher = alerts.evaluate(_history(days, 7), replace(rule, fluid_shift_ecf_kg=1.5))
+    assert higher == []
+
+
+def test_time_alone_raises_nothing_for_a_day_not_yet_come() -> None:
+    days = {0: alerts.Day(_d(0), weighed=True), 4: alerts.Day(_d(4), status="saturated")}
+    rule = _only("no_weigh_in", no_weigh_in_days=4)
+    assert alerts.evaluate(_history(days, 4, today=_d(3)), rule) == []
+    assert [e.started_on for e in alerts.evaluate(_history(days, 4, today=_d(4)), rule)] == [_d(4)]
