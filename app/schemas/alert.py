@@ -105,8 +105,8 @@ class FluidShiftRule(InputModel):
         default=None, description="The CUSUM of the weigh-in scores that raises it (sd, 1-50)"
     )
     ecf_kg: Annotated[float, Strict(), Field(ge=0.2, le=20)] | None = Field(
-        default=None, description="A rise of the estimated ECF within a week that raises it "
-        "(kg, 0.2-20)"
+        default=None,
+        description="A rise of the estimated ECF within a week that raises it (kg, 0.2-20)",
     )
 
 
