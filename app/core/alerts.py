@@ -118,6 +118,17 @@ class RuleSettings:
     def enabled(self, rule: Rule) -> bool:
         return rule not in self.disabled
 
+    def memory_days(self) -> int:
+        """The most days before a day its verdict may depend on (a run's length, the fluid
+        week): an evaluation that reads this many days before the first it judges judges
+        that one as it would with the whole history."""
+        runs = [
+            getattr(self, f"{rule}_days")
+            for rule in ("saturated", "safety_limit", "low_adherence")
+            if self.enabled(rule)
+        ]
+        return max([FLUID_WINDOW_DAYS, *runs])
+
     def overlaid(self, overrides: Mapping[str, Mapping[str, Any]]) -> RuleSettings:
         """These settings with ``overrides`` laid over them: ``{rule: {parameter: value,
         "enabled": bool}}`` (the shape a subject's overrides are stored in)."""

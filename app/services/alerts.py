@@ -45,8 +45,7 @@ def defaults(settings: Settings | None = None) -> rules.RuleSettings:
 
 
 def _overrides(session: Session, subject_id: uuid.UUID) -> dict[str, dict[str, Any]]:
-    row = alert_rows.get_override(session, subject_id)
-    return {} if row is None else dict(row.rules)
+    return dict(alert_rows.override_rules(session, subject_id) or {})
 
 
 def settings_for(
@@ -91,16 +90,12 @@ def _history(session: Session, subject: Subject, first: date, today: date) -> ru
         )
     last = max([today, *facts]) if facts else today
     base = subject.baseline_date
-    before = first - timedelta(days=1)
-    weighed_before = (
-        repository.last_weighed_date(session, subject.id, before) if first > base else None
-    )
-    logged_before = (
-        alert_rows.last_logged_intake_date(session, subject.id, first) if first > base else None
+    weighed_before, logged_before = (
+        alert_rows.logged_before(session, subject.id, first) if first > base else (None, None)
     )
     held = [
-        rules.Held(str(m.id), m.date, m.fat_mass_kg, m.status_reason)
-        for m in repository.held_measurements(session, subject.id)
+        rules.Held(str(i), d, fat, why)
+        for i, d, fat, why in alert_rows.held_rows(session, subject.id)
     ]
     return rules.History(
         first,
@@ -171,7 +166,7 @@ def evaluate(
     # the window are left out below)
     known = alert_rows.alerts_to_reconcile(session, subject.id, floor)
     starts = [a.started_on for a in known if a.state != "resolved"]
-    pad = timedelta(days=rules.MAX_RULE_DAYS + 1)  # the longest memory a rule has
+    pad = timedelta(days=effective.memory_days() + 1)  # the longest memory a rule has
     first = max(floor, min([changed, *starts]) - pad)
     # from here on every day is judged with its whole memory (the rules with runs and the
     # fluid CUSUM see fewer days before it): an episode found earlier may start late
