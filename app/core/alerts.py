@@ -122,7 +122,7 @@ class RuleSettings:
         """The most days before a day its verdict may depend on (a run's length, the fluid
         week): an evaluation that reads this many days before the first it judges judges
         that one as it would with the whole history."""
-        runs = [
+        runs: list[int] = [
             getattr(self, f"{rule}_days")
             for rule in ("saturated", "safety_limit", "low_adherence")
             if self.enabled(rule)
