@@ -108,19 +108,6 @@ def override_rules(session: Session, subject_id: uuid.UUID) -> dict[str, Any] | 
     return found
 
 
-def earliest_unresolved_start(session: Session, subject_id: uuid.UUID) -> date | None:
-    found: date | None = session.scalar(
-        select(func.min(Alert.started_on)).where(
-            Alert.subject_id == subject_id, Alert.state != "resolved"
-        )
-    )
-    return found
-
-
-def get_override(session: Session, subject_id: uuid.UUID) -> AlertRuleOverride | None:
-    return session.get(AlertRuleOverride, subject_id)
-
-
 def get_alert(session: Session, alert_id: uuid.UUID) -> tuple[Alert, Subject] | None:
     """An alert and its (live) subject."""
     query = (
@@ -157,17 +144,6 @@ def page_alerts(
     query = base.order_by(Alert.raised_at.desc(), Alert.id).limit(limit).offset(offset)
     return session.scalars(query).all(), total
 
-
-def unresolved_counts(session: Session, subject_ids: Sequence[uuid.UUID]) -> dict[uuid.UUID, int]:
-    """How many alerts are open or acknowledged per subject (subjects without: absent)."""
-    if not subject_ids:
-        return {}
-    query = (
-        select(Alert.subject_id, func.count())
-        .where(Alert.subject_id.in_(subject_ids), Alert.state != "resolved")
-        .group_by(Alert.subject_id)
-    )
-    return {sid: int(n) for sid, n in session.execute(query).all()}
 
 
 def live_subject_ids(session: Session, after: uuid.UUID | None, limit: int) -> Sequence[uuid.UUID]:
