@@ -145,7 +145,6 @@ def page_alerts(
     return session.scalars(query).all(), total
 
 
-
 def live_subject_ids(session: Session, after: uuid.UUID | None, limit: int) -> Sequence[uuid.UUID]:
     """Live subjects' ids in id order after ``after`` (a sweep's pages)."""
     query = select(Subject.id).where(Subject.deleted_at.is_(None))
