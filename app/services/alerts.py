@@ -148,6 +148,13 @@ def _resolve(session: Session, alert: Alert, by: uuid.UUID | None, resolution: s
     _audit(session, by, "alert.resolve", alert, resolution=resolution)
 
 
+def lookback_start(subject: Subject, today: date | None = None) -> date:
+    """The first day an evaluation may look at: ``LOOKBACK_DAYS`` ago, not before the
+    baseline (an evaluation from it judges every day alerts are raised for)."""
+    today = today or limits.today_utc()
+    return max(subject.baseline_date, today - timedelta(days=LOOKBACK_DAYS))
+
+
 def evaluate(
     session: Session,
     subject: Subject,
@@ -161,21 +168,17 @@ def evaluate(
     today = today or limits.today_utc()
     effective = settings_for(session, subject, settings)
     changed = min(from_date or today, today)
-    floor = max(subject.baseline_date, today - timedelta(days=LOOKBACK_DAYS))
-    # every alert an episode found from ``floor`` on could be (one read; those seen before
-    # the window are left out below)
-    known = alert_rows.alerts_to_reconcile(session, subject.id, floor)
-    starts = [a.started_on for a in known if a.state != "resolved"]
+    floor = lookback_start(subject, today)
+    if changed < floor:  # nothing the rules look at changed: the current state only
+        changed = today
     pad = timedelta(days=effective.memory_days() + 1)  # the longest memory a rule has
-    first = max(floor, min([changed, *starts]) - pad)
+    first = max(floor, changed - pad)
     # from here on every day is judged with its whole memory (the rules with runs and the
-    # fluid CUSUM see fewer days before it): an episode found earlier may start late
+    # fluid CUSUM see fewer days before it): an episode found earlier may start late, and is
+    # matched to its stored alert by overlapping days, keeping the alert's first day. An
+    # unresolved alert that began before the window and goes on is found again in it
     settled = first if first == subject.baseline_date else first + pad
-    stored = [
-        a
-        for a in known
-        if a.state != "resolved" or a.last_seen_on >= first or a.rule == "held_measurement"
-    ]
+    stored = alert_rows.alerts_to_reconcile(session, subject.id, first)
     history = _baseline_as_logged(_history(session, subject, first, today), subject)
     found = rules.evaluate(history, effective)
     return _reconcile(session, subject, stored, found, settled)
@@ -398,5 +401,5 @@ def put_rules(
         repository.add_audit(
             session, principal.id, "alert_rules.put", subject.id, {"rules": sorted(given)}
         )
-        evaluate(session, subject, None, settings)
+        evaluate(session, subject, lookback_start(subject), settings)  # every day may change
         return _rules_read(session, subject, settings)

@@ -179,7 +179,7 @@ def reestimate_subject(
             for row in window.pending:
                 row["model_version"] = version
             estimation.store(session, window)
-            alerts.evaluate(session, subject, subject.baseline_date)
+            alerts.evaluate(session, subject, alerts.lookback_start(subject))
             t["store"] = time.perf_counter()
             if options.dry_run:
                 raise _RolledBack
