@@ -11,7 +11,8 @@ the service's own write path on a temporary SQLite file (``logs.put_day`` a day,
 Tuning: one population (seed ``--tune-seed``) is lived once; the fluid rule (the core's
 ``alerts.evaluate``, the service's function) is applied to its stored weigh-in scores for a
 grid of thresholds, and the threshold with the most events caught within 3 days whose false
-alerts stay at or below 0.8 per patient-month (a margin under the target of 1) is frozen.
+alerts stay at or below 0.8 per patient-month (a margin under the target of 1), and among as
+many the fewest false alerts, is frozen.
 Held out: a second population (another seed) is lived with that threshold as the deployment's
 setting (``APP_ALERT_FLUID_SHIFT_SD``), and its stored ``fluid_shift`` alerts are scored.
 
@@ -100,6 +101,8 @@ class Run:
     alert_starts: list[int] = field(default_factory=list)  # fluid_shift alerts, by day
     water_sd: float = 0.0
     weighed: list[int] = field(default_factory=list)
+    measured: dict[int, float] = field(default_factory=dict)  # day -> the weigh-in (kg)
+    served: dict[int, float] = field(default_factory=dict)  # day -> the estimated body mass
 
 
 def _event(patient: outsample.Patient, days: int) -> Event | None:
@@ -191,7 +194,23 @@ def _live(
     ecf = {(r.date - base).days: r.ecf_kg for r in rows}
     stored, _ = alert_rows.page_alerts(session, None, [], ["fluid_shift"], sid, 10_000, 0)
     starts = sorted((a.started_on - base).days for a in stored)
-    return Run(patient.index, event, days, base, scores, ecf, starts, patient.water_sd, weighed)
+    measured = {
+        (r.date - base).days: r.measured_weight_kg for r in rows if r.measured_weight_kg is not None
+    }
+    served = {(r.date - base).days: r.weight_kg for r in rows}
+    return Run(
+        patient.index,
+        event,
+        days,
+        base,
+        scores,
+        ecf,
+        starts,
+        patient.water_sd,
+        weighed,
+        measured,
+        served,
+    )
 
 
 def live(n: int, seed: int, days: int, label: str) -> list[Run]:
@@ -327,7 +346,9 @@ def main() -> int:
         for ecf in ECF_GRID
     }
     fit = [key for key, s in grid.items() if s.false_per_month <= FALSE_MARGIN]
-    ranked = sorted(fit, key=lambda k: (-grid[k].catch, -grid[k].catch_after_gain, k))
+    # the most caught; among as many, the fewest false alerts
+    ranked = sorted(fit, key=lambda k: (-grid[k].catch, -grid[k].catch_after_gain,
+                                        grid[k].false_per_month, k))  # fmt: skip
     frozen_sd, frozen_ecf = ranked[0]
     shown = [*ranked[:10], *(k for k in grid if k[1] == ECF_GRID[-1] and k[0] in (2.5, 3.0))]
     shown += [k for k in grid if k[0] == OFF and k not in shown]
