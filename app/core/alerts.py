@@ -66,6 +66,14 @@ CUSUM_SLACK_SD = 0.5
 """What the fluid CUSUM forgives a morning (sd): half a standard deviation, the usual choice
 for a shift of about one sd a morning."""
 
+MEMORY_RULES: frozenset[Rule] = frozenset(
+    {"saturated", "safety_limit", "low_adherence", "fluid_shift"}
+)
+"""The rules whose verdict on a day depends on the days before it (a run, the fluid week):
+judged from later in an episode, they may find it shorter, or not at all. The others judge a
+day by that day alone (the gap rules from the latest log before it, which the history
+carries)."""
+
 FLUID_WINDOW_DAYS = 7
 """The fluid CUSUM's memory: the mornings of the last week."""
 

@@ -172,13 +172,25 @@ def evaluate(
     if changed < floor:  # nothing the rules look at changed: the current state only
         changed = today
     pad = timedelta(days=effective.memory_days() + 1)  # the longest memory a rule has
-    first = max(floor, changed - pad)
-    # from here on every day is judged with its whole memory (the rules with runs and the
-    # fluid CUSUM see fewer days before it): an episode found earlier may start late, and is
-    # matched to its stored alert by overlapping days, keeping the alert's first day. An
-    # unresolved alert that began before the window and goes on is found again in it
+    # every alert an episode found from ``floor`` on could be (one read)
+    known = alert_rows.alerts_to_reconcile(session, subject.id, floor)
+    # an unresolved alert is found again, to be matched by overlapping days: a rule with
+    # memory judges its whole episode (from its first day), another from its latest day
+    back = [
+        a.started_on if a.rule in rules.MEMORY_RULES else a.last_seen_on
+        for a in known
+        if a.state != "resolved"
+    ]
+    first = max(floor, min([changed, *back]) - pad)
+    # from here on every day is judged with its whole memory (before it, a rule with memory
+    # may find an episode shorter: never longer), so an episode's first day is followed only
+    # from here
     settled = first if first == subject.baseline_date else first + pad
-    stored = alert_rows.alerts_to_reconcile(session, subject.id, first)
+    stored = [
+        a
+        for a in known
+        if a.state != "resolved" or a.last_seen_on >= first or a.rule == "held_measurement"
+    ]
     history = _baseline_as_logged(_history(session, subject, first, today), subject)
     found = rules.evaluate(history, effective)
     return _reconcile(session, subject, stored, found, settled)
