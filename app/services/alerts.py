@@ -206,6 +206,21 @@ def _reconcile(
     outcome = Outcome()
     unmatched = list(stored)
     for episode in found:
+        if episode.rule in rules.MEMORY_RULES and episode.started_on < settled:
+            # judged without its whole memory: a piece of an episode, never more than it is.
+            # It extends the stored alert it overlaps (any, even one matched already) and
+            # changes nothing else; the days from ``settled`` on decide the rest
+            piece = next((a for a in stored if a.rule == episode.rule and _overlaps(a, episode)),
+                         None)  # fmt: skip
+            if piece is not None:
+                # an open one stays to be resolved unless a piece goes on to the end
+                if piece in unmatched and (episode.ongoing or piece.state == "resolved"):
+                    unmatched.remove(piece)
+                if episode.last_on > piece.last_seen_on:
+                    piece.last_seen_on, piece.evidence = episode.last_on, episode.evidence
+                    piece.updated_at = utcnow()
+                    outcome.updated += 1
+                continue
         same = [a for a in unmatched if a.rule == episode.rule]
         match = next((a for a in same if a.started_on == episode.started_on), None)
         if match is None and episode.rule != "held_measurement":
