@@ -5,6 +5,7 @@ filters and reach, a subject's rule overrides, and the sweep for what time alone
 from __future__ import annotations
 
 import itertools
+import uuid
 from datetime import date, timedelta
 from typing import Any
 
@@ -12,7 +13,7 @@ from fastapi.testclient import TestClient
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.db.models import Alert, AuditEntry
+from app.db.models import Alert, AuditEntry, Subject
 from app.services import alerts
 from tests.support import assert_problem, bearer, error_locs, today
 
@@ -285,3 +286,34 @@ def test_the_sweep_raises_what_time_alone_sets_off_once(
     later = alerts.sweep(db_session, today=today() + timedelta(days=1))
     assert later["raised"] == 0
     assert later["updated"] >= 2
+
+
+def test_a_fluid_episode_stays_one_alert_as_the_window_moves_past_it(
+    client: TestClient, subject: dict[str, Any], db_session: Session
+) -> None:
+    # a week of high weigh-in scores, then ordinary ones: each morning stored and evaluated as
+    # its write would (from its own day), and on after it: one alert, resolved once
+    from app.db.models import Estimate
+    from app.db.session import write_transaction
+
+    start = date.fromisoformat(subject["baseline"]["date"])
+    scores = dict.fromkeys(range(1, 30), 0.0)
+    scores.update({10: 2.4, 11: 1.2, 12: 1.9, 13: 2.0, 14: 2.0, 15: 1.8, 16: -0.9, 17: 0.7})
+    sid = uuid.UUID(subject["id"])
+    for k, z in scores.items():
+        day = start + timedelta(days=k)
+        db_session.add(Estimate(
+            subject_id=sid, date=day, fat_mass_kg=30.0, lean_mass_kg=45.0, ecf_kg=25.0,
+            weight_kg=100.0, measured_weight_kg=100.0, inputs_assumed=False, q=0.0,
+            weight_score_sd=z,
+        ))  # fmt: skip
+        db_session.commit()
+        row = db_session.get(Subject, sid)
+        assert row is not None
+        with write_transaction(db_session, row):
+            alerts.evaluate(db_session, row, day, today=day)
+    fluid = db_session.scalars(select(Alert).where(Alert.rule == "fluid_shift")).all()
+    # the CUSUM (score - 0.5 sd) reaches 3 sd on day 12 and stays there through day 18
+    assert [(a.started_on, a.last_seen_on, a.state) for a in fluid] == [
+        (start + timedelta(days=12), start + timedelta(days=18), "resolved")
+    ]
