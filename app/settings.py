@@ -69,7 +69,7 @@ class Settings(BaseSettings):
     # change and LSC); a request may name its own (?fat_precision_kg=, ?lean_precision_kg=)
     dxa_fat_precision_kg: float = Field(default=0.45, gt=0, le=5)
     dxa_lean_precision_kg: float = Field(default=0.55, gt=0, le=5)
-    # Webhooks (decision on webhooks). The key(s) that encrypt the endpoints' signing secrets
+    # Webhooks (decision 0041). The key(s) that encrypt the endpoints' signing secrets
     # at rest: a Fernet key (`python -c "from cryptography.fernet import Fernet;
     # print(Fernet.generate_key().decode())"`), or several separated by commas, the first
     # encrypting and every one decrypting (to rotate). Unset: registering an endpoint answers
@@ -115,6 +115,22 @@ class Settings(BaseSettings):
                 "webhook_lease_s must exceed 3 x webhook_timeout_s (connect, send, answer)"
             )
         return self
+
+    # alert rules, deployment-wide (app.core.alerts; decision 0042): a subject's
+    # overrides (PUT /v1/subjects/{id}/alert-rules) are laid over these; the ranges are the
+    # core's (RuleSettings)
+    alert_no_weigh_in_days: int = Field(default=4, ge=1, le=30)
+    alert_no_intake_log_days: int = Field(default=4, ge=1, le=30)
+    alert_off_reference_kg: float = Field(default=2.0, ge=0.1, le=50)
+    alert_saturated_days: int = Field(default=3, ge=1, le=30)
+    alert_safety_limit_days: int = Field(default=3, ge=1, le=30)
+    alert_fluid_shift_sd: float = Field(default=3.0, ge=1, le=50)
+    alert_fluid_shift_ecf_kg: float = Field(default=1.5, ge=0.2, le=20)
+    alert_wrong_person_sd: float = Field(default=8.0, ge=3, le=50)
+    alert_low_adherence_level: float = Field(default=0.6, ge=0, le=1)
+    alert_low_adherence_days: int = Field(default=7, ge=1, le=30)
+    # rules that raise nothing unless a subject's overrides enable them (JSON list of names)
+    alert_disabled_rules: list[str] = Field(default_factory=list)
 
 
 @lru_cache

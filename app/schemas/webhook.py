@@ -1,4 +1,4 @@
-"""Webhook endpoints and deliveries (decision on webhooks). A signing secret appears once, in
+"""Webhook endpoints and deliveries (decision 0041). A signing secret appears once, in
 the registration's response."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from app.schemas.common import InputModel, ReadModel
 # The event types, in one place: a new one is one more name here (its producer calls
 # app.services.webhooks.enqueue with it). recommendation.issued: a new recommendation
 # version was stored; measurement.held: a DXA result was held for a clinician's confirmation.
-EventType = Literal["recommendation.issued", "measurement.held"]
+EventType = Literal["recommendation.issued", "measurement.held", "alert.raised", "alert.resolved"]
 EVENT_TYPES: tuple[str, ...] = get_args(EventType)
 DeliveryState = Literal["pending", "delivered", "dead"]
 

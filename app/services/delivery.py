@@ -1,4 +1,4 @@
-"""The webhook delivery worker (decision on webhooks): ``bodycomp deliver``, or a thread of
+"""The webhook delivery worker (decision 0041): ``bodycomp deliver``, or a thread of
 ``bodycomp serve`` with ``APP_WEBHOOK_WORKER=true``.
 
 A round claims up to ``batch`` due deliveries in one short write transaction (a lease:

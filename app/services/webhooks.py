@@ -1,4 +1,4 @@
-"""Webhooks (issue 31 item 3, decision on webhooks): endpoints registered by a principal, and
+"""Webhooks (issue 31 item 3, decision 0041): endpoints registered by a principal, and
 the transactional outbox that the events of the service write to.
 
 An admin's endpoint hears every subject's events, a clinician's those of the subjects it owns

@@ -8,7 +8,6 @@ sessionmaker; the events come from the API's day and measurement writes."""
 from __future__ import annotations
 
 import base64
-import json
 import os
 import signal
 import subprocess
@@ -263,6 +262,35 @@ def test_a_held_measurement_is_an_event(
     }  # fmt: skip
 
 
+@pytest.mark.usefixtures("keyed")
+def test_an_alert_raised_and_resolved_are_events(
+    client: TestClient, clinician_token: str, db_session: Session
+) -> None:
+    _register(client, clinician_token, "https://inbox.example/hook",
+              ["alert.raised", "alert.resolved"])  # fmt: skip
+    subject = clinic_subject(client, clinician_token)
+    for offset in range(20, 0, -1):
+        _put_day(client, clinician_token, subject, offset)
+    before = {r.event_id for r in _deliveries(db_session)}
+    day = (today() - timedelta(days=1)).isoformat()
+    body = {"date": day, "method": "dxa", "fat_mass_kg": 12.0}  # held: awaiting confirmation
+    url = f"/v1/subjects/{subject['id']}/measurements"
+    created = client.post(url, json=body, headers=bearer(clinician_token))
+    assert created.status_code == 201, created.text
+    raised = [r for r in _deliveries(db_session) if r.event_id not in before]
+    held = [r for r in raised if r.payload["data"]["rule"] == "held_measurement"]
+    assert [r.event_type for r in held] == ["alert.raised"]
+    alert_id = held[0].payload["data"]["alert_id"]
+    assert set(held[0].payload["data"]) >= {"subject_id", "alert_id", "rule", "started_on"}
+    confirmed = client.post(f"{url}/{created.json()['id']}/confirm", json={},
+                            headers=bearer(clinician_token))  # fmt: skip
+    assert confirmed.status_code == 200, confirmed.text
+    resolved = [r for r in _deliveries(db_session) if r.event_type == "alert.resolved"
+                and r.payload["data"]["alert_id"] == alert_id]  # fmt: skip
+    assert len(resolved) == 1
+    assert resolved[0].event_id != held[0].event_id
+
+
 # delivery
 
 
@@ -465,8 +493,10 @@ def _wait_until(condition: Callable[[], bool], seconds: float) -> None:
 
 def test_the_event_vocabulary_is_checked(db_session: Session) -> None:
     with pytest.raises(ValueError, match="unknown event type"):
-        webhooks.enqueue(db_session, None, "alert.raised", {})  # type: ignore[arg-type]
-    assert json.dumps(list(webhooks.EVENT_TYPES)) == '["recommendation.issued", "measurement.held"]'
+        webhooks.enqueue(db_session, None, "alert.opened", {})  # type: ignore[arg-type]
+    assert list(webhooks.EVENT_TYPES) == [
+        "recommendation.issued", "measurement.held", "alert.raised", "alert.resolved"
+    ]  # fmt: skip
 
 
 # who may do what: (name, method, path, {caller: status}); every other caller succeeds

@@ -28,6 +28,8 @@ TABLES = {
     "audit_log",
     "webhook_endpoints",
     "webhook_deliveries",
+    "alerts",
+    "alert_rule_overrides",
 }
 
 

@@ -1,4 +1,4 @@
-"""Webhook endpoints and their deliveries (decision on webhooks): an admin's endpoint hears
+"""Webhook endpoints and their deliveries (decision 0041): an admin's endpoint hears
 every subject's events, a clinician's those of its own subjects."""
 
 from __future__ import annotations

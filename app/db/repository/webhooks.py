@@ -1,4 +1,4 @@
-"""Webhook endpoints and the deliveries' outbox (decision on webhooks)."""
+"""Webhook endpoints and the deliveries' outbox (decision 0041)."""
 
 from __future__ import annotations
 
