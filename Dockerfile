@@ -28,8 +28,12 @@ COPY app ./app
 # more but breaks the ones auditwheel patched: numpy's OpenBLAS no longer loads.)
 # Also the C sources and headers wheels carry for building against them (numpy's, scipy's) and
 # the FHIR STU3 and R5 models (the service speaks R4 through fhir.resources' R4B models, which
-# import nothing from the R5 modules at the package's top; decision 0024).
+# import nothing from the R5 modules at the package's top; decision 0024), and cvxpy's
+# differentiation engine for its nonlinear solvers (sparsediffpy, 40 MB with its own OpenBLAS),
+# which only those solvers import: the allocator solves a QP with Clarabel (decision 0017).
 RUN /opt/venv/bin/pip install --quiet --no-deps . \
+    && rm -rf /opt/venv/lib/python3.11/site-packages/sparsediffpy \
+       /opt/venv/lib/python3.11/site-packages/sparsediffpy.libs \
     && find /opt/venv/lib -depth -type d -name tests -exec rm -rf {} + \
     && find /opt/venv/lib \( -name '*.h' -o -name '*.c' -o -name '*.cpp' -o -name '*.pyx' \
        -o -name '*.pxd' \) -type f -delete \
