@@ -16,6 +16,7 @@ AlertState = Literal["open", "acknowledged", "resolved"]
 Days = Annotated[int, Strict(), Field(ge=1, le=MAX_RULE_DAYS), WholeNumber]
 Kg = Annotated[float, Strict(), Field(ge=0.1, le=50)]
 Level = Annotated[float, Strict(), Field(ge=0, le=1)]
+Switch = Annotated[bool, Strict()]  # true or false, not 0, 1 or "yes"
 
 
 def _rule(description: str) -> Any:
@@ -77,7 +78,7 @@ class DaysRule(InputModel):
     """A rule set off by a number of days."""
 
     model_config = _example(days=4)
-    enabled: bool | None = _enabled()
+    enabled: Switch | None = _enabled()
     days: Days | None = _days("How many days set it off")
 
 
@@ -85,7 +86,7 @@ class OffReferenceRule(InputModel):
     """More than ``kg`` off the plan's reference."""
 
     model_config = _example(kg=2.0)
-    enabled: bool | None = _enabled()
+    enabled: Switch | None = _enabled()
     kg: Kg | None = _rule("kg off the reference (0.1-50)")
 
 
@@ -93,14 +94,14 @@ class FlagRule(InputModel):
     """A rule without a setting."""
 
     model_config = _example(enabled=False)
-    enabled: bool | None = _enabled()
+    enabled: Switch | None = _enabled()
 
 
 class FluidShiftRule(InputModel):
     """A weight gain beyond the estimator's prediction that keeps coming back."""
 
     model_config = _example(sd=3.0)
-    enabled: bool | None = _enabled()
+    enabled: Switch | None = _enabled()
     sd: Annotated[float, Strict(), Field(ge=1, le=50)] | None = Field(
         default=None, description="The CUSUM of the weigh-in scores that raises it (sd, 1-50)"
     )
@@ -114,7 +115,7 @@ class WrongPersonRule(InputModel):
     """A morning's weigh-in far from the estimator's prediction."""
 
     model_config = _example(sd=8.0)
-    enabled: bool | None = _enabled()
+    enabled: Switch | None = _enabled()
     sd: Annotated[float, Strict(), Field(ge=3, le=50)] | None = Field(
         default=None, description="A morning's score that raises it (sd, 3-50)"
     )
@@ -124,7 +125,7 @@ class AdherenceRule(InputModel):
     """Adherence below ``level`` for ``days`` in a row."""
 
     model_config = _example(level=0.6, days=7)
-    enabled: bool | None = _enabled()
+    enabled: Switch | None = _enabled()
     level: Level | None = _rule("Adherence below this (0-1)")
     days: Days | None = _days("How many days in a row")
 

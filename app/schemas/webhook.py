@@ -27,9 +27,21 @@ def _distinct(types: list[str]) -> list[str]:
     return types
 
 
+def _stored_length(url: AnyHttpUrl) -> AnyHttpUrl:
+    # the limit holds for the URL as stored: a host in Unicode or a path with spaces grows
+    # when it is normalised (punycode, percent-encoding)
+    length = len(str(url))
+    if length > MAX_URL_LENGTH:
+        raise ValueError(
+            f"is {length} characters once normalised; at most {MAX_URL_LENGTH} are kept"
+        )
+    return url
+
+
 EndpointUrl = Annotated[
     AnyHttpUrl,
     UrlConstraints(max_length=MAX_URL_LENGTH, allowed_schemes=["http", "https"]),
+    AfterValidator(_stored_length),
     Field(description="Where the events are POSTed (http or https)"),
 ]
 

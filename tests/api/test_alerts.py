@@ -239,6 +239,7 @@ def test_rule_overrides_are_checked_field_by_field_and_re_evaluate(
             "no_weigh_in": {"days": 0},
             "fluid_shift": {"sd": "3"},
             "low_adherence": {"level": 2},
+            "saturated": {"enabled": 0},  # a switch is true or false, not a number
             "nope": {},
         },
         headers=h,
@@ -249,6 +250,7 @@ def test_rule_overrides_are_checked_field_by_field_and_re_evaluate(
             ["body", "no_weigh_in", "days"],
             ["body", "fluid_shift", "sd"],
             ["body", "low_adherence", "level"],
+            ["body", "saturated", "enabled"],
             ["body", "nope"],
         ]
     )

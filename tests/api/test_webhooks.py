@@ -192,6 +192,11 @@ def test_a_bad_url_and_an_unknown_event_type_are_named_field_by_field(
     twice = {"url": "https://ehr.example/hook", "event_types": ["measurement.held"] * 2}
     response = client.post("/v1/webhooks/endpoints", json=twice, headers=bearer(clinician_token))
     assert error_locs(response.json()) == [["body", "event_types"]]
+    # under the limit as sent, over it once normalised (each é is stored as %C3%A9)
+    grows = {"url": "https://ehr.example/" + "é" * 500, "event_types": ["measurement.held"]}
+    response = client.post("/v1/webhooks/endpoints", json=grows, headers=bearer(clinician_token))
+    assert_problem(response, 422, "/problems/validation-error")
+    assert error_locs(response.json()) == [["body", "url"]]
     assert db_session.scalars(select(WebhookEndpoint)).first() is None
 
 

@@ -16,7 +16,9 @@ error, or when fewer than ``--min-cases`` cases ran. Run: ``scripts/fuzz``.
 from __future__ import annotations
 
 import argparse
+import base64
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -199,7 +201,9 @@ def run_engine(
         with harness.fresh_database(engine, directory) as url:
             admin = harness.create_token(url, directory, "admin", "fuzz-admin")
             clinician = harness.create_token(url, directory, "clinician", "fuzz-clinician")
-            with harness.Deployment(url, directory) as server:
+            # webhooks configured, so registering an endpoint is exercised, not refused (503)
+            key = base64.urlsafe_b64encode(os.urandom(32)).decode("ascii")
+            with harness.Deployment(url, directory, {"APP_WEBHOOK_KEY": key}) as server:
                 ids = seed_data(server.base_url, clinician)
                 config = directory / "schemathesis.toml"
                 write_config(config, server.base_url, admin, clinician, ids, max_examples, seed)

@@ -254,10 +254,12 @@ class Deployment:
     process with one worker; PostgreSQL is two separate ``bodycomp serve`` processes on two
     ports, as two hosts behind a load balancer would be. Clients spread over ``base_urls``."""
 
-    def __init__(self, database_url: str, workdir: Path) -> None:
+    def __init__(
+        self, database_url: str, workdir: Path, settings: dict[str, str] | None = None
+    ) -> None:
         self.database_url = database_url
         hosts = 1 if database_url.startswith("sqlite") else 2
-        self.servers = [Server(database_url, workdir) for _ in range(hosts)]
+        self.servers = [Server(database_url, workdir, settings=settings) for _ in range(hosts)]
 
     @property
     def base_urls(self) -> list[str]:
