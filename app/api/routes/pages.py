@@ -76,6 +76,12 @@ PROBLEM_PAGES: dict[str, tuple[str, str]] = {
         "Not found",
         "No such resource for this caller (another clinician's subject is not found too).",
     ),
+    "webhooks-not-configured": (
+        "Webhooks are not configured",
+        "This deployment has no APP_WEBHOOK_KEY, the key that encrypts the endpoints' signing "
+        "secrets, so no webhook endpoint can be registered. Its operator sets it (decision "
+        "0041); nothing else in the service needs it.",
+    ),
     "conflict": (
         "Conflict",
         "The request conflicts with stored data: a DXA result for that date, a taken "
