@@ -46,6 +46,23 @@ def subject_payload(**changes: Any) -> dict[str, Any]:
     return payload
 
 
+def planned_subject(client: TestClient, token: str, **plan: Any) -> dict[str, Any]:
+    """A created subject (:func:`subject_payload`, 30 days ago) of 100 kg logging 2300 kcal, on
+    a plan to 90 kg inside [1200, 2300] kcal and delta [0, 10]; ``plan``: changes to it."""
+    payload = subject_payload()
+    payload["baseline"].update(weight_kg=100.0, energy_intake_kcal=2300.0)
+    payload["plan"].update(
+        target_kg=90.0,
+        bounds={"energy_intake_kcal": {"min": 1200.0, "max": 2300.0},
+                "activity_delta": {"min": 0.0, "max": 10.0}},
+        **plan,
+    )  # fmt: skip
+    response = client.post("/v1/subjects", json=payload, headers=bearer(token))
+    assert response.status_code == 201, response.text
+    body: dict[str, Any] = response.json()
+    return body
+
+
 def clinic_subject(client: TestClient, token: str, **plan: Any) -> dict[str, Any]:
     """A created subject of a clinic's kind: 100 kg logging 2300 kcal, 120 days ago, on a plan
     to 92 kg over 180 days inside [1200, 2300] kcal and delta [0, 10]; ``plan``: changes to it.

@@ -35,9 +35,10 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from datetime import date, timedelta
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 from app.core.errors import ParameterError
+from app.core.vocabulary import SAFETY_LIMITS
 
 Rule = Literal[
     "no_weigh_in",
@@ -50,18 +51,7 @@ Rule = Literal[
     "wrong_person",
     "low_adherence",
 ]
-RULES: tuple[Rule, ...] = (
-    "no_weigh_in",
-    "no_intake_log",
-    "off_reference",
-    "saturated",
-    "safety_limit",
-    "held_measurement",
-    "fluid_shift",
-    "wrong_person",
-    "low_adherence",
-)
-SAFETY_LIMITS = ("clinical_floor", "max_weekly_loss", "max_lean_fraction_of_loss")
+RULES: tuple[Rule, ...] = get_args(Rule)
 CUSUM_SLACK_SD = 0.5
 """What the fluid CUSUM forgives a morning (sd): half a standard deviation, the usual choice
 for a shift of about one sd a morning."""

@@ -14,6 +14,9 @@ CONTROLLERS: tuple[Controller, ...] = get_args(Controller)
 OUTPUTS: tuple[Output, ...] = get_args(Output)
 STATUSES: tuple[Status, ...] = get_args(Status)
 CADENCES: tuple[Cadence, ...] = get_args(Cadence)
+# the safety limits a recommendation may name in its active bounds (decision 0022): they hold
+# the demand itself, whatever the plan's bounds
+SAFETY_LIMITS: tuple[str, ...] = ("clinical_floor", "max_weekly_loss", "max_lean_fraction_of_loss")
 
 # The codes of a recommendation's reasons (app/core/reasons.py): its status, the bound or
 # safety limit that held, the estimate behind it, the latest weigh-in's flag and gaps in the

@@ -24,7 +24,7 @@ import numpy as np
 
 from app.core import observer, outsample, population
 from app.core.allocation import Allocator
-from app.core.vocabulary import Cadence
+from app.core.vocabulary import SAFETY_LIMITS, Cadence
 from app.db import migrations, repository
 from app.db.session import build_engine, build_sessionmaker
 from app.schemas.day import DayPut
@@ -519,7 +519,6 @@ def summary_out_of_sample(runs: Sequence[PatientRun]) -> dict[str, Any]:
 
 LIMITED_WEEKS = 8  # the plan's last weeks, over which a patient's advice is judged limited
 LIMITED_SHARE = 0.25  # at a limit on more than this share of them: the plan was not feasible
-SAFETY_LIMITS = frozenset({"clinical_floor", "max_weekly_loss", "max_lean_fraction_of_loss"})
 
 
 def _tracking(runs: Sequence[PatientRun]) -> dict[str, Any]:
@@ -549,7 +548,7 @@ def _tracking(runs: Sequence[PatientRun]) -> dict[str, Any]:
 def _limited_share(run: PatientRun) -> float:
     """The share of the plan's last weeks on which the advice was at a limit."""
     days = LIMITED_WEEKS * 7
-    at_limit = [s == "saturated" or not SAFETY_LIMITS.isdisjoint(b) for s, b in
+    at_limit = [s == "saturated" or not set(SAFETY_LIMITS).isdisjoint(b) for s, b in
                 zip(run.status[-days:], run.active_bounds[-days:], strict=True)]  # fmt: skip
     return float(np.mean(at_limit)) if at_limit else 0.0
 

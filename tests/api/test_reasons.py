@@ -20,24 +20,7 @@ from app.core import explanation, reasons
 from app.core.vocabulary import REASON_CODES
 from app.db import models
 from app.schemas.estimate import RecommendationRead
-from tests.support import bearer, subject_payload
-
-
-def _subject(client: TestClient, token: str, **plan: Any) -> dict[str, Any]:
-    payload = subject_payload()
-    payload["baseline"].update(weight_kg=100.0, energy_intake_kcal=2300.0)
-    payload["plan"].update(
-        target_kg=90.0,
-        bounds={
-            "energy_intake_kcal": {"min": 1200.0, "max": 2300.0},
-            "activity_delta": {"min": 0.0, "max": 10.0},
-        },
-        **plan,
-    )
-    response = client.post("/v1/subjects", json=payload, headers=bearer(token))
-    assert response.status_code == 201, response.text
-    body: dict[str, Any] = response.json()
-    return body
+from tests.support import bearer, planned_subject
 
 
 def _day(subject: dict[str, Any], k: int) -> str:
@@ -54,7 +37,7 @@ def _put(client: TestClient, token: str, subject: dict[str, Any], k: int, **log:
 def _logged(client: TestClient, token: str, days: int = 8) -> tuple[dict[str, Any], Any]:
     """A subject who logs ``days`` days under-reporting: the weight holds on 1900 kcal/day
     logged against a 2300 kcal/day maintenance."""
-    subject = _subject(client, token)
+    subject = planned_subject(client, token)
     body = None
     for k in range(1, days + 1):
         body = _put(client, token, subject, k, weight_kg=100.0 - 0.02 * k,
@@ -114,7 +97,7 @@ def test_a_day_write_returns_reasons_stored_with_the_record_and_read_back_the_sa
 def test_a_batch_write_returns_the_reasons_of_its_recommendation(
     client: TestClient, clinician_token: str
 ) -> None:
-    subject = _subject(client, clinician_token)
+    subject = planned_subject(client, clinician_token)
     days = [{"date": _day(subject, k), "weight_kg": 100.0 - 0.02 * k,
              "energy_intake_kcal": 1900.0, "activity_delta": 1.0} for k in range(1, 6)]  # fmt: skip
     response = client.post(
@@ -135,7 +118,7 @@ def test_a_bound_that_held_is_a_reason_with_its_figure(
 ) -> None:
     # about a quarter of a loss is lean in the model, above a 10% goal: no loss, intake at the
     # plan's maximum, no activity
-    subject = _subject(client, clinician_token, max_lean_fraction_of_loss=0.1)
+    subject = planned_subject(client, clinician_token, max_lean_fraction_of_loss=0.1)
     rec = _put(client, clinician_token, subject, 1, weight_kg=100.0,
                energy_intake_kcal=2300.0, activity_delta=0.0)["recommendation"]  # fmt: skip
     assert {"max_lean_fraction_of_loss", "ei_max", "delta_min"} <= set(rec["active_bounds"])
@@ -191,7 +174,7 @@ def test_a_flagged_weigh_in_is_a_reason(client: TestClient, clinician_token: str
     assert rec["explanation"].startswith("Your last weigh-in")
 
 
-def test_a_device_token_reads_the_reasons_of_its_subject(
+def test_a_device_token_reads_the_reasons_of_itsplanned_subject(
     client: TestClient, clinician_token: str, device_token: str, subject: dict[str, Any]
 ) -> None:
     _put(client, device_token, subject, 1, weight_kg=99.0, energy_intake_kcal=2000.0)

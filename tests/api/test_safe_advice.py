@@ -7,24 +7,7 @@ from typing import Any
 
 from fastapi.testclient import TestClient
 
-from tests.support import bearer, subject_payload
-
-
-def _clinic_subject(client: TestClient, token: str, **plan: Any) -> dict[str, Any]:
-    payload = subject_payload()
-    payload["baseline"].update(weight_kg=100.0, energy_intake_kcal=2300.0)
-    payload["plan"].update(
-        target_kg=90.0,
-        bounds={
-            "energy_intake_kcal": {"min": 1200.0, "max": 2300.0},
-            "activity_delta": {"min": 0.0, "max": 10.0},
-        },
-        **plan,
-    )
-    response = client.post("/v1/subjects", json=payload, headers=bearer(token))
-    assert response.status_code == 201, response.text
-    body: dict[str, Any] = response.json()
-    return body
+from tests.support import bearer, planned_subject, subject_payload
 
 
 def _put(client: TestClient, token: str, subject: dict[str, Any], k: int, **log: Any) -> Any:
@@ -37,7 +20,7 @@ def _put(client: TestClient, token: str, subject: dict[str, Any], k: int, **log:
 def test_one_logged_700_kcal_day_keeps_the_next_advice_within_the_plan_bounds(
     client: TestClient, clinician_token: str
 ) -> None:
-    subject = _clinic_subject(client, clinician_token)
+    subject = planned_subject(client, clinician_token)
     for k in range(1, 20):
         _put(client, clinician_token, subject, k, weight_kg=100.0 - 0.05 * k,
              energy_intake_kcal=2000.0, activity_delta=1.0)  # fmt: skip
@@ -50,10 +33,10 @@ def test_one_logged_700_kcal_day_keeps_the_next_advice_within_the_plan_bounds(
 
 
 def test_plan_settings_round_trip_and_default(client: TestClient, clinician_token: str) -> None:
-    default = _clinic_subject(client, clinician_token)["plan"]
+    default = planned_subject(client, clinician_token)["plan"]
     assert (default["ei_change_weight"], default["delta_change_weight"]) == (200.0, 2e6)
     assert default["max_lean_fraction_of_loss"] is None
-    stated = _clinic_subject(
+    stated = planned_subject(
         client, clinician_token, ei_change_weight=50.0, delta_change_weight=5e5,
         max_lean_fraction_of_loss=0.25,
     )["plan"]  # fmt: skip
@@ -63,7 +46,7 @@ def test_plan_settings_round_trip_and_default(client: TestClient, clinician_toke
 
 def test_a_lean_share_goal_that_binds_is_reported(client: TestClient, clinician_token: str) -> None:
     # 30 kg of fat: about a quarter of a loss is lean in the model, above a 10% goal
-    subject = _clinic_subject(client, clinician_token, max_lean_fraction_of_loss=0.1)
+    subject = planned_subject(client, clinician_token, max_lean_fraction_of_loss=0.1)
     # a steady weight above the plan's reference on the logged maintenance: a loss is due
     body = _put(client, clinician_token, subject, 1, weight_kg=100.0,
                 energy_intake_kcal=2300.0, activity_delta=0.0)  # fmt: skip
